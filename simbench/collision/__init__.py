@@ -1,0 +1,6 @@
+"""Collision checks: a numpy broad phase, then FCL's exact narrow phase on the survivors."""
+
+from simbench.collision.broadphase import candidate_pairs
+from simbench.collision.narrowphase import BoxCollider, PolygonCollider, rotations
+
+__all__ = ["BoxCollider", "PolygonCollider", "candidate_pairs", "rotations"]

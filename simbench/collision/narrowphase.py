@@ -1,0 +1,108 @@
+"""FCL's exact narrow phase for oriented boxes and for polygons (as flat triangle meshes).
+
+FCL objects are built once per box size and re-posed for each pair, never rebuilt. FCL objects
+cannot be pickled, so a :class:`BoxCollider` lives in the process that uses it.
+"""
+
+from __future__ import annotations
+
+import fcl
+import numpy as np
+
+BOX_HEIGHT = 2.0  # [m] all boxes share z, so the 3-D test is the 2-D one
+
+
+def rotations(heading: np.ndarray) -> np.ndarray:
+    """z-rotation matrices ``(..., 3, 3)`` for headings ``(...)``."""
+    c, s = np.cos(heading), np.sin(heading)
+    r = np.zeros(np.shape(heading) + (3, 3))
+    r[..., 0, 0], r[..., 0, 1], r[..., 1, 0], r[..., 1, 1], r[..., 2, 2] = c, -s, s, c, 1.0
+    return r
+
+
+class BoxCollider:
+    """Exact overlap tests between pairs of oriented boxes, reusing one FCL object per (role, size)."""
+
+    def __init__(self) -> None:
+        self._objects: dict[tuple[int, float, float], fcl.CollisionObject] = {}
+        self._request = fcl.CollisionRequest()
+
+    def _object(self, role: int, length: float, width: float) -> fcl.CollisionObject:
+        key = (role, length, width)
+        obj = self._objects.get(key)
+        if obj is None:
+            obj = fcl.CollisionObject(fcl.Box(length, width, BOX_HEIGHT), fcl.Transform())
+            self._objects[key] = obj
+        return obj
+
+    def overlaps(
+        self,
+        a_center: np.ndarray,
+        a_heading: np.ndarray,
+        a_size: np.ndarray,
+        b_center: np.ndarray,
+        b_heading: np.ndarray,
+        b_size: np.ndarray,
+    ) -> np.ndarray:
+        """Whether box pairs overlap (touching counts), ``(K,)`` bool.
+
+        Centres ``(K, 2)``, headings ``(K,)``, sizes ``(K, 2)`` as (length, width) in metres.
+        """
+        count = len(a_heading)
+        result = np.zeros(count, dtype=bool)
+        if count == 0:
+            return result
+        ra, rb = rotations(a_heading), rotations(b_heading)
+        ta = np.column_stack([a_center, np.zeros(count)])
+        tb = np.column_stack([b_center, np.zeros(count)])
+        sizes_a = [tuple(map(float, s)) for s in a_size]
+        sizes_b = [tuple(map(float, s)) for s in b_size]
+        for k in range(count):
+            oa = self._object(0, *sizes_a[k])
+            ob = self._object(1, *sizes_b[k])
+            oa.setRotation(ra[k])
+            oa.setTranslation(ta[k])
+            ob.setRotation(rb[k])
+            ob.setTranslation(tb[k])
+            result[k] = fcl.collide(oa, ob, self._request, fcl.CollisionResult()) > 0
+        return result
+
+
+class PolygonCollider:
+    """Exact box-versus-polygon tests; each polygon is a flat FCL triangle mesh at z = 0, built once."""
+
+    def __init__(self, triangles: np.ndarray, owner: np.ndarray, num_polygons: int) -> None:
+        self._models: list[fcl.CollisionObject | None] = []
+        self.center = np.zeros((num_polygons, 2))
+        self.radius = np.zeros(num_polygons)
+        for k in range(num_polygons):
+            tris = triangles[owner == k]
+            if len(tris) == 0:
+                self._models.append(None)
+                continue
+            vertices = np.column_stack([tris.reshape(-1, 2), np.zeros(3 * len(tris))])
+            faces = np.arange(len(vertices), dtype=np.int64).reshape(-1, 3)
+            model = fcl.BVHModel()
+            model.beginModel(len(vertices), len(faces))
+            model.addSubModel(vertices, faces)
+            model.endModel()
+            self._models.append(fcl.CollisionObject(model, fcl.Transform()))
+            pts = tris.reshape(-1, 2)
+            self.center[k] = (pts.min(axis=0) + pts.max(axis=0)) / 2
+            self.radius[k] = np.linalg.norm(pts - self.center[k], axis=1).max()
+        self._boxes = BoxCollider()
+        self._request = fcl.CollisionRequest()
+
+    def overlaps(self, center: np.ndarray, heading: np.ndarray, size: tuple[float, float], polygon: np.ndarray) -> np.ndarray:
+        """Whether boxes ``(K, 2)``/``(K,)`` of one ``size`` touch polygons ``(K,)`` (indices), ``(K,)`` bool."""
+        result = np.zeros(len(polygon), dtype=bool)
+        rot = rotations(heading)
+        for k in range(len(polygon)):
+            model = self._models[polygon[k]]
+            if model is None:
+                continue
+            box = self._boxes._object(0, float(size[0]), float(size[1]))
+            box.setRotation(rot[k])
+            box.setTranslation(np.array([center[k, 0], center[k, 1], 0.0]))
+            result[k] = fcl.collide(box, model, self._request, fcl.CollisionResult()) > 0
+        return result

@@ -1,0 +1,117 @@
+"""Point-in-polygon membership without shapely: triangulated polygons in a uniform grid (CSR layout).
+
+Each polygon ring is triangulated with earcut. A point is inside a polygon when it lies strictly
+inside one of its triangles, where a triangle edge that is also a polygon edge must be passed
+strictly and an internal diagonal may be touched. That is exact and matches shapely's ``contains``
+(NAVSIM's test): points on the polygon boundary are outside; points on an internal diagonal are inside.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mapbox_earcut
+import numpy as np
+
+from simbench.scene import Ragged
+
+
+@dataclass(frozen=True, slots=True)
+class PolygonIndex:
+    """Triangles ``(F, 3, 2)`` of ``num_polygons`` polygons, bucketed in a grid of ``cell``-metre squares."""
+
+    triangles: np.ndarray
+    boundary: np.ndarray  # (F, 3) bool: edge k (vertex k -> k+1) lies on the polygon's outline
+    polygon: np.ndarray  # (F,) int64 owning polygon
+    num_polygons: int
+    origin: np.ndarray  # (2,) lower-left corner of the grid [m]
+    cell: float
+    shape: tuple[int, int]
+    cell_start: np.ndarray  # (nx * ny + 1,) CSR offsets into cell_triangles
+    cell_triangles: np.ndarray
+
+    @staticmethod
+    def build(polygons: Ragged, cell: float = 2.0) -> "PolygonIndex":
+        triangles, boundary, owner = _triangulate(polygons)
+        if len(triangles) == 0:
+            empty = np.zeros(2, np.int64)
+            return PolygonIndex(triangles, boundary, owner, len(polygons), np.zeros(2), cell, (1, 1), empty[:2], empty[:0])
+        lo = triangles.min(axis=(0, 1)) - cell
+        hi = triangles.max(axis=(0, 1)) + cell
+        shape = tuple(int(v) for v in np.ceil((hi - lo) / cell).astype(np.int64) + 1)
+        t_lo = np.floor((triangles.min(axis=1) - lo) / cell).astype(np.int64)
+        t_hi = np.floor((triangles.max(axis=1) - lo) / cell).astype(np.int64)
+        span = t_hi - t_lo + 1
+        counts = span[:, 0] * span[:, 1]
+        tri = np.repeat(np.arange(len(triangles)), counts)
+        local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        cx = t_lo[tri, 0] + local // span[tri, 1]
+        cy = t_lo[tri, 1] + local % span[tri, 1]
+        cell_id = cx * shape[1] + cy
+        order = np.argsort(cell_id, kind="stable")
+        cell_start = np.zeros(shape[0] * shape[1] + 1, dtype=np.int64)
+        np.add.at(cell_start, cell_id + 1, 1)
+        return PolygonIndex(
+            triangles, boundary, owner, len(polygons), lo, float(cell), shape, np.cumsum(cell_start), tri[order]
+        )
+
+    def contains(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Unique ``(point_index, polygon_index)`` pairs with the point strictly inside the polygon.
+
+        ``points`` is ``(P, 2)``; pairs are sorted by point, then polygon.
+        """
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        if len(self.cell_triangles) == 0 or len(points) == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        ij = np.floor((points - self.origin) / self.cell).astype(np.int64)
+        inside_grid = (ij[:, 0] >= 0) & (ij[:, 0] < self.shape[0]) & (ij[:, 1] >= 0) & (ij[:, 1] < self.shape[1])
+        cell_id = np.where(inside_grid, ij[:, 0] * self.shape[1] + ij[:, 1], 0)
+        start = self.cell_start[cell_id]
+        count = np.where(inside_grid, self.cell_start[cell_id + 1] - start, 0)
+        point = np.repeat(np.arange(len(points)), count)
+        local = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+        tri = self.cell_triangles[start[point] + local]
+        hit = _inside_triangles(points[point], self.triangles[tri], self.boundary[tri])
+        key = np.unique(point[hit] * self.num_polygons + self.polygon[tri[hit]])
+        return key // self.num_polygons, key % self.num_polygons
+
+
+def _triangulate(polygons: Ragged) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    tris, bounds, owners = [], [], []
+    for k in range(len(polygons)):
+        ring = np.asarray(polygons[k], dtype=np.float64)
+        if len(ring) > 3 and np.array_equal(ring[0], ring[-1]):
+            ring = ring[:-1]
+        n = len(ring)
+        if n < 3:
+            continue
+        faces = np.asarray(mapbox_earcut.triangulate_float64(ring, np.array([n], dtype=np.uint32)), dtype=np.int64)
+        faces = faces.reshape(-1, 3)
+        if len(faces) == 0:
+            continue
+        corners = ring[faces]  # (f, 3, 2)
+        # Orient every triangle counter-clockwise so "inside" is the left of each edge.
+        cross = _cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+        flip = cross < 0
+        faces[flip] = faces[flip][:, ::-1]
+        corners = ring[faces]
+        nxt = np.roll(faces, -1, axis=1)
+        gap = (nxt - faces) % n
+        tris.append(corners)
+        bounds.append((gap == 1) | (gap == n - 1))
+        owners.append(np.full(len(faces), k, dtype=np.int64))
+    if not tris:
+        return np.zeros((0, 3, 2)), np.zeros((0, 3), bool), np.zeros(0, np.int64)
+    return np.concatenate(tris), np.concatenate(bounds), np.concatenate(owners)
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
+def _inside_triangles(points: np.ndarray, triangles: np.ndarray, boundary: np.ndarray) -> np.ndarray:
+    """Whether each point ``(K, 2)`` is inside its triangle ``(K, 3, 2)`` (counter-clockwise)."""
+    a = triangles
+    b = np.roll(triangles, -1, axis=1)
+    side = _cross(b - a, points[:, None, :] - a)  # (K, 3), > 0 on the inner side
+    return np.all(np.where(boundary, side > 0, side >= 0), axis=1)

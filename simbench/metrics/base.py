@@ -1,0 +1,32 @@
+"""The value every metric returns."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+NO_VIOLATION = -1
+
+
+@dataclass(frozen=True, slots=True)
+class MetricResult:
+    """``value`` (G,) float64 per proposal; ``first_step`` (G,) int64, the first state index where the
+    metric dropped (``NO_VIOLATION`` = -1 where it did not)."""
+
+    value: np.ndarray
+    first_step: np.ndarray
+
+    @staticmethod
+    def from_flags(violated: np.ndarray, fail_value: float = 0.0) -> "MetricResult":
+        """1 where no state in ``violated`` (G, T) is set, else ``fail_value``; first_step at the first set state."""
+        any_hit = violated.any(axis=1)
+        first = np.where(any_hit, np.argmax(violated, axis=1), NO_VIOLATION)
+        return MetricResult(np.where(any_hit, fail_value, 1.0), first.astype(np.int64))
+
+
+def first_index_per_pair(pair_key: np.ndarray, order_key: np.ndarray, num_pairs: int) -> np.ndarray:
+    """For each pair id in ``0 .. num_pairs-1``, the smallest ``order_key`` among its entries (max int64 if none)."""
+    out = np.full(num_pairs, np.iinfo(np.int64).max, dtype=np.int64)
+    np.minimum.at(out, pair_key, order_key)
+    return out

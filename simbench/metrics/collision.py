@@ -1,0 +1,67 @@
+"""NC: no at-fault collision (nuPlan's classification as NAVSIM applies it).
+
+Each ego-agent overlap at a state is classified, in this order: ego stopped (<= 0.05 m/s, not at
+fault); agent stopped or static (at fault); agent behind, > 150 deg from the ego heading at the rear
+axle (not at fault); the ego's front edge touches the agent (at fault); otherwise lateral, at fault
+only while the ego is in multiple lanes or off the drivable area. A not-at-fault contact puts the
+agent on the proposal's ignore list for all later states. NC = 0 for an at-fault hit on a vehicle,
+pedestrian or bicycle, 0.5 for a static object, the minimum over hits, 1 without.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from simbench.ego_areas import EgoRollout
+from simbench.geometry import segment_hits_box
+from simbench.metrics.base import NO_VIOLATION, MetricResult, first_index_per_pair
+from simbench.scene import AgentType
+from simbench.scene_index import SceneIndex
+
+STOPPED_SPEED = 5e-2  # [m/s]
+BEHIND_ANGLE = np.deg2rad(150.0)
+AHEAD_ANGLE = np.deg2rad(30.0)
+
+
+def relative_angle(rear_axle: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Angle [rad, 0..pi] between the heading of rear-axle poses ``(K, 3)`` and the vector to ``target`` ``(K, 2)``."""
+    d = target - rear_axle[:, :2]
+    norm = np.linalg.norm(d, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = (d[:, 0] * np.cos(rear_axle[:, 2]) + d[:, 1] * np.sin(rear_axle[:, 2])) / norm
+    return np.arccos(np.clip(cos, -1.0, 1.0))  # NaN (never ahead or behind) for a coincident centre
+
+
+def agent_mask(index: SceneIndex, drop_initial_overlaps: bool) -> np.ndarray | None:
+    """Agents the observation keeps: all, or (v2.2 log replay) those not overlapping the ego at t0."""
+    return ~index.initial_overlap if drop_initial_overlaps else None
+
+
+def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_overlaps: bool = False) -> MetricResult:
+    """NC per proposal, over all states of ``rollout`` (state t reads agent frame t)."""
+    g_count, t_count = rollout.states.shape[:2]
+    g, t, n = index.overlaps(
+        rollout.center[..., :2], rollout.center[..., 2], np.arange(t_count), agent_mask(index, drop_initial_overlaps)
+    )
+    agents = index.scene.agents
+    static = agents.kind[n] == AgentType.STATIC
+    ego_stopped = rollout.speed[g, t] <= STOPPED_SPEED
+    track_stopped = static | (index.agent_first_speed[n] <= STOPPED_SPEED)
+    behind = relative_angle(rollout.states[g, t, :3], agents.center[t, n]) > BEHIND_ANGLE
+    corners = rollout.corners[g, t]
+    front = segment_hits_box(corners[:, 0], corners[:, 3], agents.center[t, n], agents.heading[t, n], agents.length[n], agents.width[n])
+    lateral_at_fault = rollout.multiple_lanes[g, t] | rollout.non_drivable[g, t]
+    at_fault = ~ego_stopped & (track_stopped | (~behind & (front | lateral_at_fault)))
+
+    # A hit counts only before the first not-at-fault contact with the same agent.
+    pair = g * agents.num_agents + n
+    first_excused = first_index_per_pair(pair[~at_fault], t[~at_fault], g_count * max(agents.num_agents, 1))
+    counts = at_fault & (t < first_excused[pair])
+    value = np.ones(g_count)
+    first = np.full(g_count, NO_VIOLATION, dtype=np.int64)
+    penalty = np.where(static, 0.5, 0.0)
+    np.minimum.at(value, g[counts], penalty[counts])
+    step = np.full(g_count, np.iinfo(np.int64).max)
+    np.minimum.at(step, g[counts], t[counts])
+    first = np.where(step < np.iinfo(np.int64).max, step, NO_VIOLATION)
+    return MetricResult(value, first)

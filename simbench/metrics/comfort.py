@@ -1,0 +1,136 @@
+"""Comfort: C (v1.1), HC (v2.2, with the ego's history) and EC (v2.2, two consecutive plans).
+
+All signals are Savitzky-Golay filtered with scipy's ``savgol_filter`` (mode 'interp', even windows
+allowed) and rounded to 8 decimals, as nuPlan's state extractors do. Bounds are strict.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+from simbench.geometry import unwrap_angles
+from simbench.metrics.base import MetricResult
+from simbench.scene import EgoHistory
+from simbench.states import StateIndex as S
+from simbench.trajectory import STEP
+
+DECIMALS = 8
+LON_ACCEL = (-4.05, 2.40)  # [m/s^2]
+MAX_LAT_ACCEL = 4.89  # [m/s^2]
+MAX_JERK = 8.37  # [m/s^3]
+MAX_LON_JERK = 4.13  # [m/s^3]
+MAX_YAW_RATE = 0.95  # [rad/s]
+MAX_YAW_ACCEL = 1.93  # [rad/s^2]
+#: EC: RMS limits on the difference between two plans' signals (acceleration, jerk, yaw rate, yaw acceleration).
+EC_LIMITS = (0.7, 0.5, 0.1, 0.1)
+HISTORY_SPAN = 1.5  # [s]
+
+
+@dataclass(frozen=True, slots=True)
+class ComfortWindows:
+    """Savitzky-Golay window lengths (samples); ``None`` means the whole sequence (NAVSIM v1.1's quirk)."""
+
+    acceleration: int | None
+    jerk_acceleration: int
+    jerk: int | None
+    yaw: int
+    center_acceleration: bool  # v2.2: a_x taken at the box centre (nuPlan's get_acceleration_shifted)
+
+
+V1_1_WINDOWS = ComfortWindows(acceleration=None, jerk_acceleration=8, jerk=None, yaw=5, center_acceleration=False)
+V2_2_WINDOWS = ComfortWindows(acceleration=8, jerk_acceleration=8, jerk=15, yaw=5, center_acceleration=True)
+
+
+def _smooth(x: np.ndarray, window: int | None, poly: int, deriv: int = 0) -> np.ndarray:
+    n = x.shape[-1]
+    w = n if window is None else min(window, n)
+    if w <= poly:
+        raise ValueError(f"comfort: a sequence of {n} states is too short for a window of {w} with polynomial order {poly}")
+    return np.round(savgol_filter(x, w, poly, deriv=deriv, delta=STEP, axis=-1), DECIMALS)
+
+
+def _longitudinal_acceleration(states: np.ndarray, center: bool, rear_to_center: float) -> np.ndarray:
+    ax = states[..., S.ACCELERATION_X]
+    if center:
+        ax = ax + rear_to_center * (states[..., S.ANGULAR_VELOCITY] ** 2 + states[..., S.ANGULAR_ACCELERATION])
+    return ax
+
+
+def comfort_checks(states: np.ndarray, windows: ComfortWindows, rear_to_center: float) -> np.ndarray:
+    """The six within-bound checks ``(G, 6)`` bool: lon accel, lat accel, jerk, lon jerk, yaw accel, yaw rate."""
+    ax = _longitudinal_acceleration(states, windows.center_acceleration, rear_to_center)
+    ay = states[..., S.ACCELERATION_Y]
+    magnitude = np.hypot(states[..., S.ACCELERATION_X], ay)
+    heading = unwrap_angles(states[..., S.HEADING])
+    lon = _smooth(ax, windows.acceleration, 2)
+    lat = _smooth(ay, windows.acceleration, 2)
+    jerk = _smooth(_smooth(magnitude, windows.jerk_acceleration, 2), windows.jerk, 2, deriv=1)
+    lon_jerk = _smooth(_smooth(ax, windows.jerk_acceleration, 2), windows.jerk, 2, deriv=1)
+    yaw_accel = _smooth(heading, windows.yaw, 3, deriv=2)
+    yaw_rate = _smooth(heading, windows.yaw, 2, deriv=1)
+    return np.stack(
+        [
+            np.all((lon > LON_ACCEL[0]) & (lon < LON_ACCEL[1]), axis=-1),
+            np.all(np.abs(lat) < MAX_LAT_ACCEL, axis=-1),
+            np.all(np.abs(jerk) < MAX_JERK, axis=-1),
+            np.all(np.abs(lon_jerk) < MAX_LON_JERK, axis=-1),
+            np.all(np.abs(yaw_accel) < MAX_YAW_ACCEL, axis=-1),
+            np.all(np.abs(yaw_rate) < MAX_YAW_RATE, axis=-1),
+        ],
+        axis=-1,
+    )
+
+
+def comfort(states: np.ndarray, rear_to_center: float, windows: ComfortWindows = V1_1_WINDOWS) -> MetricResult:
+    """C (v1.1): 1 iff all six checks pass on the simulated states ``(G, T, 11)``."""
+    ok = comfort_checks(states, windows, rear_to_center).all(axis=-1)
+    return MetricResult(ok.astype(np.float64), np.where(ok, -1, 0).astype(np.int64))
+
+
+def history_states(history: EgoHistory) -> np.ndarray:
+    """The ego's past ``(H, 11)`` as NAVSIM pads HC: 0.1 s samples from -1.5 s up to -0.2 s (-0.1 s is skipped).
+
+    Interpolated linearly (heading unwrapped) from ``history``; grid times the history does not cover are dropped.
+    """
+    if len(history.t) < 2:
+        return np.zeros((0, history.states.shape[-1]))
+    grid = -HISTORY_SPAN + STEP * np.arange(round(HISTORY_SPAN / STEP) - 1)  # -1.5 ... -0.2
+    grid = grid[(grid >= history.t[0] - 1e-9) & (grid <= history.t[-1] + 1e-9)]
+    states = history.states.copy()
+    states[:, S.HEADING] = unwrap_angles(states[:, S.HEADING])
+    return np.stack([np.interp(grid, history.t, states[:, k]) for k in range(states.shape[1])], axis=-1)
+
+
+def history_comfort(states: np.ndarray, history: EgoHistory, rear_to_center: float) -> MetricResult:
+    """HC (v2.2): the six checks over [history, simulated states]; 1 where there is no history (as NAVSIM)."""
+    past = history_states(history)
+    if len(past) == 0:
+        return MetricResult(np.ones(len(states)), np.full(len(states), -1, dtype=np.int64))
+    padded = np.concatenate([np.broadcast_to(past, (len(states),) + past.shape), states], axis=1)
+    return comfort(padded, rear_to_center, V2_2_WINDOWS)
+
+
+def comfort_features(states: np.ndarray) -> np.ndarray:
+    """EC's signals ``(4, G, T)``: rear-axle acceleration magnitude, jerk magnitude, yaw rate, yaw acceleration."""
+    magnitude = _smooth(np.hypot(states[..., S.ACCELERATION_X], states[..., S.ACCELERATION_Y]), 8, 2)
+    jerk = _smooth(magnitude, 15, 2, deriv=1)
+    heading = unwrap_angles(states[..., S.HEADING])
+    return np.stack([magnitude, jerk, _smooth(heading, 5, 2, deriv=1), _smooth(heading, 5, 2, deriv=2)])
+
+
+def extended_comfort(current: np.ndarray, previous: np.ndarray, shift: int = 5) -> MetricResult:
+    """EC: 1 iff the RMS differences of the two plans' signals over their common times are within limits.
+
+    ``current`` and ``previous`` are simulated states ``(G, T, 11)`` of plans made ``shift`` steps
+    apart (5 = 0.5 s): ``current[:, :-shift]`` and ``previous[:, shift:]`` cover the same times.
+    """
+    if not 0 < shift < current.shape[1]:
+        raise ValueError(f"extended_comfort: expected 0 < shift < {current.shape[1]} steps, got {shift}")
+    a = comfort_features(current[:, :-shift])
+    b = comfort_features(previous[:, shift:])
+    rms = np.sqrt(np.mean((a - b) ** 2, axis=-1))  # (4, G)
+    ok = np.all(rms <= np.asarray(EC_LIMITS)[:, None], axis=0)
+    return MetricResult(ok.astype(np.float64), np.where(ok, -1, 0).astype(np.int64))

@@ -1,0 +1,54 @@
+"""TTC: time to collision within bound (NAVSIM's version of nuPlan's metric).
+
+For each state t and offset d in {0, 3, 6, 9} steps (0 ... 0.9 s), the ego box is moved
+``speed * d * step`` along its current heading (no rotation) and tested against the agents of frame
+t + d. A hit is an infraction when the agent is ahead (< 30 deg from the heading at the rear axle),
+or when the ego is in multiple lanes, off the drivable area or with its rear axle in an
+intersection and the agent is not behind (> 150 deg). Other hits put the agent on the proposal's
+ignore list for the rest of the (t, d) sweep; states with the ego below 5e-3 m/s are skipped.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from simbench.ego_areas import EgoRollout
+from simbench.metrics.base import NO_VIOLATION, MetricResult, first_index_per_pair
+from simbench.metrics.collision import AHEAD_ANGLE, BEHIND_ANGLE, agent_mask, relative_angle
+from simbench.scene_index import SceneIndex
+from simbench.trajectory import STEP
+
+OFFSETS = np.arange(0, 10, 3)  # steps: 0, 0.3, 0.6, 0.9 s
+STOPPED_SPEED = 5e-3  # [m/s]
+
+
+def time_to_collision(
+    rollout: EgoRollout, index: SceneIndex, truncate: int = 0, drop_initial_overlaps: bool = False
+) -> MetricResult:
+    """TTC per proposal over states ``0 .. T-1-truncate`` (v1.1: 0; v2.2: 9, its observation ending at 4 s)."""
+    g_count, t_count = rollout.states.shape[:2]
+    evaluated = max(t_count - truncate, 0)
+    times = np.repeat(np.arange(evaluated), len(OFFSETS))  # slot -> state
+    offsets = np.tile(OFFSETS, evaluated)
+    speed = rollout.speed[:, times]  # (G, S)
+    heading = rollout.center[:, times, 2]
+    shift = (speed * offsets * STEP)[..., None] * np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+    center = rollout.center[:, times, :2] + shift
+    g, s, n = index.overlaps(center, heading, times + offsets, agent_mask(index, drop_initial_overlaps))
+    moving = speed[g, s] >= STOPPED_SPEED  # a stopped ego's hits are skipped, not excused
+    g, s, n = g[moving], s[moving], n[moving]
+    t = times[s]
+    agents = index.scene.agents
+    frame = t + offsets[s]
+    angle = relative_angle(rollout.states[g, t, :3], agents.center[frame, n])
+    risky_area = rollout.multiple_lanes[g, t] | rollout.non_drivable[g, t] | rollout.rear_axle_in_intersection[g, t]
+    infraction = (angle < AHEAD_ANGLE) | (risky_area & ~(angle > BEHIND_ANGLE))
+
+    pair = g * agents.num_agents + n
+    first_excused = first_index_per_pair(pair[~infraction], s[~infraction], g_count * max(agents.num_agents, 1))
+    counts = infraction & (s < first_excused[pair])
+    value = np.ones(g_count)
+    value[g[counts]] = 0.0
+    step = np.full(g_count, np.iinfo(np.int64).max)
+    np.minimum.at(step, g[counts], t[counts])
+    return MetricResult(value, np.where(step < np.iinfo(np.int64).max, step, NO_VIOLATION))

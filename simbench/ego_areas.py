@@ -39,35 +39,24 @@ class EgoRollout:
         center = rear_axle_to_center(states[..., :3], vehicle)
         corners = box_corners(center[..., :2], center[..., 2], vehicle.length, vehicle.width)
         g, t = states.shape[:2]
-        points = np.concatenate([corners, center[..., None, :2], states[..., None, :2]], axis=-2)  # (G, T, 6, 2)
-        point, polygon = index.polygons.contains(points.reshape(-1, 2))
-        state, slot = np.divmod(point, 6)
-        is_corner = slot < 4
-
-        drivable = np.zeros((g * t, 4), bool)
-        sel = is_corner & index.is_drivable[polygon]
-        drivable[state[sel], slot[sel]] = True
-
-        lane_sel = is_corner & index.is_lane[polygon]
-        key, corner_count = np.unique(state[lane_sel] * index.polygons.num_polygons + polygon[lane_sel], return_counts=True)
-        lane_state = key // max(index.polygons.num_polygons, 1)
+        flat_corners = corners.reshape(-1, 2)
+        drivable = index.drivable.contains_any(flat_corners).reshape(g * t, 4)
+        point, lane = index.lanes.contains(flat_corners)
+        state = point // 4
+        num_lanes = max(index.lanes.num_polygons, 1)
+        key, corner_count = np.unique(state * num_lanes + lane, return_counts=True)
+        lane_state = key // num_lanes
         lanes_touched = np.bincount(lane_state, minlength=g * t)
         full_lane = np.zeros(g * t, bool)
         full_lane[lane_state[corner_count == 4]] = True
-
-        def flag(point_slot: int, mask: np.ndarray) -> np.ndarray:
-            out = np.zeros(g * t, bool)
-            sel = (slot == point_slot) & mask[polygon]
-            out[state[sel]] = True
-            return out.reshape(g, t)
-
+        centers = center[..., :2].reshape(-1, 2)
         return EgoRollout(
             states=states,
             center=center,
             corners=corners,
             non_drivable=~drivable.all(axis=1).reshape(g, t),
             multiple_lanes=((lanes_touched > 1) & ~full_lane).reshape(g, t),
-            oncoming=~flag(4, index.is_route_lane),
-            center_in_intersection=flag(4, index.is_intersection),
-            rear_axle_in_intersection=flag(5, index.is_intersection),
+            oncoming=~index.lanes.contains_any(centers, index.scene.map.lanes.on_route).reshape(g, t),
+            center_in_intersection=index.intersections.contains_any(centers).reshape(g, t),
+            rear_axle_in_intersection=index.intersections.contains_any(states[..., :2].reshape(-1, 2)).reshape(g, t),
         )

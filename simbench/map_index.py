@@ -22,6 +22,7 @@ class PolygonIndex:
 
     triangles: np.ndarray
     boundary: np.ndarray  # (F, 3) bool: edge k (vertex k -> k+1) lies on the polygon's outline
+    edges: np.ndarray  # (F, 3, 3) half-plane (a, b, c) per edge: a x + b y + c > 0 on the inner side
     polygon: np.ndarray  # (F,) int64 owning polygon
     num_polygons: int
     origin: np.ndarray  # (2,) lower-left corner of the grid [m]
@@ -33,9 +34,10 @@ class PolygonIndex:
     @staticmethod
     def build(polygons: Ragged, cell: float = 2.0) -> "PolygonIndex":
         triangles, boundary, owner = _triangulate(polygons)
+        edges = _half_planes(triangles)
         if len(triangles) == 0:
             empty = np.zeros(2, np.int64)
-            return PolygonIndex(triangles, boundary, owner, len(polygons), np.zeros(2), cell, (1, 1), empty[:2], empty[:0])
+            return PolygonIndex(triangles, boundary, edges, owner, len(polygons), np.zeros(2), cell, (1, 1), empty[:2], empty[:0])
         lo = triangles.min(axis=(0, 1)) - cell
         hi = triangles.max(axis=(0, 1)) + cell
         shape = tuple(int(v) for v in np.ceil((hi - lo) / cell).astype(np.int64) + 1)
@@ -52,15 +54,11 @@ class PolygonIndex:
         cell_start = np.zeros(shape[0] * shape[1] + 1, dtype=np.int64)
         np.add.at(cell_start, cell_id + 1, 1)
         return PolygonIndex(
-            triangles, boundary, owner, len(polygons), lo, float(cell), shape, np.cumsum(cell_start), tri[order]
+            triangles, boundary, edges, owner, len(polygons), lo, float(cell), shape, np.cumsum(cell_start), tri[order]
         )
 
-    def contains(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Unique ``(point_index, polygon_index)`` pairs with the point strictly inside the polygon.
-
-        ``points`` is ``(P, 2)``; pairs are sorted by point, then polygon.
-        """
-        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    def _hits(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(point_index, triangle_index)`` for every point strictly inside a triangle (a point may repeat)."""
         if len(self.cell_triangles) == 0 or len(points) == 0:
             return np.zeros(0, np.int64), np.zeros(0, np.int64)
         ij = np.floor((points - self.origin) / self.cell).astype(np.int64)
@@ -69,11 +67,40 @@ class PolygonIndex:
         start = self.cell_start[cell_id]
         count = np.where(inside_grid, self.cell_start[cell_id + 1] - start, 0)
         point = np.repeat(np.arange(len(points)), count)
-        local = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+        local = np.arange(len(point)) - np.repeat(np.cumsum(count) - count, count)
         tri = self.cell_triangles[start[point] + local]
-        hit = _inside_triangles(points[point], self.triangles[tri], self.boundary[tri])
-        key = np.unique(point[hit] * self.num_polygons + self.polygon[tri[hit]])
-        return key // self.num_polygons, key % self.num_polygons
+        e = self.edges[tri]  # (K, 3, 3)
+        side = e[..., 0] * points[point, 0, None] + e[..., 1] * points[point, 1, None] + e[..., 2]
+        inside = np.all((side > 0) | ((side == 0) & ~self.boundary[tri]), axis=1)
+        return point[inside], tri[inside]
+
+    def contains(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Unique ``(point_index, polygon_index)`` pairs with the point strictly inside the polygon.
+
+        ``points`` is ``(P, 2)``; pairs are sorted by point, then polygon.
+        """
+        point, tri = self._hits(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+        key = np.unique(point * self.num_polygons + self.polygon[tri])
+        return key // max(self.num_polygons, 1), key % max(self.num_polygons, 1)
+
+    def contains_any(self, points: np.ndarray, polygon_mask: np.ndarray | None = None) -> np.ndarray:
+        """Whether each point ``(P, 2)`` is strictly inside any polygon (of those in ``polygon_mask``): ``(P,)`` bool."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        point, tri = self._hits(points)
+        if polygon_mask is not None:
+            point = point[polygon_mask[self.polygon[tri]]]
+        out = np.zeros(len(points), dtype=bool)
+        out[point] = True
+        return out
+
+
+def _half_planes(triangles: np.ndarray) -> np.ndarray:
+    """Edge lines ``(F, 3, 3)`` of counter-clockwise triangles: (a, b, c) with a x + b y + c > 0 inside."""
+    a = triangles
+    b = np.roll(triangles, -1, axis=1)
+    d = b - a
+    normal_x, normal_y = -d[..., 1], d[..., 0]
+    return np.stack([normal_x, normal_y, -(normal_x * a[..., 0] + normal_y * a[..., 1])], axis=-1)
 
 
 def _triangulate(polygons: Ragged) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -107,11 +134,3 @@ def _triangulate(polygons: Ragged) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-
-
-def _inside_triangles(points: np.ndarray, triangles: np.ndarray, boundary: np.ndarray) -> np.ndarray:
-    """Whether each point ``(K, 2)`` is inside its triangle ``(K, 3, 2)`` (counter-clockwise)."""
-    a = triangles
-    b = np.roll(triangles, -1, axis=1)
-    side = _cross(b - a, points[:, None, :] - a)  # (K, 3), > 0 on the inner side
-    return np.all(np.where(boundary, side > 0, side >= 0), axis=1)

@@ -14,17 +14,12 @@ from simbench.states import rear_axle_to_center
 
 @dataclass(frozen=True, slots=True)
 class SceneIndex:
-    """Derived, read-only view of a :class:`Scene` for scoring.
-
-    Polygon ids in ``polygons`` are lanes first (``0 .. L-1``, lane order), then areas.
-    """
+    """Derived, read-only view of a :class:`Scene` for scoring."""
 
     scene: Scene
-    polygons: PolygonIndex
-    is_lane: np.ndarray  # (P,) bool: lane or lane connector
-    is_route_lane: np.ndarray  # (P,) bool: on-route lane or connector
-    is_drivable: np.ndarray  # (P,) bool: roadblock, intersection or car park
-    is_intersection: np.ndarray  # (P,) bool
+    lanes: PolygonIndex  # lanes and lane connectors, polygon id = lane index
+    drivable: PolygonIndex  # roadblocks, intersections and car parks
+    intersections: PolygonIndex
     red_lights: PolygonCollider
     boxes: BoxCollider
     agent_half: np.ndarray  # (N, 2) half length, half width [m]
@@ -34,23 +29,16 @@ class SceneIndex:
     @staticmethod
     def build(scene: Scene, cell: float = 2.0) -> "SceneIndex":
         lanes, areas = scene.map.lanes, scene.map.areas
-        num_lanes = len(lanes.ids)
-        rings = Ragged(
-            np.concatenate([lanes.polygons.values, areas.polygons.values]),
-            np.concatenate([lanes.polygons.offsets, areas.polygons.offsets[1:] + lanes.polygons.offsets[-1]]),
-        )
-        kind = np.concatenate([np.full(num_lanes, -1), areas.kind.astype(np.int64)])
+        drivable = np.isin(areas.kind, [AreaKind.ROADBLOCK, AreaKind.INTERSECTION, AreaKind.CARPARK])
         red = PolygonIndex.build(scene.red_lights.polygons, cell)
         agents = scene.agents
         first = np.argmax(agents.valid, axis=0)  # (N,) first valid frame (0 if never valid)
         speed = np.hypot(*agents.velocity[first, np.arange(agents.num_agents)].T) if agents.num_agents else np.zeros(0)
         index = SceneIndex(
             scene=scene,
-            polygons=PolygonIndex.build(rings, cell),
-            is_lane=kind == -1,
-            is_route_lane=np.concatenate([lanes.on_route, np.zeros(len(areas.ids), bool)]),
-            is_drivable=np.isin(kind, [AreaKind.ROADBLOCK, AreaKind.INTERSECTION, AreaKind.CARPARK]),
-            is_intersection=kind == AreaKind.INTERSECTION,
+            lanes=PolygonIndex.build(lanes.polygons, cell),
+            drivable=PolygonIndex.build(_subset(areas.polygons, drivable), cell),
+            intersections=PolygonIndex.build(_subset(areas.polygons, areas.kind == AreaKind.INTERSECTION), cell),
             red_lights=PolygonCollider(red.triangles, red.polygon, len(scene.red_lights.ids)),
             boxes=BoxCollider(),
             agent_half=np.column_stack([agents.length, agents.width]) / 2.0,
@@ -65,10 +53,10 @@ class SceneIndex:
         v = self.scene.ego.vehicle
         return (v.length, v.width)
 
-    def overlaps(
+    def candidates(
         self, ego_center: np.ndarray, ego_heading: np.ndarray, frames: np.ndarray, agent_mask: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Exact ego-agent overlaps as ``(g, s, n)`` triples, sorted by g, then s, then n.
+        """Broad-phase ``(g, s, n)`` triples that can touch, sorted by g, then s, then n.
 
         ``ego_center`` (G, S, 2) and ``ego_heading`` (G, S) are ego boxes; slot s reads agent frame
         ``frames[s]``. Slots past the last agent frame see no agents. ``agent_mask`` (N,) drops agents.
@@ -84,14 +72,23 @@ class SceneIndex:
         g, s, n = candidate_pairs(
             ego_center, ego_heading, (length / 2, width / 2), agents.center[f], agents.heading[f], self.agent_half, valid
         )
+        order = np.lexsort((n, s, g))
+        return g[order], s[order], n[order]
+
+    def overlaps(
+        self, ego_center: np.ndarray, ego_heading: np.ndarray, frames: np.ndarray, agent_mask: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Exact ego-agent overlaps (FCL) among :meth:`candidates`, same layout and order."""
+        g, s, n = self.candidates(ego_center, ego_heading, frames, agent_mask)
         if len(g) == 0:
             return g, s, n
+        agents = self.scene.agents
+        f = np.minimum(np.asarray(frames, dtype=np.int64), agents.num_frames - 1)
         hit = self.boxes.overlaps(
-            ego_center[g, s], ego_heading[g, s], np.broadcast_to([length, width], (len(g), 2)),
+            ego_center[g, s], ego_heading[g, s], np.broadcast_to(self.ego_size, (len(g), 2)),
             agents.center[f[s], n], agents.heading[f[s], n], 2 * self.agent_half[n],
         )
-        order = np.lexsort((n[hit], s[hit], g[hit]))
-        return g[hit][order], s[hit][order], n[hit][order]
+        return g[hit], s[hit], n[hit]
 
     def red_light_hits(self, ego_center: np.ndarray, ego_heading: np.ndarray, frames: np.ndarray) -> np.ndarray:
         """Whether each ego box (G, S) touches a polygon that is red in frame ``frames[s]``: (G, S) bool."""
@@ -116,3 +113,7 @@ class SceneIndex:
         mask = np.zeros(self.scene.agents.num_agents, bool)
         mask[n] = True
         return mask
+
+
+def _subset(rings: Ragged, keep: np.ndarray) -> Ragged:
+    return Ragged.from_rows([rings[i] for i in np.flatnonzero(keep)])

@@ -47,25 +47,34 @@ class BoxCollider:
         """Whether box pairs overlap (touching counts), ``(K,)`` bool.
 
         Centres ``(K, 2)``, headings ``(K,)``, sizes ``(K, 2)`` as (length, width) in metres.
+        Consecutive pairs with the same first box reuse its pose (sort pairs by it for speed).
         """
         count = len(a_heading)
         result = np.zeros(count, dtype=bool)
         if count == 0:
             return result
+        objects_a, which_a = self._objects_for(0, a_size)
+        objects_b, which_b = self._objects_for(1, b_size)
         ra, rb = rotations(a_heading), rotations(b_heading)
         ta = np.column_stack([a_center, np.zeros(count)])
         tb = np.column_stack([b_center, np.zeros(count)])
-        sizes_a = [tuple(map(float, s)) for s in a_size]
-        sizes_b = [tuple(map(float, s)) for s in b_size]
+        same_a = np.zeros(count, dtype=bool)
+        same_a[1:] = (which_a[1:] == which_a[:-1]) & np.all(ta[1:] == ta[:-1], axis=1) & (a_heading[1:] == a_heading[:-1])
+        request = self._request
         for k in range(count):
-            oa = self._object(0, *sizes_a[k])
-            ob = self._object(1, *sizes_b[k])
-            oa.setRotation(ra[k])
-            oa.setTranslation(ta[k])
+            oa = objects_a[which_a[k]]
+            if not same_a[k]:
+                oa.setRotation(ra[k])
+                oa.setTranslation(ta[k])
+            ob = objects_b[which_b[k]]
             ob.setRotation(rb[k])
             ob.setTranslation(tb[k])
-            result[k] = fcl.collide(oa, ob, self._request, fcl.CollisionResult()) > 0
+            result[k] = fcl.collide(oa, ob, request, fcl.CollisionResult()) > 0
         return result
+
+    def _objects_for(self, role: int, sizes: np.ndarray) -> tuple[list[fcl.CollisionObject], np.ndarray]:
+        unique, inverse = np.unique(np.asarray(sizes, dtype=np.float64), axis=0, return_inverse=True)
+        return [self._object(role, float(l), float(w)) for l, w in unique], inverse.reshape(-1)
 
 
 class PolygonCollider:

@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from simbench.collision.sweep import sweep_contacts
 from simbench.ego_areas import EgoRollout
 from simbench.geometry import segment_hits_box
-from simbench.metrics.base import NO_VIOLATION, MetricResult, first_index_per_pair
+from simbench.metrics.base import MetricResult
 from simbench.scene import AgentType
 from simbench.scene_index import SceneIndex
 
@@ -40,9 +41,8 @@ def agent_mask(index: SceneIndex, drop_initial_overlaps: bool) -> np.ndarray | N
 def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_overlaps: bool = False) -> MetricResult:
     """NC per proposal, over all states of ``rollout`` (state t reads agent frame t)."""
     g_count, t_count = rollout.states.shape[:2]
-    g, t, n = index.overlaps(
-        rollout.center[..., :2], rollout.center[..., 2], np.arange(t_count), agent_mask(index, drop_initial_overlaps)
-    )
+    center, heading = rollout.center[..., :2], rollout.center[..., 2]
+    g, t, n = index.candidates(center, heading, np.arange(t_count), agent_mask(index, drop_initial_overlaps))
     agents = index.scene.agents
     static = agents.kind[n] == AgentType.STATIC
     ego_stopped = rollout.speed[g, t] <= STOPPED_SPEED
@@ -52,16 +52,8 @@ def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_o
     front = segment_hits_box(corners[:, 0], corners[:, 3], agents.center[t, n], agents.heading[t, n], agents.length[n], agents.width[n])
     lateral_at_fault = rollout.multiple_lanes[g, t] | rollout.non_drivable[g, t]
     at_fault = ~ego_stopped & (track_stopped | (~behind & (front | lateral_at_fault)))
-
-    # A hit counts only before the first not-at-fault contact with the same agent.
-    pair = g * agents.num_agents + n
-    first_excused = first_index_per_pair(pair[~at_fault], t[~at_fault], g_count * max(agents.num_agents, 1))
-    counts = at_fault & (t < first_excused[pair])
-    value = np.ones(g_count)
-    first = np.full(g_count, NO_VIOLATION, dtype=np.int64)
-    penalty = np.where(static, 0.5, 0.0)
-    np.minimum.at(value, g[counts], penalty[counts])
-    step = np.full(g_count, np.iinfo(np.int64).max)
-    np.minimum.at(step, g[counts], t[counts])
-    first = np.where(step < np.iinfo(np.int64).max, step, NO_VIOLATION)
+    value, first = sweep_contacts(
+        index.boxes, g_count, g, t, n, center[g, t], heading[g, t], index.ego_size,
+        agents.center[t, n], agents.heading[t, n], 2 * index.agent_half[n], at_fault, np.where(static, 0.5, 0.0),
+    )
     return MetricResult(value, first)

@@ -7,6 +7,7 @@ allowed) and rounded to 8 decimals, as nuPlan's state extractors do. Bounds are 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.signal import savgol_filter
@@ -44,12 +45,24 @@ V1_1_WINDOWS = ComfortWindows(acceleration=None, jerk_acceleration=8, jerk=None,
 V2_2_WINDOWS = ComfortWindows(acceleration=8, jerk_acceleration=8, jerk=15, yaw=5, center_acceleration=True)
 
 
+@lru_cache(maxsize=64)
+def savgol_operator(n: int, window: int, poly: int, deriv: int) -> np.ndarray:
+    """The ``(n, n)`` matrix of scipy's ``savgol_filter(x, window, poly, deriv, delta=STEP, mode='interp')``.
+
+    The filter is linear, so filtering the identity gives its matrix. Applying it as one matmul
+    costs microseconds, where calling ``savgol_filter`` (which refits its coefficients) costs ~0.2 ms.
+    """
+    op = savgol_filter(np.eye(n), window, poly, deriv=deriv, delta=STEP, axis=0, mode="interp")
+    op.setflags(write=False)
+    return op
+
+
 def _smooth(x: np.ndarray, window: int | None, poly: int, deriv: int = 0) -> np.ndarray:
     n = x.shape[-1]
     w = n if window is None else min(window, n)
     if w <= poly:
         raise ValueError(f"comfort: a sequence of {n} states is too short for a window of {w} with polynomial order {poly}")
-    return np.round(savgol_filter(x, w, poly, deriv=deriv, delta=STEP, axis=-1), DECIMALS)
+    return np.round(x @ savgol_operator(n, w, poly, deriv).T, DECIMALS)
 
 
 def _longitudinal_acceleration(states: np.ndarray, center: bool, rear_to_center: float) -> np.ndarray:

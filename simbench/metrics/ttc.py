@@ -12,8 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from simbench.collision.sweep import sweep_contacts
 from simbench.ego_areas import EgoRollout
-from simbench.metrics.base import NO_VIOLATION, MetricResult, first_index_per_pair
+from simbench.metrics.base import MetricResult
 from simbench.metrics.collision import AHEAD_ANGLE, BEHIND_ANGLE, agent_mask, relative_angle
 from simbench.scene_index import SceneIndex
 from simbench.trajectory import STEP
@@ -28,13 +29,13 @@ def time_to_collision(
     """TTC per proposal over states ``0 .. T-1-truncate`` (v1.1: 0; v2.2: 9, its observation ending at 4 s)."""
     g_count, t_count = rollout.states.shape[:2]
     evaluated = max(t_count - truncate, 0)
-    times = np.repeat(np.arange(evaluated), len(OFFSETS))  # slot -> state
+    times = np.repeat(np.arange(evaluated), len(OFFSETS))  # slot -> state; slots are NAVSIM's visiting order
     offsets = np.tile(OFFSETS, evaluated)
     speed = rollout.speed[:, times]  # (G, S)
     heading = rollout.center[:, times, 2]
     shift = (speed * offsets * STEP)[..., None] * np.stack([np.cos(heading), np.sin(heading)], axis=-1)
     center = rollout.center[:, times, :2] + shift
-    g, s, n = index.overlaps(center, heading, times + offsets, agent_mask(index, drop_initial_overlaps))
+    g, s, n = index.candidates(center, heading, times + offsets, agent_mask(index, drop_initial_overlaps))
     moving = speed[g, s] >= STOPPED_SPEED  # a stopped ego's hits are skipped, not excused
     g, s, n = g[moving], s[moving], n[moving]
     t = times[s]
@@ -43,12 +44,8 @@ def time_to_collision(
     angle = relative_angle(rollout.states[g, t, :3], agents.center[frame, n])
     risky_area = rollout.multiple_lanes[g, t] | rollout.non_drivable[g, t] | rollout.rear_axle_in_intersection[g, t]
     infraction = (angle < AHEAD_ANGLE) | (risky_area & ~(angle > BEHIND_ANGLE))
-
-    pair = g * agents.num_agents + n
-    first_excused = first_index_per_pair(pair[~infraction], s[~infraction], g_count * max(agents.num_agents, 1))
-    counts = infraction & (s < first_excused[pair])
-    value = np.ones(g_count)
-    value[g[counts]] = 0.0
-    step = np.full(g_count, np.iinfo(np.int64).max)
-    np.minimum.at(step, g[counts], t[counts])
-    return MetricResult(value, np.where(step < np.iinfo(np.int64).max, step, NO_VIOLATION))
+    value, first = sweep_contacts(
+        index.boxes, g_count, g, t, n, center[g, s], heading[g, s], index.ego_size,
+        agents.center[frame, n], agents.heading[frame, n], 2 * index.agent_half[n], infraction, np.zeros(len(g)),
+    )
+    return MetricResult(value, first)

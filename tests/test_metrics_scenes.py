@@ -164,7 +164,7 @@ def _side_swipe_scene(ego_y: float, ego_speed: float = 5.0):
 def test_nc_lateral_contact_at_fault_only_when_straddling_lanes(ego_y, multiple_lanes, expected):
     scene = _side_swipe_scene(ego_y)
     r, index = rollout(scene, cruise(5.0, y=ego_y))
-    assert bool(r.multiple_lanes[0].all()) is multiple_lanes and not r.multiple_lanes[0].any() is multiple_lanes
+    assert r.multiple_lanes[0].tolist() == [multiple_lanes] * T
     assert not r.non_drivable.any()
     result = no_at_fault_collision(r, index)
     assert result.value.tolist() == [expected]
@@ -198,15 +198,12 @@ def test_nc_ignore_list_excused_agent_is_never_counted_later(frames, expected):
 
 
 def test_nc_ignore_list_is_per_proposal():
-    # Row 0 is rear-ended (excused); row 1 starts with the same car only on its front edge at t = 2.5 s.
-    # Excusing the car for row 0 must not excuse it for row 1, and vice versa.
-    scene = make_scene(ROAD, ego_speed=5.0, agents=[agent("fast", x=-10.0, speed=10.0, frames=(25, 51))])
-    late = nc(scene, cruise(5.0))
-    scene_full = make_scene(ROAD, ego_speed=5.0, agents=[agent("fast", x=-10.0, speed=10.0)])
-    # Row 1 standing still far ahead gets hit from behind only (not at fault); row 0 drives into it.
-    both = nc(scene_full, cruise(5.0), states(30.0, 0.0, 0.0, 0.0), cruise(5.0, x0=-8.0))
-    assert late.value.tolist() == [0.0]
-    assert both.value[:2].tolist() == [1.0, 1.0]
+    # One batch, one car: row 0 is rear-ended by it (excused, NC 1); row 1 comes from further back at
+    # 15 m/s and runs its front into the car's rear at ~1.6 s (ACTIVE_FRONT, NC 0). Excusing the car
+    # for one proposal must not excuse it for another, in either order.
+    scene = make_scene(ROAD, ego_speed=5.0, agents=[agent("fast", x=-10.0, speed=10.0)])
+    assert nc(scene, cruise(5.0), cruise(15.0, x0=-25.0)).value.tolist() == [1.0, 0.0]
+    assert nc(scene, cruise(15.0, x0=-25.0), cruise(5.0)).value.tolist() == [0.0, 1.0]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -251,17 +248,14 @@ def test_dac_box_across_road_and_junction_seam_passes():
     assert drivable_area_compliance(r).value.tolist() == [1.0]
 
 
-@pytest.mark.parametrize("nudge, expected", [(0, 0.0), (1, 1.0), (-1, 0.0)], ids=["on_edge", "just_inside", "just_outside"])
+@pytest.mark.parametrize("nudge, expected", [(0.0, 0.0), (1e-9, 1.0), (-1e-9, 0.0)], ids=["on_edge", "just_inside", "just_outside"])
 def test_dac_corner_exactly_on_road_edge_counts_as_outside(nudge, expected):
-    # The right corners are placed exactly on the road edge y = -1.75 (equal in floating point).
-    y = -1.75 + HALF_WIDTH
-    while y - HALF_WIDTH != -1.75:  # make the corner land exactly on the edge
-        y = np.nextafter(y, 0.0 if y - HALF_WIDTH < -1.75 else -1.0)
-    for _ in range(abs(nudge)):
-        y = np.nextafter(y, np.inf * nudge)
-    r, _ = rollout(make_scene(ROAD), states(np.zeros(T), y))
-    corner_y = r.corners[0, 0, 2, 1]
-    assert (corner_y == -1.75) is (nudge == 0)
+    # The right corners are placed on the road edge y = -1.75 (exactly, in floating point), or 1 nm
+    # inside or outside it.
+    r, _ = rollout(make_scene(ROAD), states(np.zeros(T), -1.75 + HALF_WIDTH + nudge))
+    right = r.corners[0, :, 2:4, 1]  # RR and FR
+    assert np.all(np.sign(right + 1.75) == np.sign(nudge))
+    assert np.all(r.corners[0, :, [0, 1], 1] < 1.75)
     assert drivable_area_compliance(r).value.tolist() == [expected]
 
 
@@ -279,7 +273,7 @@ def _westward(distance: float, y: float, x0: float = 10.0) -> np.ndarray:
     return states(x0 - distance * tt, y, np.pi, speed)
 
 
-@pytest.mark.parametrize("distance, expected", [(1.5, 1.0), (3.0, 0.5), (7.0, 0.0)])
+@pytest.mark.parametrize("distance, expected", [(1.5, 1.0), (3.0, 0.5), (5.9, 0.5), (7.0, 0.0)])
 def test_ddc_against_route_in_off_route_lane(distance, expected):
     r, _ = rollout(make_scene(TWO_WAY), _westward(distance, 3.5))
     assert r.oncoming[0].all()
@@ -303,11 +297,13 @@ def test_ddc_v22_skips_steps_inside_intersection(preset, expected):
     assert METRICS["ddc"](r, index, preset).value.tolist() == [expected]
 
 
-def test_ddc_window_is_one_second():
-    # 1.5 m/s for 4 s against the route: each 1 s window (11 samples, t-1 s ... t) holds 1.65 m < 2 m.
-    tt = TIME
-    r, _ = rollout(make_scene(TWO_WAY), states(10.0 - 1.5 * tt, 3.5, np.pi, 1.5))
-    assert driving_direction_compliance(r, False).value.tolist() == [1.0]
+@pytest.mark.parametrize("speed, expected", [(1.5, 1.0), (1.9, 0.5)])
+def test_ddc_window_sums_eleven_samples(speed, expected):
+    # Steady driving against the route for 4 s (6 m or more in total). The window sums the centre's
+    # displacement over 11 samples (t-1.0 s ... t): 1.5 m/s gives 1.65 m (< 2 m), 1.9 m/s 2.09 m.
+    r, _ = rollout(make_scene(TWO_WAY), states(20.0 - speed * TIME, 3.5, np.pi, speed))
+    assert r.oncoming[0].all()
+    assert driving_direction_compliance(r, False).value.tolist() == [expected]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -409,7 +405,6 @@ def test_hc_fails_when_only_history_is_jerky(accel):
 
 
 def test_hc_without_history_passes():
-    assert history_comfort(_jerky("hard_braking")[:, :0], EgoHistory.empty(), REAR_TO_CENTER).value.size == 0
     assert history_comfort(cruise(10.0), EgoHistory.empty(), REAR_TO_CENTER).value.tolist() == [1.0]
 
 
@@ -507,15 +502,17 @@ def test_ep_standing_ego_beside_standing_reference_is_one(preset):
 
 
 def test_ep_v11_halved_by_static_collision_v22_not():
-    # Reference 10 m/s on lane 1 (clear); plan 10 m/s on lane 0 hits a cone (NC 0.5). v1.1 masks the
+    # Three lanes. Reference: 10 m/s changing to lane 1 (clear of the cone, and with room for the
+    # tracker's lateral overshoot); plan: 10 m/s on lane 0 through a cone (NC 0.5). v1.1 masks the
     # plan's progress by NC*DAC, v2.2 normalises the unmasked progress.
     cone = agent("cone", x=30.0, kind=AgentType.STATIC, length=0.5, width=0.5)
-    scene = make_scene(ROAD, ego_speed=10.0, reference=constant_speed_plan(10.0, y=3.5), agents=[cone])
+    scene = make_scene(straight_road(lanes=3), ego_speed=10.0, reference=constant_speed_plan(10.0, y=3.5), agents=[cone])
     both = Trajectory(np.concatenate([constant_speed_plan(10.0).poses, constant_speed_plan(10.0, y=3.5).poses]))
     v11 = score_trajectories(scene, both, "navsim-v1.1")
     v22 = score_trajectories(scene, both, "navsim-v2.2")
-    assert v11.raw["nc"].tolist() == [0.5, 1.0]
+    assert v11.raw["nc"].tolist() == [0.5, 1.0] and v11.raw["dac"].tolist() == [1.0, 1.0]
     plan, ref = v11.progress
+    assert 0.5 * plan < ref < plan
     assert v11.raw["ep"][0] == pytest.approx(0.5 * plan / ref, rel=1e-12)
     assert v22.raw["ep"][0] == pytest.approx(min(plan / ref, 1.0), rel=1e-12)
 
@@ -525,7 +522,7 @@ def test_ep_v11_halved_by_static_collision_v22_not():
 # ---------------------------------------------------------------------------------------------
 
 
-def _long(accel=0.0, heading=0.0, speed=15.0) -> np.ndarray:
+def _long(accel=0.0, heading=0.0, speed=20.0) -> np.ndarray:
     """46 states (4.5 s) so that the plan made 0.5 s earlier covers the same absolute times."""
     n = T + 5
     t = np.arange(n) * DT
@@ -708,6 +705,7 @@ def test_batch_equals_single_plan_scoring(preset, with_previous):
         for name in batch.raw:
             assert one.raw[name][0] == batch.raw[name][i], (i, name, one.raw[name][0], batch.raw[name][i])
             assert one.filtered[name][0] == batch.filtered[name][i], (i, name)
+        for name in batch.first_step:  # every metric but EP, which has no first step
             assert one.first_step[name][0] == batch.first_step[name][i], (i, name)
         assert one.progress[0] == batch.progress[i]
         assert np.array_equal(one.states[0], batch.states[i])

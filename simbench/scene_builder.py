@@ -117,6 +117,8 @@ def agent_tracks(specs: list[dict], num_frames: int = NUM_AGENT_FRAMES) -> Agent
         velocity[:, k] = v[:, None] * d
         lo, hi = a["frames"] or (0, num_frames)
         valid[lo:hi, k] = True
+    # Values where an agent is absent carry no meaning; keep them 0 so that every form round-trips.
+    center[~valid], heading[~valid], velocity[~valid] = 0.0, 0.0, 0.0
     return AgentTracks(
         ids=tuple(a["id"] for a in specs),
         kind=np.array([a["kind"] for a in specs], dtype=np.int8),

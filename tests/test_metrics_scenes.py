@@ -662,7 +662,7 @@ def _busy_scene():
     ]
     active = np.zeros((51, 1), bool)
     active[15:] = True
-    lights = RedLights(("tl",), Ragged.from_rows([box(38.0, 41.0, 1.75, 5.25)]), active)
+    lights = RedLights(("tl",), Ragged.from_rows([box(26.0, 30.0, 1.75, 5.25)]), active)
     return make_scene(
         road, ego_speed=8.0, agents=agents, red_lights=lights, history=_history(JERKY_HISTORY * 0.3),
         reference=constant_speed_plan(9.0), human=constant_speed_plan(7.0, y=0.5),
@@ -698,6 +698,9 @@ def test_batch_equals_single_plan_scoring(preset, with_previous):
     # The scene is busy enough for the comparison to mean something.
     assert {0.0, 1.0} <= set(batch.raw["nc"].tolist()) | set(batch.raw["dac"].tolist())
     assert len(set(batch.score.tolist())) > 3
+    if preset == "navsim-v2.2":  # the human filter changes something, and some plan runs a red light
+        assert any(not np.array_equal(batch.raw[n], batch.filtered[n]) for n in batch.raw)
+        assert 0.0 in batch.raw["tlc"]
     for i in range(plans.num_trajectories):
         one = score_trajectories(scene, plans[i], preset, previous_states=None if previous is None else previous[i : i + 1])
         assert one.score[0] == batch.score[i], (i, one.score[0], batch.score[i])

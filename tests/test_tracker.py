@@ -55,6 +55,19 @@ def generate_profile_from_initial_condition_and_derivatives(initial_condition, d
 
 
 def make_banded_difference_matrix(number_rows):
+    """nuPlan's tracker_utils._make_banded_difference_matrix: row k maps [x_1 ... x_N] to x_{k+2} - x_{k+1}."""
+    banded_matrix = -1.0 * np.eye(number_rows + 1, dtype=np.float64)[:-1, :]
+    for ind in range(len(banded_matrix)):
+        banded_matrix[ind, ind + 1] = 1.0
+    return banded_matrix
+
+
+def make_banded_difference_matrix_navsim(number_rows):
+    """NAVSIM's batch_lqr_utils._make_banded_difference_matrix, verbatim.
+
+    The second slice assignment overwrites the first, so this is -I with a single +1 in the last row's
+    last column, not a difference matrix: NAVSIM's "jerk" penalty is a penalty on a_1 ... a_{M-3}.
+    """
     banded_matrix = np.zeros((number_rows, number_rows + 1), dtype=np.float64)
     eye = np.eye(number_rows, dtype=np.float64)
     banded_matrix[:, 1:] = eye
@@ -62,7 +75,9 @@ def make_banded_difference_matrix(number_rows):
     return banded_matrix
 
 
-def fit_initial_velocity_and_acceleration_profile(xy_displacements, heading_profile, discretization_time, jerk_penalty):
+def fit_initial_velocity_and_acceleration_profile(
+    xy_displacements, heading_profile, discretization_time, jerk_penalty, banded=make_banded_difference_matrix
+):
     num_displacements = xy_displacements.shape[1]
     batch_size = heading_profile.shape[0]
     y = xy_displacements.reshape(batch_size, -1)  # [dx_0, dy_0, dx_1, dy_1, ...]
@@ -77,7 +92,7 @@ def fit_initial_velocity_and_acceleration_profile(xy_displacements, heading_prof
     upper_triangle_mask = np.repeat(upper_triangle_mask, 2, axis=0)
     A[:, upper_triangle_mask] = 0.0
     # Jerk penalty on differences of consecutive accelerations (zero first column: v0 is not penalised).
-    banded_matrix = make_banded_difference_matrix(num_displacements - 2)
+    banded_matrix = banded(num_displacements - 2)
     R = np.block([np.zeros((len(banded_matrix), 1)), banded_matrix])
     R = np.repeat(R[None, ...], batch_size, axis=0)
     A_T, R_T = np.transpose(A, (0, 2, 1)), np.transpose(R, (0, 2, 1))
@@ -103,11 +118,13 @@ def fit_initial_curvature_and_curvature_rate_profile(
     return x[:, 0], x[:, 1:]
 
 
-def velocity_curvature_profiles(discretization_time, poses, jerk_penalty, curvature_rate_penalty):
+def velocity_curvature_profiles(discretization_time, poses, jerk_penalty, curvature_rate_penalty, banded=make_banded_difference_matrix):
     pose_differences = np.diff(poses, axis=1)
     xy_displacements = pose_differences[..., :2]
     heading_displacements = normalize_angle(pose_differences[..., 2])
-    v0, accel = fit_initial_velocity_and_acceleration_profile(xy_displacements, poses[:, :-1, 2], discretization_time, jerk_penalty)
+    v0, accel = fit_initial_velocity_and_acceleration_profile(
+        xy_displacements, poses[:, :-1, 2], discretization_time, jerk_penalty, banded
+    )
     velocity_profile = generate_profile_from_initial_condition_and_derivatives(v0, accel, discretization_time)
     k0, k_rate = fit_initial_curvature_and_curvature_rate_profile(
         heading_displacements, velocity_profile, discretization_time, curvature_rate_penalty
@@ -119,7 +136,8 @@ def velocity_curvature_profiles(discretization_time, poses, jerk_penalty, curvat
 class OracleLQRTracker:
     """BatchLQRTracker with nuPlan's defaults."""
 
-    def __init__(self):
+    def __init__(self, banded=make_banded_difference_matrix):
+        self.banded = banded
         self.q_longitudinal, self.r_longitudinal = 10.0, 1.0
         self.q_lateral, self.r_lateral = np.diag([1.0, 10.0, 0.0]), np.diag([1.0])
         self.dt, self.horizon = DT, 10
@@ -130,7 +148,7 @@ class OracleLQRTracker:
     def update(self, proposal_states):
         self.proposal_states = proposal_states
         self.velocity_profile, self.curvature_profile = velocity_curvature_profiles(
-            self.dt, proposal_states[..., :3], self.jerk_penalty, self.curvature_rate_penalty
+            self.dt, proposal_states[..., :3], self.jerk_penalty, self.curvature_rate_penalty, self.banded
         )
 
     def track_trajectory(self, index, initial_states):
@@ -250,9 +268,9 @@ class OracleBicycle:
         return out
 
 
-def oracle_simulate(reference, start):
+def oracle_simulate(reference, start, banded=make_banded_difference_matrix):
     """PDMSimulator.simulate_proposals: states (G, T, 11) from reference poses (G, T, 3) and start (G, 11)."""
-    tracker, model = OracleLQRTracker(), OracleBicycle()
+    tracker, model = OracleLQRTracker(banded), OracleBicycle()
     proposal_states = np.zeros(reference.shape[:2] + (STATE_SIZE,))
     proposal_states[..., :3] = reference
     tracker.update(proposal_states)
@@ -539,22 +557,78 @@ def test_simulate_plan_matches_oracle_on_resampled_plan():
     assert np.abs(got - want).max() <= ORACLE_TOL
 
 
-def test_rows_are_independent():
-    rng = np.random.default_rng(3)
+def _mixed_batch(seed, repeats=3):
+    rng = np.random.default_rng(seed)
     refs, starts = [], []
-    for kind in KINDS * 3:
+    for kind in KINDS * repeats:
         r, s = random_plan(rng, kind)
         refs.append(r)
         starts.append(s)
-    reference, start = np.stack(refs), np.stack(starts)
+    return np.stack(refs), np.stack(starts)
+
+
+def test_rows_are_independent():
+    """Each row of a batch is bitwise what simulating that row alone gives (Tracker.simulate's docstring)."""
+    reference, start = _mixed_batch(3)
     tracker = Tracker()
     batch = tracker.simulate(reference, start)
+    differing = []
     for g in range(len(reference)):
-        alone = tracker.simulate(reference[g : g + 1], start[g])
-        np.testing.assert_array_equal(batch[g], alone[0])
-    # Reordering the batch permutes the rows and nothing else.
-    perm = rng.permutation(len(reference))
+        alone = tracker.simulate(reference[g : g + 1], start[g])[0]
+        if not np.array_equal(batch[g], alone):
+            differing.append((g, float(np.abs(batch[g] - alone).max())))
+    assert not differing, f"rows differing from their single-row simulation (row, max |diff|): {differing}"
+
+
+def test_rows_do_not_depend_on_batch_size():
+    reference, start = _mixed_batch(5, repeats=10)  # 40 rows
+    tracker = Tracker()
+    batch = tracker.simulate(reference, start)
+    for size in (2, 5, 17):
+        part = tracker.simulate(reference[:size], start[:size])
+        assert np.array_equal(part, batch[:size]), (
+            f"first {size} rows simulated alone differ from the 40-row batch by up to {np.abs(part - batch[:size]).max():.3e}"
+        )
+
+
+def test_batch_permutation_and_shared_start():
+    reference, start = _mixed_batch(3)
+    tracker = Tracker()
+    batch = tracker.simulate(reference, start)
+    perm = np.random.default_rng(0).permutation(len(reference))
     np.testing.assert_array_equal(tracker.simulate(reference[perm], start[perm]), batch[perm])
     # A shared start state broadcasts like the same state repeated.
     shared = tracker.simulate(reference, start[0])
     np.testing.assert_array_equal(shared, tracker.simulate(reference, np.repeat(start[:1], len(reference), axis=0)))
+
+
+# --------------------------------------------------------------------------------------------------
+# NAVSIM's own batch code differs from nuPlan's in the speed fit (recorded, not required).
+# --------------------------------------------------------------------------------------------------
+
+
+def test_navsim_banded_matrix_is_not_a_difference_matrix():
+    """NAVSIM's batch_lqr_utils builds -I plus one +1 (its two slice assignments overlap); nuPlan's is a true difference."""
+    navsim = make_banded_difference_matrix_navsim(4)
+    nuplan = make_banded_difference_matrix(4)
+    np.testing.assert_array_equal(nuplan @ np.array([1.0, 2.0, 4.0, 7.0, 11.0]), [1.0, 2.0, 3.0, 4.0])
+    expected = -np.eye(4, 5)
+    expected[3, 4] = 1.0
+    np.testing.assert_array_equal(navsim, expected)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "simbench fits speeds with nuPlan's jerk penalty (differences of accelerations); NAVSIM's batched copy "
+        "(batch_lqr_utils._make_banded_difference_matrix at 0811876c and 51cecd51) penalises the accelerations "
+        "themselves, so NAVSIM's simulated states differ by up to ~5 cm / 0.03 m/s / 0.06 m/s^2 over 4 s."
+    ),
+)
+@pytest.mark.parametrize("kind", KINDS)
+def test_matches_navsim_verbatim_oracle(kind):
+    rng = np.random.default_rng(42 + KINDS.index(kind))
+    reference, start = random_plan(rng, kind)
+    got = Tracker().simulate(reference[None], start)
+    want = oracle_simulate(reference[None], start[None], banded=make_banded_difference_matrix_navsim)
+    assert np.abs(got - want).max() <= ORACLE_TOL

@@ -1,0 +1,122 @@
+"""The JSON and binary Scene forms: exact round trips, agreement, and errors that name the field."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simbench.arrayfile import read_arrays, write_arrays
+from simbench.scene import AgentType, Ragged, RedLights
+from simbench.scene_binary import load_scene, save_scene, scene_to_arrays
+from simbench.scene_builder import agent, constant_speed_plan, make_scene, straight_road, with_area
+from simbench.scene_json import SceneFormatError, load_scene_json, save_scene_json, scene_from_json, scene_to_json
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+
+
+@pytest.fixture
+def scene():
+    map_ = with_area(straight_road(lanes=2, oncoming_lanes=1), [[20, -2], [30, -2], [30, 9], [20, 9]])
+    lights = RedLights(("tl",), Ragged.from_rows([[[40, -1.75], [42, -1.75], [42, 1.75], [40, 1.75]]]), np.zeros((51, 1), bool))
+    lights.active[10:30, 0] = True
+    return make_scene(
+        map_, ego_speed=8.0, red_lights=lights, human=constant_speed_plan(7.0), scene_id="io-test",
+        agents=[agent("lead", x=30.0, speed=5.0, frames=(3, 40)), agent("cone", x=60.0, y=3.5, kind=AgentType.STATIC, length=0.5, width=0.5)],
+    )
+
+
+def assert_same(a, b):
+    arrays_a, meta_a = scene_to_arrays(a)
+    arrays_b, meta_b = scene_to_arrays(b)
+    assert meta_a == meta_b
+    assert set(arrays_a) == set(arrays_b)
+    for name in arrays_a:
+        assert arrays_a[name].dtype == arrays_b[name].dtype, name
+        assert np.array_equal(arrays_a[name], arrays_b[name]), name
+
+
+def test_json_round_trip_is_exact(scene, tmp_path):
+    save_scene_json(scene, tmp_path / "s.json")
+    again = load_scene_json(tmp_path / "s.json")
+    assert_same(scene, again)
+    assert scene_to_json(again) == json.loads((tmp_path / "s.json").read_text())
+
+
+def test_binary_round_trip_is_exact_and_agrees_with_json(scene, tmp_path):
+    save_scene(scene, tmp_path / "s.bin")
+    from_binary = load_scene(tmp_path / "s.bin")
+    assert_same(scene, from_binary)
+    save_scene_json(from_binary, tmp_path / "s.json")
+    assert_same(load_scene_json(tmp_path / "s.json"), from_binary)
+
+
+def test_binary_arrays_are_read_only_views(scene, tmp_path):
+    save_scene(scene, tmp_path / "s.bin")
+    loaded = load_scene(tmp_path / "s.bin")
+    with pytest.raises(ValueError):
+        loaded.agents.center[0, 0, 0] = 1.0
+
+
+def test_arrayfile_rejects_garbage_and_truncation(tmp_path):
+    (tmp_path / "junk").write_bytes(b"not an array file at all")
+    with pytest.raises(ValueError, match="bad magic"):
+        read_arrays(tmp_path / "junk")
+    write_arrays(tmp_path / "a", {"x": np.arange(1000.0)}, {"k": 1})
+    data = (tmp_path / "a").read_bytes()
+    (tmp_path / "b").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match="truncated"):
+        read_arrays(tmp_path / "b")
+
+
+def test_binary_of_another_version_is_refused(scene, tmp_path):
+    arrays, meta = scene_to_arrays(scene)
+    meta["version"] = 99
+    write_arrays(tmp_path / "s.bin", arrays, meta)
+    with pytest.raises(ValueError, match="version 1, got 99"):
+        load_scene(tmp_path / "s.bin")
+
+
+def _mutated(scene, edit):
+    data = json.loads(json.dumps(scene_to_json(scene)))
+    edit(data)
+    return data
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda d: d["map"]["lanes"][1].__setitem__("width", -3), r"map\.lanes\[1\]\.width: expected a positive number \[m\], got -3"),
+        (lambda d: d["agents"]["tracks"][0].__setitem__("lenght", 4), r"agents\.tracks\[0\]\.lenght: .*did you mean 'length'"),
+        (lambda d: d["ego"].pop("pose"), r"ego\.pose: expected a value \(required field is missing\)"),
+        (lambda d: d["ego"].__setitem__("pose", [0, 0]), r"ego\.pose: expected \[x, y, heading\]"),
+        (lambda d: d["agents"]["tracks"][1].__setitem__("type", "truck"), r"agents\.tracks\[1\]\.type: expected one of \['bicycle'"),
+        (lambda d: d["map"].__setitem__("route", ["nope"]), r"map\.route\[0\]: expected a lane id defined in map\.lanes"),
+        (lambda d: d.__setitem__("version", 2), r"version: expected version 1"),
+        (lambda d: d["agents"]["tracks"][0].__setitem__("heading", [0.0]), r"agents\.tracks\[0\]\.heading: expected 37 headings"),
+        (lambda d: d["red_lights"][0].__setitem__("red_frames", [[5, 2]]), r"red_lights\[0\]\.red_frames\[0\]: expected \[start, stop\]"),
+    ],
+)
+def test_malformed_json_names_the_field(scene, edit, message):
+    with pytest.raises(SceneFormatError, match=message):
+        scene_from_json(_mutated(scene, edit), "scene.json")
+
+
+def test_not_json_and_missing_file_are_clear(tmp_path):
+    (tmp_path / "bad.json").write_text("{ nope")
+    with pytest.raises(SceneFormatError, match=r"bad\.json: not valid JSON \(line 1"):
+        load_scene_json(tmp_path / "bad.json")
+    with pytest.raises(SceneFormatError, match="no such file"):
+        load_scene_json(tmp_path / "missing.json")
+
+
+def test_the_documented_example_is_a_valid_scene():
+    text = (DOCS / "scene-format.md").read_text()
+    block = re.search(r"```json\n(.*?)```", text, re.S).group(1)
+    scene = scene_from_json(json.loads(block), "docs/scene-format.md")
+    assert scene.agents.ids == ("lead", "cone")
+    assert scene.red_lights.active[:20, 0].all() and not scene.red_lights.active[20:, 0].any()
+    assert len(scene.map.lanes.polygons[0]) == 4  # derived from the centreline and width

@@ -23,6 +23,7 @@ class SceneIndex:
     red_lights: PolygonCollider
     boxes: BoxCollider
     agent_half: np.ndarray  # (N, 2) half length, half width [m]
+    agent_objects: tuple[list, np.ndarray]  # FCL box per distinct agent size, and each agent's box index
     agent_first_speed: np.ndarray  # (N,) [m/s] at the agent's first valid frame (NAVSIM's unique_objects)
     initial_overlap: np.ndarray  # (N,) bool: box overlaps the ego box at frame 0
 
@@ -31,6 +32,7 @@ class SceneIndex:
         lanes, areas = scene.map.lanes, scene.map.areas
         drivable = np.isin(areas.kind, [AreaKind.ROADBLOCK, AreaKind.INTERSECTION, AreaKind.CARPARK])
         red = PolygonIndex.build(scene.red_lights.polygons, cell)
+        boxes = BoxCollider()
         agents = scene.agents
         first = np.argmax(agents.valid, axis=0)  # (N,) first valid frame (0 if never valid)
         speed = np.hypot(*agents.velocity[first, np.arange(agents.num_agents)].T) if agents.num_agents else np.zeros(0)
@@ -40,8 +42,9 @@ class SceneIndex:
             drivable=PolygonIndex.build(_subset(areas.polygons, drivable), cell),
             intersections=PolygonIndex.build(_subset(areas.polygons, areas.kind == AreaKind.INTERSECTION), cell),
             red_lights=PolygonCollider(red.triangles, red.polygon, len(scene.red_lights.ids)),
-            boxes=BoxCollider(),
+            boxes=boxes,
             agent_half=np.column_stack([agents.length, agents.width]) / 2.0,
+            agent_objects=boxes.objects_for_sizes(1, np.column_stack([agents.length, agents.width])),
             agent_first_speed=speed,
             initial_overlap=np.zeros(agents.num_agents, bool),
         )

@@ -53,8 +53,8 @@ class BoxCollider:
         result = np.zeros(count, dtype=bool)
         if count == 0:
             return result
-        objects_a, which_a = self._objects_for(0, a_size)
-        objects_b, which_b = self._objects_for(1, b_size)
+        objects_a, which_a = self.objects_for_sizes(0, a_size)
+        objects_b, which_b = self.objects_for_sizes(1, b_size)
         ra, rb = rotations(a_heading), rotations(b_heading)
         ta = np.column_stack([a_center, np.zeros(count)])
         tb = np.column_stack([b_center, np.zeros(count)])
@@ -72,7 +72,8 @@ class BoxCollider:
             result[k] = fcl.collide(oa, ob, request, fcl.CollisionResult()) > 0
         return result
 
-    def _objects_for(self, role: int, sizes: np.ndarray) -> tuple[list[fcl.CollisionObject], np.ndarray]:
+    def objects_for_sizes(self, role: int, sizes: np.ndarray) -> tuple[list[fcl.CollisionObject], np.ndarray]:
+        """FCL objects for each distinct (length, width) row of ``sizes`` ``(K, 2)``, and each row's object index."""
         unique, inverse = np.unique(np.asarray(sizes, dtype=np.float64), axis=0, return_inverse=True)
         return [self._object(role, float(l), float(w)) for l, w in unique], inverse.reshape(-1)
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from simbench.collision.sweep import sweep_contacts
+from simbench.metrics.contacts import sweep_contacts
 from simbench.ego_areas import EgoRollout
 from simbench.geometry import segment_hits_box
 from simbench.metrics.base import MetricResult
@@ -54,6 +54,6 @@ def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_o
     at_fault = ~ego_stopped & (track_stopped | (~behind & (front | lateral_at_fault)))
     value, first = sweep_contacts(
         index.boxes, g_count, g, t, n, center[g, t], heading[g, t], index.ego_size,
-        agents.center[t, n], agents.heading[t, n], 2 * index.agent_half[n], at_fault, np.where(static, 0.5, 0.0),
+        agents.center[t, n], agents.heading[t, n], index.agent_objects, at_fault, np.where(static, 0.5, 0.0),
     )
     return MetricResult(value, first)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from simbench.collision.sweep import sweep_contacts
+from simbench.metrics.contacts import sweep_contacts
 from simbench.ego_areas import EgoRollout
 from simbench.metrics.base import MetricResult
 from simbench.metrics.collision import AHEAD_ANGLE, BEHIND_ANGLE, agent_mask, relative_angle
@@ -46,6 +46,6 @@ def time_to_collision(
     infraction = (angle < AHEAD_ANGLE) | (risky_area & ~(angle > BEHIND_ANGLE))
     value, first = sweep_contacts(
         index.boxes, g_count, g, t, n, center[g, s], heading[g, s], index.ego_size,
-        agents.center[frame, n], agents.heading[frame, n], 2 * index.agent_half[n], infraction, np.zeros(len(g)),
+        agents.center[frame, n], agents.heading[frame, n], index.agent_objects, infraction, np.zeros(len(g)),
     )
     return MetricResult(value, first)

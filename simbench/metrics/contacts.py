@@ -11,7 +11,7 @@ from __future__ import annotations
 import fcl
 import numpy as np
 
-from simbench.collision.narrowphase import BoxCollider, rotations
+from simbench.collision import BoxCollider, rotations
 from simbench.metrics.base import NO_VIOLATION
 
 
@@ -26,7 +26,7 @@ def sweep_contacts(
     ego_size: tuple[float, float],
     agent_center: np.ndarray,
     agent_heading: np.ndarray,
-    agent_size: np.ndarray,
+    agent_objects: tuple[list, np.ndarray],
     infraction: np.ndarray,
     penalty: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -34,14 +34,15 @@ def sweep_contacts(
 
     Candidates ``(K,)`` must be sorted by proposal ``g`` then by the order in which NAVSIM visits
     them; ``step`` is the state index reported as first violation. Boxes are given per candidate
-    (ego: centre, heading; agent: centre, heading, size as (length, width)).
+    (ego: centre, heading; agent: centre, heading); ``agent_objects`` is (FCL objects, the object
+    index of every agent), as :meth:`BoxCollider.objects_for_sizes` returns.
     """
     value = np.ones(num_proposals)
     first = np.full(num_proposals, NO_VIOLATION, dtype=np.int64)
     if len(g) == 0:
         return value, first
     floor = penalty.min()
-    objects, which = collider._objects_for(1, agent_size)
+    objects, which = agent_objects[0], agent_objects[1][agent].tolist()
     ego = collider._object(0, float(ego_size[0]), float(ego_size[1]))
     r_ego, r_agent = rotations(ego_heading), rotations(agent_heading)
     t_ego = np.column_stack([ego_center, np.zeros(len(g))])

@@ -11,7 +11,9 @@ import numpy as np
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
     """Angles wrapped to [-pi, pi) (radians)."""
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+    wrapped = (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+    # (a + pi) % 2pi can round up to exactly 2pi for a just below -pi.
+    return np.where(wrapped >= np.pi, wrapped - 2.0 * np.pi, wrapped)
 
 
 def unwrap_angles(angles: np.ndarray, axis: int = -1) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 Each polygon ring is triangulated with earcut. A point is inside a polygon when it lies strictly
 inside one of its triangles, where a triangle edge that is also a polygon edge must be passed
-strictly and an internal diagonal may be touched. That is exact and matches shapely's ``contains``
+strictly and an internal diagonal may be touched (but not at a vertex). That is exact and matches shapely's ``contains``
 (NAVSIM's test): points on the polygon boundary are outside; points on an internal diagonal are inside.
 """
 
@@ -71,7 +71,10 @@ class PolygonIndex:
         tri = self.cell_triangles[start[point] + local]
         e = self.edges[tri]  # (K, 3, 3)
         side = e[..., 0] * points[point, 0, None] + e[..., 1] * points[point, 1, None] + e[..., 2]
-        inside = np.all((side > 0) | ((side == 0) & ~self.boundary[tri]), axis=1)
+        on_line = side == 0
+        # On an internal diagonal counts as inside; on two lines means a triangle vertex, which is
+        # always a polygon vertex (earcut adds none), hence on the boundary.
+        inside = np.all((side > 0) | (on_line & ~self.boundary[tri]), axis=1) & (on_line.sum(axis=1) < 2)
         return point[inside], tri[inside]
 
     def contains(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -448,7 +448,10 @@ def test_polygon_index_matches_ray_casting(seed, num_polygons, close_rings, cell
     assume(all(is_simple(r) for r in rings))
     stored = [np.vstack([r, r[:1]]) if close_rings else r for r in rings]
     index = PolygonIndex.build(Ragged.from_rows(stored), cell=cell)
-    points = rng.uniform(-28, 28, (1500, 2))
+    points = [rng.uniform(-28, 28, (1000, 2))]
+    for ring in rings:  # dense sampling of each polygon's bounding box, so that some points are inside
+        points.append(rng.uniform(ring.min(axis=0), ring.max(axis=0), (300, 2)))
+    points = np.vstack(points)
     near_edge = np.zeros(len(points), bool)
     expected = np.zeros((len(points), num_polygons), bool)
     for k, ring in enumerate(rings):
@@ -466,25 +469,46 @@ def test_polygon_index_matches_ray_casting(seed, num_polygons, close_rings, cell
     assert expected[~near_edge].any(), "no point inside any polygon: weak case"
 
 
+def integer_star_ring(seed):
+    rng = np.random.default_rng(seed)
+    ring = star_polygon(rng, np.round(rng.uniform(-20, 20, 2)), int(rng.integers(4, 14)), 4.0, 25.0, integer=True)
+    assume(len(ring) >= 3 and is_simple(ring))
+    return ring
+
+
 @BATCH
 @given(seed=seeds)
-def test_polygon_index_boundary_points_are_outside(seed):
-    """Points exactly on an edge (midpoints of integer edges, exact in floating point) or on a vertex are outside."""
-    rng = np.random.default_rng(seed)
-    ring = star_polygon(rng, np.round(rng.uniform(-20, 20, 2)), int(rng.integers(4, 30)), 3.0, 20.0, integer=True)
-    assume(len(ring) >= 3 and is_simple(ring))
+def test_polygon_index_edge_points_are_outside(seed):
+    """Points exactly on an edge (midpoints and quarter points of integer edges, exact in floating point) are outside."""
+    ring = integer_star_ring(seed)
     index = PolygonIndex.build(Ragged.from_rows([ring]))
-    midpoints = (ring + np.roll(ring, -1, axis=0)) / 2
-    quarter = ring + (np.roll(ring, -1, axis=0) - ring) / 4  # also exact: integers / 4
-    boundary = np.vstack([ring, midpoints, quarter])
-    assert np.all(distance_to_ring(boundary, ring) == 0)
-    pi, _ = index.contains(boundary)
-    on = np.unique(pi)
-    assert len(on) == 0, f"boundary points reported inside: {boundary[on][:6].tolist()} of ring {ring.tolist()}"
-    # Sanity: the polygon is not empty for the index (its star centre region is inside).
+    nxt = np.roll(ring, -1, axis=0)
+    on_edges = np.vstack([(ring + nxt) / 2, ring + (nxt - ring) / 4, ring + 3 * (nxt - ring) / 4])
+    assert np.all(distance_to_ring(on_edges, ring) == 0)
+    pi, _ = index.contains(on_edges)
+    assert len(pi) == 0, f"edge points reported inside: {on_edges[np.unique(pi)][:6].tolist()} of ring {ring.tolist()}"
+    # Sanity: the vertex mean, when it is inside (and off the boundary), is reported inside.
     inner = ring.mean(axis=0, keepdims=True)
     if ray_cast_inside(inner, ring)[0] and distance_to_ring(inner, ring)[0] > 1e-9:
         assert len(index.contains(inner)[0]) == 1
+
+
+@BATCH
+@given(seed=seeds)
+def test_polygon_index_vertices_are_outside(seed):
+    """A point exactly on a polygon vertex is on the boundary, so outside (shapely's contains; NAVSIM appendix item 6)."""
+    ring = integer_star_ring(seed)
+    index = PolygonIndex.build(Ragged.from_rows([ring]))
+    pi, _ = index.contains(ring)
+    assert len(pi) == 0, f"vertices reported inside: {ring[np.unique(pi)].tolist()} of ring {ring.tolist()}"
+
+
+def test_polygon_index_vertex_of_a_pentagon_is_outside():
+    """Smallest case found: a convex pentagon (earcut fans it from the apex); its apex (2, 5) must be outside."""
+    house = np.array([[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [2.0, 5.0], [0.0, 4.0]])
+    index = PolygonIndex.build(Ragged.from_rows([house]))
+    pi, _ = index.contains(house)
+    assert pi.tolist() == [], f"vertices reported inside: {house[pi].tolist()}"
 
 
 def test_polygon_index_square_examples():

@@ -21,7 +21,9 @@ from hypothesis import strategies as st
 
 from simbench.states import PACIFICA, STATE_SIZE, StateIndex
 from simbench.tracking import Tracker, initial_state
-from simbench.trajectory import Trajectory
+from simbench.trajectory import Trajectory, resample_plan
+
+NUPLAN = Tracker(speed_regulariser="nuplan")  # the oracle below transcribes nuPlan's fit
 
 DT = 0.1
 WHEEL_BASE = PACIFICA.wheel_base  # 3.089 m
@@ -331,7 +333,7 @@ def random_plan(rng, kind, num_states=41):
         kap = np.full(num_states, rng.uniform(-0.02, 0.02))
         v0 = v_start
     elif kind == "from_rest":
-        wait, accel = rng.uniform(0.0, 2.0), rng.uniform(0.5, 3.0)
+        wait, accel = rng.uniform(1.2, 2.5), rng.uniform(0.5, 3.0)  # stopping controller first, then LQR
         v = np.maximum(t - wait, 0.0) * accel
         kap = np.full(num_states, rng.uniform(-0.03, 0.03))
         v0 = 0.0
@@ -388,7 +390,8 @@ def test_constant_curvature_from_navsim_start():
 
     Measured (this implementation, checked against the oracle below): over 4 s the largest radial error
     is 0.770 m and the final position is 0.347 m off; over 15 s the radial error of the last 2 s is 0.042 m
-    and the final yaw rate 0.2004 rad/s (v / R = 0.2). Tolerances are those figures plus about 10 %.
+    and the final yaw rate 0.2004 rad/s (v / R = 0.2). Tolerances sit 10-20 % above those figures; yaw rate
+    within 0.005 rad/s of v / R.
     """
     radius, speed = 50.0, 10.0
     reference = circle_plan(radius, speed, 41)[None]
@@ -511,7 +514,7 @@ def test_oracle_sanity():
 def test_matches_nuplan_oracle(kind, seed):
     rng = np.random.default_rng(1000 * seed + KINDS.index(kind))
     reference, start = random_plan(rng, kind)
-    got = Tracker().simulate(reference[None], start)
+    got = NUPLAN.simulate(reference[None], start)
     want = oracle_simulate(reference[None], start[None])
     assert got.shape == want.shape
     err = np.abs(got - want).max(axis=(0, 1))
@@ -533,13 +536,13 @@ def test_matches_nuplan_oracle_batch_and_special_cases():
     refs.append(integrate_plan(np.full(41, 8.0), np.full(41, 0.08), (0.0, 0.0, np.pi - 0.3)))
     starts.append(initial_state(refs[-1][0], speed=8.0))
     reference, start = np.stack(refs), np.stack(starts)
-    got = Tracker().simulate(reference, start)
+    got = NUPLAN.simulate(reference, start)
     want = oracle_simulate(reference, start)
     err = np.abs(got - want).max(axis=(0, 1))
     assert np.all(err <= ORACLE_TOL), f"max |library - oracle| per field: {dict(zip([f.name for f in StateIndex], err))}"
     # A longer horizon (8 s) too: the reference index saturates at the last speed.
     r, s = random_plan(rng, "curved", num_states=81)
-    err = np.abs(Tracker().simulate(r[None], s) - oracle_simulate(r[None], s[None])).max()
+    err = np.abs(NUPLAN.simulate(r[None], s) - oracle_simulate(r[None], s[None])).max()
     assert err <= ORACLE_TOL
 
 
@@ -549,9 +552,7 @@ def test_simulate_plan_matches_oracle_on_resampled_plan():
     t = np.arange(1, 9) * 0.5
     plan = Trajectory(np.stack([9.0 * t, 0.02 * (9.0 * t) ** 2, 0.04 * 9.0 * t], axis=-1))
     start = initial_state(ego, speed=9.0)
-    got = Tracker().simulate_plan(plan, start)
-    from simbench.trajectory import resample_plan
-
+    got = NUPLAN.simulate_plan(plan, start)
     reference = resample_plan(plan, ego)
     want = oracle_simulate(reference, start[None])
     assert np.abs(got - want).max() <= ORACLE_TOL
@@ -603,7 +604,7 @@ def test_batch_permutation_and_shared_start():
 
 
 # --------------------------------------------------------------------------------------------------
-# NAVSIM's own batch code differs from nuPlan's in the speed fit (recorded, not required).
+# NAVSIM's own batch code differs from nuPlan's in the speed fit; the default Tracker reproduces NAVSIM's.
 # --------------------------------------------------------------------------------------------------
 
 
@@ -617,14 +618,6 @@ def test_navsim_banded_matrix_is_not_a_difference_matrix():
     np.testing.assert_array_equal(navsim, expected)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "simbench fits speeds with nuPlan's jerk penalty (differences of accelerations); NAVSIM's batched copy "
-        "(batch_lqr_utils._make_banded_difference_matrix at 0811876c and 51cecd51) penalises the accelerations "
-        "themselves, so NAVSIM's simulated states differ by up to ~5 cm / 0.03 m/s / 0.06 m/s^2 over 4 s."
-    ),
-)
 @pytest.mark.parametrize("kind", KINDS)
 def test_matches_navsim_verbatim_oracle(kind):
     rng = np.random.default_rng(42 + KINDS.index(kind))
@@ -632,3 +625,5 @@ def test_matches_navsim_verbatim_oracle(kind):
     got = Tracker().simulate(reference[None], start)
     want = oracle_simulate(reference[None], start[None], banded=make_banded_difference_matrix_navsim)
     assert np.abs(got - want).max() <= ORACLE_TOL
+    # ...and the two regularisers really do give different states, so the test tells them apart.
+    assert np.abs(NUPLAN.simulate(reference[None], start) - want).max() > 1e-4

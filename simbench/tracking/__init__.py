@@ -1,7 +1,7 @@
 """The ego simulator: nuPlan's LQR tracker driving a kinematic bicycle, batched over proposals.
 
 Reference point: the rear axle; world frame; states laid out as :class:`simbench.states.StateIndex`.
-The constants are nuPlan's (and NAVSIM's): Q/R longitudinal 10/1, lateral (1, 10, 0)/1, a 10-step
+The constants are NAVSIM's (nuPlan's, but for the speed fit's regulariser: see profiles.py): Q/R longitudinal 10/1, lateral (1, 10, 0)/1, a 10-step
 (1 s) horizon, a stopping P controller (gain 0.5) below 0.2 m/s, jerk and curvature-rate penalties
 1e-4 and 1e-2, 0.2 s / 0.05 s command lags, a pi/3 steering limit and Euler steps of 0.1 s.
 
@@ -21,7 +21,9 @@ import numpy as np
 
 from simbench.states import STATE_SIZE, PACIFICA, StateIndex
 from simbench.tracking import kernel
-from simbench.tracking.profiles import CURVATURE_RATE_PENALTY, INITIAL_CURVATURE_PENALTY, JERK_PENALTY, speed_profile
+from simbench.tracking.profiles import (
+    CURVATURE_RATE_PENALTY, INITIAL_CURVATURE_PENALTY, JERK_PENALTY, REGULARISERS, projected_displacements, speed_filter,
+)
 from simbench.trajectory import NUM_STATES, STEP, Trajectory, resample_plan
 
 __all__ = ["Tracker", "initial_state"]
@@ -56,6 +58,7 @@ class Tracker:
     stopping_gain: float = 0.5
     stopping_velocity: float = 0.2
     jerk_penalty: float = JERK_PENALTY
+    speed_regulariser: str = "navsim"  # NAVSIM's speed-fit penalty; "nuplan" for nuPlan's (see profiles.py)
     curvature_rate_penalty: float = CURVATURE_RATE_PENALTY
     wheel_base: float = PACIFICA.wheel_base
     max_steering_angle: float = np.pi / 3
@@ -68,6 +71,8 @@ class Tracker:
             raise ValueError(f"Tracker.horizon: expected at least 2 steps, got {self.horizon}")
         if not self.step > 0:
             raise ValueError(f"Tracker.step: expected a positive time step [s], got {self.step}")
+        if self.speed_regulariser not in REGULARISERS:
+            raise ValueError(f"Tracker.speed_regulariser: expected one of {REGULARISERS}, got {self.speed_regulariser!r}")
 
     def _params(self) -> np.ndarray:
         p = np.empty(kernel.NUM_PARAMS)
@@ -93,7 +98,9 @@ class Tracker:
             raise ValueError(f"reference: expected world poses of shape (G, T>=4, 3), got {reference.shape}")
         start = np.ascontiguousarray(np.broadcast_to(np.asarray(start, dtype=np.float64), (len(reference), STATE_SIZE)))
         params = self._params()
-        speeds = np.ascontiguousarray(speed_profile(reference, self.step, self.jerk_penalty))
+        projected = np.ascontiguousarray(projected_displacements(reference))
+        operator = speed_filter(projected.shape[1], float(self.step), float(self.jerk_penalty), self.speed_regulariser)
+        speeds = kernel.filter_rows(projected, operator)
         curvatures = kernel.fit_curvatures(reference, speeds, params)
         return kernel.track(reference, speeds, curvatures, start, params)
 

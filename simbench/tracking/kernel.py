@@ -22,7 +22,23 @@ X, Y, H, VX, VY, AX, AY, STEER, STEER_RATE, YAW_RATE, YAW_ACC = range(11)
 
 @njit(cache=True, inline="always")
 def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+    wrapped = (angle + math.pi) % (2.0 * math.pi) - math.pi
+    return wrapped - 2.0 * math.pi if wrapped >= math.pi else wrapped
+
+
+@njit(cache=True)
+def filter_rows(x: np.ndarray, operator: np.ndarray) -> np.ndarray:
+    """``x @ operator.T`` for ``x`` (G, M), summed in a fixed order so each row's result is the same
+    whatever the batch size (a BLAS matmul changes its summation order with the shape)."""
+    g_count, m = x.shape
+    out = np.zeros((g_count, operator.shape[0]))
+    for g in range(g_count):
+        for j in range(operator.shape[0]):
+            acc = 0.0
+            for k in range(m):
+                acc += operator[j, k] * x[g, k]
+            out[g, j] = acc
+    return out
 
 
 @njit(cache=True)

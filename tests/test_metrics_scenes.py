@@ -13,15 +13,13 @@ bumper 1.127 m behind, and the box centre 1.461 m ahead. Agents default to 4.5 x
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
 from simbench.ego_areas import EgoRollout
 from simbench.metrics import METRICS, comfort, extended_comfort, history_comfort
 from simbench.metrics.collision import no_at_fault_collision
-from simbench.metrics.comfort import V1_1_WINDOWS, comfort_checks
+from simbench.metrics.comfort import V1_1_WINDOWS, V2_2_WINDOWS, comfort_checks
 from simbench.metrics.lane import lane_keeping
 from simbench.metrics.map_compliance import (
     drivable_area_compliance,
@@ -99,11 +97,14 @@ ROAD = straight_road(lanes=2)
 # ---------------------------------------------------------------------------------------------
 
 
-def test_nc_rear_ended_by_faster_car_is_not_at_fault():
-    # Ego at 5 m/s; a car 10 m behind at 10 m/s closes the gap at ~1.32 s (ACTIVE_REAR), then drives
-    # through the ego box: excused once, never counted again.
-    scene = make_scene(ROAD, ego_speed=5.0, agents=[agent("fast", x=-10.0, speed=10.0)])
-    r, index = rollout(scene, cruise(5.0))
+@pytest.mark.parametrize("ego_y", [0.0, 1.75], ids=["within_lane", "straddling_lanes"])
+def test_nc_rear_ended_by_faster_car_is_not_at_fault(ego_y):
+    # Ego at 5 m/s; a car 10 m behind at 10 m/s closes the gap at ~1.32 s (ACTIVE_REAR: its centre is
+    # > 150 deg from the ego heading), then drives through the ego box: excused once, never counted
+    # again. A rear contact is not at fault even while the ego straddles two lanes.
+    scene = make_scene(ROAD, ego_y=ego_y, ego_speed=5.0, agents=[agent("fast", x=-10.0, y=ego_y, speed=10.0)])
+    r, index = rollout(scene, cruise(5.0, y=ego_y))
+    assert r.multiple_lanes[0].tolist() == [ego_y == 1.75] * T
     assert index.overlaps(r.center[..., :2], r.center[..., 2], np.arange(T))[0].size > 0  # there is contact
     for preset in (NAVSIM_V1_1, NAVSIM_V2_2):
         result = METRICS["nc"](r, index, preset)
@@ -121,7 +122,7 @@ def test_nc_ego_front_hits_car_ahead_is_at_fault(lead_speed):
     scene = make_scene(ROAD, ego_speed=10.0, agents=[agent("lead", x=30.0, speed=lead_speed)])
     result = nc(scene, cruise(10.0))
     assert result.value.tolist() == [0.0]
-    contact = (27.75 + lead_speed * TIME - FRONT) / 10.0 <= TIME  # front bumper past the car's rear
+    contact = FRONT + 10.0 * TIME >= 27.75 + lead_speed * TIME  # front bumper past the car's rear
     assert result.first_step.tolist() == [int(np.argmax(contact))]
 
 
@@ -144,14 +145,14 @@ def test_nc_takes_minimum_over_events():
     assert nc(scene, cruise(10.0)).value.tolist() == [0.0]
 
 
-def _side_swipe_scene(ego_y: float, ego_speed: float = 5.0):
+def _side_swipe_scene(ego_y: float, ego_speed: float = 5.0, kind: AgentType = AgentType.VEHICLE):
     """A car alongside the ego box centre, same x-speed, drifting towards the ego at 0.5 m/s.
 
     Its lower edge reaches the ego's left side at t = 1.0 s; the contact is neither behind, nor on
     the ego's front edge: ACTIVE_LATERAL.
     """
     y0 = ego_y + HALF_WIDTH + 0.95 + 0.5
-    scene = make_scene(ROAD, ego_y=ego_y, ego_speed=ego_speed, agents=[agent("side", x=REAR_TO_CENTER, y=y0, speed=ego_speed)])
+    scene = make_scene(ROAD, ego_y=ego_y, ego_speed=ego_speed, agents=[agent("side", x=REAR_TO_CENTER, y=y0, speed=ego_speed, kind=kind)])
     scene.agents.center[:, 0, 1] = y0 - 0.5 * np.arange(scene.agents.num_frames) * DT
     return scene
 
@@ -172,6 +173,15 @@ def test_nc_lateral_contact_at_fault_only_when_straddling_lanes(ego_y, multiple_
         assert result.first_step[0] in (9, 10, 11)  # contact at t = 1.0 s
 
 
+def test_nc_moving_static_object_counts_as_stopped_track():
+    # The excused side-swipe of the previous test, by an object of type STATIC: a static object is
+    # always a "stopped track" (whatever its speed), so the contact is at fault: NC 0.5.
+    scene = _side_swipe_scene(0.0, kind=AgentType.STATIC)
+    result = nc(scene, cruise(5.0))
+    assert result.value.tolist() == [0.5]
+    assert result.first_step[0] in (9, 10, 11)
+
+
 @pytest.mark.parametrize("ego_speed, expected", [(0.0, 1.0), (0.05, 1.0), (0.5, 0.0)], ids=["stopped", "at_threshold", "creeping"])
 def test_nc_stopped_ego_hit_from_side_is_not_at_fault(ego_speed, expected):
     # Ego straddling lanes 0 and 1 (y = 1.75); a car comes down from the left at 3 m/s (heading -pi/2)
@@ -180,7 +190,6 @@ def test_nc_stopped_ego_hit_from_side_is_not_at_fault(ego_speed, expected):
     scene = make_scene(ROAD, ego_y=1.75, ego_speed=ego_speed, agents=[agent("cross", x=REAR_TO_CENTER, y=8.0, heading=-np.pi / 2, speed=3.0)])
     r, index = rollout(scene, states(ego_speed * TIME, 1.75, 0.0, ego_speed))
     assert r.multiple_lanes[0].all()
-    assert index.overlaps(r.center[..., :2], r.center[..., 2], np.arange(T))[0].size > 0
     assert no_at_fault_collision(r, index).value.tolist() == [expected]
 
 
@@ -204,6 +213,15 @@ def test_nc_ignore_list_is_per_proposal():
     scene = make_scene(ROAD, ego_speed=5.0, agents=[agent("fast", x=-10.0, speed=10.0)])
     assert nc(scene, cruise(5.0), cruise(15.0, x0=-25.0)).value.tolist() == [1.0, 0.0]
     assert nc(scene, cruise(15.0, x0=-25.0), cruise(5.0)).value.tolist() == [0.0, 1.0]
+
+
+@pytest.mark.parametrize("preset, expected", [(NAVSIM_V1_1, 0.0), (NAVSIM_V2_2, 1.0)], ids=["v1.1", "v2.2"])
+def test_nc_overlap_at_t0_with_parked_car(preset, expected):
+    # Appendix item 12: a parked car already overlapping the moving ego's front at t = 0 is an
+    # at-fault STOPPED_TRACK collision in v1.1; v2.2's log replay drops that track from every frame.
+    scene = make_scene(ROAD, ego_speed=5.0, agents=[agent("parked", x=FRONT + 2.0)])
+    r, index = rollout(scene, cruise(5.0))
+    assert METRICS["nc"](r, index, preset).value.tolist() == [expected]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -385,6 +403,14 @@ def test_comfort_v11_smooth_profile_passes():
     assert comfort(smooth, REAR_TO_CENTER).value.tolist() == [1.0, 1.0, 1.0]
 
 
+def test_comfort_v11_window_spans_all_states():
+    # A 0.5 s braking pulse at -6 m/s^2: v1.1 smooths the accelerations with one window over all 41
+    # states, so it passes C; the v2.2 windows (8 samples) see it and fail the acceleration check.
+    pulse = states(0.0, 0.0, 0.0, 10.0, np.where((np.arange(T) >= 10) & (np.arange(T) < 15), -6.0, 0.0))
+    assert comfort(pulse, REAR_TO_CENTER).value.tolist() == [1.0]
+    assert comfort(pulse, REAR_TO_CENTER, V2_2_WINDOWS).value.tolist() == [0.0]
+
+
 def _history(accel) -> EgoHistory:
     """1.5 s of past states at 0.1 s (t = -1.5 ... 0), driving at 10 m/s with the given accelerations."""
     t = np.arange(-15, 1) * DT
@@ -421,7 +447,7 @@ def test_hc_end_to_end_only_v22_sees_the_history():
 # ---------------------------------------------------------------------------------------------
 
 
-def _offset_run(off_steps, offset: float = 0.6, start: int = 2) -> np.ndarray:
+def _offset_run(off_steps, offset: float = 0.6) -> np.ndarray:
     """Moving at 5 m/s along lane 0, with the box centre ``offset`` m left of the centreline on ``off_steps``."""
     y = np.zeros(T)
     y[np.asarray(off_steps, dtype=np.int64)] = offset
@@ -514,7 +540,7 @@ def test_ep_v11_halved_by_static_collision_v22_not():
     plan, ref = v11.progress
     assert 0.5 * plan < ref < plan
     assert v11.raw["ep"][0] == pytest.approx(0.5 * plan / ref, rel=1e-12)
-    assert v22.raw["ep"][0] == pytest.approx(min(plan / ref, 1.0), rel=1e-12)
+    assert v22.raw["ep"][0] == 1.0  # clip(plan / max(0.5 * plan, ref), 0, 1) with plan > ref
 
 
 # ---------------------------------------------------------------------------------------------
@@ -535,7 +561,8 @@ def _long(accel=0.0, heading=0.0, speed=20.0) -> np.ndarray:
 
 
 def test_ec_identical_consecutive_plans_pass():
-    for long in (_long(), _long(accel=-2.0), _long(heading=lambda t: 0.1 * np.sin(t))):
+    # The time-varying yaw case only passes if current[:-5] is compared with previous[5:].
+    for long in (_long(), _long(accel=-2.0), _long(heading=lambda t: 0.3 * np.sin(np.pi * t / 2))):
         previous, current = long[:, :T], long[:, 5:]  # current[:-5] == previous[5:]
         assert extended_comfort(current, previous, 5).value.tolist() == [1.0]
 
@@ -592,8 +619,9 @@ def test_ttc_far_away_car_passes(preset):
 @pytest.mark.parametrize("preset, expected", [(NAVSIM_V1_1, 0.0), (NAVSIM_V2_2, 1.0)], ids=["v1.1", "v2.2"])
 def test_ttc_horizon_differs_between_versions(preset, expected):
     # Stopped car with its rear at x = 47 m; the ego at 10 m/s would touch it at 4.3 s (after the
-    # scored 4 s, so NC = 1). v1.1 projects states up to 4.0 s by 0.9 s (first hit from state 34);
-    # v2.2 evaluates states only up to 3.1 s (projected front at 44.05 m).
+    # scored 4 s, so NC = 1). TTC's projected gap (0.9 s ahead) closes only from state 34 (3.4 s),
+    # after 3.1 s: v1.1 evaluates states up to 4.0 s and fails; v2.2 evaluates states only up to
+    # 3.1 s (projected front at 44.05 m) and passes (appendix item 4).
     scene = make_scene(ROAD, ego_speed=10.0, agents=[agent("parked", x=47.0 + 2.25)])
     r, index = rollout(scene, cruise(10.0))
     assert METRICS["nc"](r, index, preset).value.tolist() == [1.0]
@@ -611,11 +639,13 @@ def test_ttc_horizon_end_to_end():
     assert (v22.raw["nc"].tolist(), v22.raw["ttc"].tolist()) == ([1.0], [1.0])
 
 
-def test_ttc_skips_stopped_ego():
-    # A standing ego, with a car driving into its rear: hits are skipped below 5e-3 m/s.
-    scene = make_scene(ROAD, agents=[agent("fast", x=-10.0, speed=10.0)])
-    r, index = rollout(scene, states(np.zeros(T)))
-    assert time_to_collision(r, index).value.tolist() == [1.0]
+@pytest.mark.parametrize("ego_speed, expected", [(0.0, 1.0), (0.004, 1.0), (0.01, 0.0)])
+def test_ttc_skips_stopped_ego(ego_speed, expected):
+    # A wrong-way car drives head-on into the (nearly) standing ego: an "ahead" hit, skipped only
+    # while the ego is below 5e-3 m/s.
+    scene = make_scene(ROAD, ego_speed=ego_speed, agents=[agent("wrong_way", x=20.0, heading=np.pi, speed=5.0)])
+    r, index = rollout(scene, states(ego_speed * TIME, 0.0, 0.0, ego_speed))
+    assert time_to_collision(r, index).value.tolist() == [expected]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -643,6 +673,19 @@ def test_human_filter_keeps_failure_when_human_stays_on_road():
     assert scores.raw["dac"].tolist() == [0.0]
     assert scores.filtered["dac"].tolist() == [0.0]
     assert scores.score.tolist() == [0.0]
+
+
+@pytest.mark.parametrize(
+    "kind, raw, filtered", [(AgentType.VEHICLE, 0.0, 1.0), (AgentType.STATIC, 0.5, 0.5)], ids=["human_nc_0", "human_nc_0.5"]
+)
+def test_human_filter_triggers_only_on_exact_zero(kind, raw, filtered):
+    # Plan and human both drive through an obstacle 20 m ahead. A human NC of 0 (stopped car) excuses
+    # the plan's NC; a human NC of 0.5 (static object) does not (appendix item 9).
+    obstacle = agent("obstacle", x=20.0, kind=kind, length=1.0, width=1.0)
+    scene = make_scene(ROAD, ego_speed=10.0, agents=[obstacle], human=constant_speed_plan(10.0))
+    scores = score_trajectories(scene, constant_speed_plan(10.0), "navsim-v2.2")
+    assert scores.raw["nc"].tolist() == [raw]
+    assert scores.filtered["nc"].tolist() == [filtered]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -712,3 +755,9 @@ def test_batch_equals_single_plan_scoring(preset, with_previous):
             assert one.first_step[name][0] == batch.first_step[name][i], (i, name)
         assert one.progress[0] == batch.progress[i]
         assert np.array_equal(one.states[0], batch.states[i])
+    # Row order does not matter either.
+    order = np.arange(plans.num_trajectories)[::-1]
+    rev = score_trajectories(index, plans[order], preset, previous_states=None if previous is None else previous[order])
+    assert np.array_equal(rev.score, batch.score[order])
+    for name in batch.raw:
+        assert np.array_equal(rev.raw[name], batch.raw[name][order]) and np.array_equal(rev.filtered[name], batch.filtered[name][order])

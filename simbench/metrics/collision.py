@@ -50,7 +50,9 @@ def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_o
     behind = relative_angle(rollout.states[g, t, :3], agents.center[t, n]) > BEHIND_ANGLE
     corners = rollout.corners[g, t]
     front = segment_hits_box(corners[:, 0], corners[:, 3], agents.center[t, n], agents.heading[t, n], agents.length[n], agents.width[n])
-    lateral_at_fault = rollout.multiple_lanes[g, t] | rollout.non_drivable[g, t]
+    lateral = ~ego_stopped & ~track_stopped & ~behind & ~front  # only these need the lane test
+    lateral_at_fault = rollout.non_drivable[g, t].copy()
+    lateral_at_fault[lateral] |= rollout.multiple_lanes_at(g[lateral], t[lateral])
     at_fault = ~ego_stopped & (track_stopped | (~behind & (front | lateral_at_fault)))
     value, first = sweep_contacts(
         index.boxes, g_count, g, t, n, center[g, t], heading[g, t], index.ego_size,

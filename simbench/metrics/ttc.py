@@ -42,8 +42,11 @@ def time_to_collision(
     agents = index.scene.agents
     frame = t + offsets[s]
     angle = relative_angle(rollout.states[g, t, :3], agents.center[frame, n])
-    risky_area = rollout.multiple_lanes[g, t] | rollout.non_drivable[g, t] | rollout.rear_axle_in_intersection[g, t]
-    infraction = (angle < AHEAD_ANGLE) | (risky_area & ~(angle > BEHIND_ANGLE))
+    ahead, behind = angle < AHEAD_ANGLE, angle > BEHIND_ANGLE
+    side = ~ahead & ~behind  # only these need the area tests
+    risky_area = rollout.non_drivable[g, t].copy()
+    risky_area[side] |= rollout.multiple_lanes_at(g[side], t[side]) | rollout.rear_axle_in_intersection_at(g[side], t[side])
+    infraction = ahead | (risky_area & ~behind)
     value, first = sweep_contacts(
         index.boxes, g_count, g, t, n, center[g, s], heading[g, s], index.ego_size,
         agents.center[frame, n], agents.heading[frame, n], index.agent_objects, infraction, np.zeros(len(g)),

@@ -6,7 +6,16 @@ import time
 
 import numpy as np
 
-from simbench.scene import AGENT_STEP, NUM_AGENT_FRAMES, AgentTracks, AreaKind, Areas, Lanes, MapGeometry, Ragged
+from simbench.scene import (
+    AGENT_STEP,
+    NUM_AGENT_FRAMES,
+    AgentTracks,
+    AreaKind,
+    Areas,
+    Lanes,
+    MapGeometry,
+    Ragged,
+)
 from simbench.scene_builder import lane_polygon, make_scene
 from simbench.trajectory import Trajectory
 

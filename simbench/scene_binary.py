@@ -8,7 +8,17 @@ import numpy as np
 
 from simbench.arrayfile import read_arrays, write_arrays
 from simbench.scene import (
-    AgentTracks, Areas, EgoHistory, EgoState, Lanes, MapGeometry, NavigationCommand, Ragged, RedLights, Scene, SceneMeta,
+    AgentTracks,
+    Areas,
+    EgoHistory,
+    EgoState,
+    Lanes,
+    MapGeometry,
+    NavigationCommand,
+    Ragged,
+    RedLights,
+    Scene,
+    SceneMeta,
 )
 from simbench.states import VehicleParameters
 from simbench.trajectory import Trajectory

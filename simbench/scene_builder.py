@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from simbench.scene import (
-    NUM_AGENT_FRAMES,
     AGENT_STEP,
+    NUM_AGENT_FRAMES,
     AgentTracks,
     AgentType,
     AreaKind,

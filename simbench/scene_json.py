@@ -14,12 +14,26 @@ from pathlib import Path
 
 import numpy as np
 
+from simbench.jsonfile import read_json
 from simbench.scene import (
-    NUM_AGENT_FRAMES, AgentTracks, AgentType, AreaKind, Areas, EgoHistory, EgoState, Lanes, MapGeometry,
-    NavigationCommand, Ragged, RedLights, Scene, SceneMeta,
+    NUM_AGENT_FRAMES,
+    AgentTracks,
+    AgentType,
+    AreaKind,
+    Areas,
+    EgoHistory,
+    EgoState,
+    Lanes,
+    MapGeometry,
+    NavigationCommand,
+    Ragged,
+    RedLights,
+    Scene,
+    SceneMeta,
 )
 from simbench.scene_builder import lane_polygon
-from simbench.states import PACIFICA, STATE_SIZE, StateIndex as S, VehicleParameters
+from simbench.states import PACIFICA, STATE_SIZE, VehicleParameters
+from simbench.states import StateIndex as S
 from simbench.trajectory import Trajectory
 
 FORMAT = "simbench-scene"
@@ -370,12 +384,7 @@ def _spans(mask: np.ndarray) -> list[list[int]]:
 def load_scene_json(path: str | os.PathLike) -> Scene:
     """Read and validate a JSON scene file."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise SceneFormatError(f"{path}: no such file") from None
-    except json.JSONDecodeError as e:
-        raise SceneFormatError(f"{path}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})") from None
+    data = read_json(path, SceneFormatError)
     try:
         return scene_from_json(data, str(path))
     except SceneFormatError:

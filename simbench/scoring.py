@@ -19,7 +19,8 @@ import numpy as np
 
 from simbench.ego_areas import EgoRollout
 from simbench.metrics import METRICS, extended_comfort, raw_progress
-from simbench.presets import Preset, preset as get_preset
+from simbench.presets import Preset
+from simbench.presets import preset as get_preset
 from simbench.scene import Scene
 from simbench.scene_index import SceneIndex
 from simbench.tracking import Tracker, initial_state

@@ -6,13 +6,12 @@ accepted too. All trajectories in one file share ``interval`` and their number o
 
 from __future__ import annotations
 
-import json
 import math
 import os
-from pathlib import Path
 
 import numpy as np
 
+from simbench.jsonfile import read_json
 from simbench.trajectory import DEFAULT_INTERVAL, Trajectory
 
 
@@ -22,14 +21,7 @@ class TrajectoryFormatError(ValueError):
 
 def load_trajectories(path: str | os.PathLike) -> tuple[list[str], Trajectory]:
     """Names and the stacked :class:`Trajectory` ``(G, K, 3)`` from a JSON file."""
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise TrajectoryFormatError(f"{path}: no such file") from None
-    except json.JSONDecodeError as e:
-        raise TrajectoryFormatError(f"{path}: not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})") from None
-    return parse_trajectories(data, str(path))
+    return parse_trajectories(read_json(path, TrajectoryFormatError), str(path))
 
 
 def parse_trajectories(data, source: str = "trajectories") -> tuple[list[str], Trajectory]:

@@ -17,7 +17,13 @@ from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from simbench.collision import BoxCollider, candidate_pairs
-from simbench.geometry import polyline_project, segment_hits_box, to_local, to_world, wrap_angle
+from simbench.geometry import (
+    polyline_project,
+    segment_hits_box,
+    to_local,
+    to_world,
+    wrap_angle,
+)
 from simbench.map_index import PolygonIndex
 from simbench.scene import Ragged
 

@@ -8,7 +8,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 # Each module may import only modules of its own layer or below.
 LAYERS = [
-    {"simbench.states", "simbench.geometry", "simbench.arrayfile"},
+    {"simbench.states", "simbench.geometry", "simbench.arrayfile", "simbench.jsonfile"},
     {"simbench.trajectory", "simbench.scene", "simbench.scene_checks", "simbench.tracking", "simbench.map_index", "simbench.collision"},
     {"simbench.scene_builder", "simbench.scene_json", "simbench.scene_binary", "simbench.trajectory_io", "simbench.scene_index"},
     {"simbench.ego_areas", "simbench.metrics"},

@@ -29,7 +29,13 @@ from simbench.metrics.map_compliance import (
 from simbench.metrics.ttc import time_to_collision
 from simbench.presets import NAVSIM_V1_1, NAVSIM_V2_2, PRESETS
 from simbench.scene import AgentType, AreaKind, EgoHistory, Ragged, RedLights
-from simbench.scene_builder import agent, constant_speed_plan, make_scene, straight_road, with_area
+from simbench.scene_builder import (
+    agent,
+    constant_speed_plan,
+    make_scene,
+    straight_road,
+    with_area,
+)
 from simbench.scene_index import SceneIndex
 from simbench.scoring import score_trajectories
 from simbench.states import PACIFICA, STATE_SIZE

@@ -12,8 +12,20 @@ import pytest
 from simbench.arrayfile import read_arrays, write_arrays
 from simbench.scene import AgentType, Ragged, RedLights
 from simbench.scene_binary import load_scene, save_scene, scene_to_arrays
-from simbench.scene_builder import agent, constant_speed_plan, make_scene, straight_road, with_area
-from simbench.scene_json import SceneFormatError, load_scene_json, save_scene_json, scene_from_json, scene_to_json
+from simbench.scene_builder import (
+    agent,
+    constant_speed_plan,
+    make_scene,
+    straight_road,
+    with_area,
+)
+from simbench.scene_json import (
+    SceneFormatError,
+    load_scene_json,
+    save_scene_json,
+    scene_from_json,
+    scene_to_json,
+)
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 

@@ -14,7 +14,11 @@ from simbench.metrics.base import NO_VIOLATION, MetricResult
 from simbench.metrics.collision import no_at_fault_collision
 from simbench.metrics.comfort import comfort, extended_comfort, history_comfort
 from simbench.metrics.lane import lane_keeping, raw_progress
-from simbench.metrics.map_compliance import drivable_area_compliance, driving_direction_compliance, traffic_light_compliance
+from simbench.metrics.map_compliance import (
+    drivable_area_compliance,
+    driving_direction_compliance,
+    traffic_light_compliance,
+)
 from simbench.metrics.ttc import time_to_collision
 from simbench.scene_index import SceneIndex
 

@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from simbench.metrics.contacts import sweep_contacts
 from simbench.ego_areas import EgoRollout
 from simbench.geometry import segment_hits_box
 from simbench.metrics.base import MetricResult
+from simbench.metrics.contacts import sweep_contacts
 from simbench.scene import AgentType
 from simbench.scene_index import SceneIndex
 

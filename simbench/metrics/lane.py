@@ -6,7 +6,7 @@ import numpy as np
 
 from simbench.ego_areas import EgoRollout
 from simbench.geometry import polyline_project
-from simbench.metrics.base import NO_VIOLATION, MetricResult
+from simbench.metrics.base import MetricResult
 from simbench.scene_index import SceneIndex
 
 LANE_KEEPING_LIMIT = 0.5  # [m]

@@ -12,10 +12,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from simbench.metrics.contacts import sweep_contacts
 from simbench.ego_areas import EgoRollout
 from simbench.metrics.base import MetricResult
-from simbench.metrics.collision import AHEAD_ANGLE, BEHIND_ANGLE, agent_mask, relative_angle
+from simbench.metrics.collision import (
+    AHEAD_ANGLE,
+    BEHIND_ANGLE,
+    agent_mask,
+    relative_angle,
+)
+from simbench.metrics.contacts import sweep_contacts
 from simbench.scene_index import SceneIndex
 from simbench.trajectory import STEP
 

@@ -19,10 +19,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simbench.states import STATE_SIZE, PACIFICA, StateIndex
+from simbench.states import PACIFICA, STATE_SIZE, StateIndex
 from simbench.tracking import kernel
 from simbench.tracking.profiles import (
-    CURVATURE_RATE_PENALTY, INITIAL_CURVATURE_PENALTY, JERK_PENALTY, REGULARISERS, projected_displacements, speed_filter,
+    CURVATURE_RATE_PENALTY,
+    INITIAL_CURVATURE_PENALTY,
+    JERK_PENALTY,
+    REGULARISERS,
+    projected_displacements,
+    speed_filter,
 )
 from simbench.trajectory import NUM_STATES, STEP, Trajectory, resample_plan
 

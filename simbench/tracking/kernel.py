@@ -79,7 +79,6 @@ def track(reference: np.ndarray, speeds: np.ndarray, curvatures: np.ndarray, sta
     dt = p[P_STEP]
     b_lon = horizon * dt
     lon_gain = b_lon * p[P_Q_LON] / (b_lon * p[P_Q_LON] * b_lon + p[P_R_LON])
-    wheel_base = p[P_WHEEL_BASE]
     states = np.zeros((g_count, t_count, 11))
     a = np.empty(horizon)
     b = np.empty(horizon)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from simbench.presets import PRESETS
@@ -40,6 +41,74 @@ def cmd_score(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from simbench.report_table import summary_table
+    from simbench.runner import RunConfig, default_out, execute
+    from simbench.suites import load_suite
+
+    try:
+        ids = (args.scenario,) if args.scenario else load_suite(args.suite).scenario_ids
+        config = RunConfig(args.policy, args.suite, tuple(ids), Path(args.out) if args.out else default_out(args.policy, args.suite),
+                           args.workers, args.resume, args.seed, Path(args.cache_dir) if args.cache_dir else None)
+        console = Console(stderr=True)
+        stats = {"done": 0, "failed": 0, "sum": 0.0}
+        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
+                      TimeRemainingColumn(), console=console) as progress:
+            task = progress.add_task(f"{args.policy} on {args.suite}", total=len(ids), info="")
+
+            def on_result(record: dict) -> None:
+                stats["done"] += 1
+                stats["failed"] += record["status"] != "ok"
+                stats["sum"] += record.get("scores", {}).get("epdms", 0.0)
+                ok = stats["done"] - stats["failed"]
+                mean = f"EPDMS {stats['sum'] / ok:.3f}" if ok else ""
+                progress.update(task, advance=1, info=f"failed {stats['failed']}  {mean}")
+
+            records, summary = execute(config, on_result)
+    except (ValueError, OSError, TypeError) as e:
+        print(f"simbench run: {e}", file=sys.stderr)
+        return 2
+    summary_table(summary, f"{args.policy} on {args.suite} ({len(records)} scenarios) -> {config.out}")
+    for record in records:
+        if record["status"] != "ok":
+            print(f"error in {record['scenario_id']}: {record['error'].splitlines()[0]}", file=sys.stderr)
+    return 0
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    from simbench.suites import family_files, load_scenario, load_suite
+
+    try:
+        if args.action == "list":
+            ids = load_suite(args.suite).scenario_ids if args.suite else None
+            for family, path in family_files().items():
+                import yaml
+
+                raw = yaml.safe_load(path.read_text())
+                count = f"  ({sum(1 for i in ids if i.startswith(family + '-'))} in {args.suite})" if ids else ""
+                print(f"{family:22} {raw.get('description', '')}{count}")
+            return 0
+        spec, spec_dir = load_scenario(args.id)
+        if args.action == "show":
+            import dataclasses
+
+            print(json.dumps(dataclasses.asdict(spec), indent=1, default=str))
+            return 0
+        from simbench.sumo_build import build
+
+        built = build(spec, spec_dir)
+        print(f"{built.folder}\n  sumo-gui -c {built.config_file}\n  netedit {built.net_file}")
+        return 0
+    except (ValueError, OSError, RuntimeError) as e:
+        print(f"simbench scenarios: {e}", file=sys.stderr)
+        return 2
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="simbench", description="Closed-loop and NAVSIM-style benchmark for driving planners.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -49,6 +118,26 @@ def build_parser() -> argparse.ArgumentParser:
     score.add_argument("--preset", default="navsim-v1.1", choices=sorted(PRESETS), help="metric preset (default: navsim-v1.1)")
     score.add_argument("--json", action="store_true", help="print JSON instead of a table")
     score.set_defaults(run=cmd_score)
+
+    run = sub.add_parser("run", help="drive a policy through a scenario suite in SUMO and score every run")
+    run.add_argument("--policy", required=True, help="registered policy name, or module:Class")
+    run.add_argument("--suite", default="smoke", help="smoke, test, train or a suite .yaml file (default: smoke)")
+    run.add_argument("--scenario", help="run just this scenario id (FAMILY-SEED)")
+    run.add_argument("--workers", type=int, default=max((os.cpu_count() or 1) // 1, 1), help="worker processes (default: CPU count)")
+    run.add_argument("--out", help="output folder (default: runs/POLICY-SUITE)")
+    run.add_argument("--seed", type=int, default=0, help="seed handed to the policy (scenarios keep their own seeds)")
+    run.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    run.add_argument("--cache-dir", help="where built scenarios and reference runs are cached (default: ~/.cache/simbench)")
+    run.set_defaults(run=cmd_run)
+
+    scen = sub.add_parser("scenarios", help="list, show or build the built-in scenarios")
+    scen_sub = scen.add_subparsers(dest="action", required=True)
+    listing = scen_sub.add_parser("list", help="the scenario families")
+    listing.add_argument("--suite", help="also count the scenarios of this suite")
+    for action in ("show", "build"):
+        p = scen_sub.add_parser(action, help=f"{action} one scenario (FAMILY-SEED)")
+        p.add_argument("id")
+    scen.set_defaults(run=cmd_scenarios)
     return parser
 
 

@@ -19,6 +19,8 @@ def wrap_angle(angle: np.ndarray) -> np.ndarray:
 def unwrap_angles(angles: np.ndarray, axis: int = -1) -> np.ndarray:
     """Phase-unwrap headings along ``axis`` so that successive steps differ by at most pi."""
     angles = np.asarray(angles, dtype=np.float64)
+    if angles.shape[axis] < 2:
+        return angles.copy()
     steps = np.round(np.diff(angles, axis=axis) / (2.0 * np.pi))
     adjust = np.concatenate([np.zeros_like(np.take(steps, [0], axis=axis)), np.cumsum(steps, axis=axis)], axis=axis)
     return angles - 2.0 * np.pi * adjust
@@ -126,3 +128,15 @@ def polyline_project(points: np.ndarray, polyline: np.ndarray) -> tuple[np.ndarr
     arc = cum[best] + u_best * seg_len[best]
     dist = np.sqrt(np.take_along_axis(dist2, best[..., None], axis=-1)[..., 0])
     return arc, dist
+
+
+def segment_distance(points: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """Distance [m] from each point ``(P, 2)`` to the nearest of the segments ``start -> end`` ``(S, 2)``: ``(P,)``."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    seg = end - start
+    length2 = np.einsum("sk,sk->s", seg, seg)
+    rel = points[:, None, :] - start[None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.clip(np.where(length2 > 0, np.einsum("psk,sk->ps", rel, seg) / length2, 0.0), 0.0, 1.0)
+    nearest = start[None] + u[..., None] * seg[None]
+    return np.sqrt(np.min(np.sum((points[:, None, :] - nearest) ** 2, axis=-1), axis=1))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from rich.console import Console
 from rich.table import Table
 
@@ -22,3 +24,21 @@ def scores_table(title: str, names: list[str], scores, console: Console | None =
             cells.append(f"{value:.3g}" + (f" ({raw:.3g})" if raw != value else ""))
         table.add_row(plan, f"{scores.score[i]:.4f}", *cells, f"{scores.progress[i]:.1f}")
     (console or Console()).print(table)
+
+
+def summary_table(summary: dict, title: str, console: Console | None = None) -> None:
+    """Per-family and overall means of every sub-metric (failed scenarios counted, not averaged)."""
+    from simbench.results import METRIC_ORDER
+
+    present = [m for m in METRIC_ORDER if any(m in g["means"] for g in list(summary["families"].values()) + [summary["overall"]])]
+    table = Table(title=title)
+    table.add_column("family")
+    table.add_column("ok/all", justify="right")
+    for m in present:
+        table.add_column(m.upper() if len(m) <= 5 else m, justify="right")
+    rows = list(summary["families"].items()) + [("overall", summary["overall"])]
+    for name, g in rows:
+        cells = [f"{g['means'][m]:.3f}" if m in g["means"] else "-" for m in present]
+        table.add_row(name if name != "overall" else "[bold]overall[/bold]", f"{g['ok']}/{g['scenarios']}", *cells,
+                      end_section=name == rows[-2][0] if len(rows) > 1 else False)
+    (console or Console(width=None if sys.stdout.isatty() else 200)).print(table)

@@ -1,0 +1,95 @@
+"""IDM lane follower: drives the route centreline with the Intelligent Driver Model.
+
+Leaders are agents whose box centre lies in the ego's corridor ahead along the centreline and red
+lights on it (as stopped obstacles at their start). The plan integrates IDM for 4 s assuming the
+leader keeps its speed, then samples 8 poses on the centreline.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from simbench.geometry import polyline_project, to_local, unwrap_angles
+from simbench.observation import Observation
+from simbench.policy import ScenarioInfo
+from simbench.states import PACIFICA
+from simbench.trajectory import Trajectory
+
+
+def idm_acceleration(speed, target, gap, leader_speed, accel=1.5, decel=3.0, min_gap=2.0, headway=1.5, exponent=4.0):
+    """IDM acceleration [m/s^2]; ``gap`` [m] bumper to bumper (inf without a leader). Broadcasts."""
+    speed = np.maximum(speed, 0.0)
+    free = 1.0 - (speed / np.maximum(target, 0.1)) ** exponent
+    desired = min_gap + speed * headway + speed * (speed - leader_speed) / (2.0 * np.sqrt(accel * decel))
+    interaction = (np.maximum(desired, min_gap) / np.maximum(gap, 0.1)) ** 2
+    return accel * (free - np.where(np.isfinite(gap), interaction, 0.0))
+
+
+def sample_path(line: np.ndarray, arc: np.ndarray) -> np.ndarray:
+    """Poses ``(K, 3)`` at arc lengths ``arc`` along polyline ``line`` (heading from the segment direction)."""
+    seg = np.diff(line, axis=0)
+    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(seg, axis=1))])
+    heading = unwrap_angles(np.arctan2(seg[:, 1], seg[:, 0]))
+    arc = np.clip(arc, 0.0, cum[-1])
+    x = np.interp(arc, cum, line[:, 0])
+    y = np.interp(arc, cum, line[:, 1])
+    k = np.clip(np.searchsorted(cum, arc, side="right") - 1, 0, len(seg) - 1)
+    return np.stack([x, y, heading[k]], axis=-1)
+
+
+class IDMPolicy:
+    name = "idm"
+    version = "1"
+
+    def __init__(self, horizon: float = 4.0, interval: float = 0.5, fallback_speed: float = 13.9):
+        self.horizon, self.interval, self.fallback_speed = horizon, interval, fallback_speed
+
+    def reset(self, scenario: ScenarioInfo) -> None:
+        pass
+
+    def plan(self, observation: Observation) -> Trajectory:
+        line = observation.route_centerline
+        ego = observation.ego
+        center = ego.pose[:2] + PACIFICA.rear_axle_to_center * np.array([np.cos(ego.pose[2]), np.sin(ego.pose[2])])
+        s0, _ = polyline_project(center, line)
+        gap, leader_speed = self._leader(observation, line, float(s0))
+        target = observation.speed_limit if np.isfinite(observation.speed_limit) else self.fallback_speed
+        dt, s, v = 0.1, float(s0), float(max(ego.velocity[0], 0.0))
+        arcs = []
+        steps_per_pose = int(round(self.interval / dt))
+        for k in range(int(round(self.horizon / dt))):
+            a = float(idm_acceleration(v, target, gap, leader_speed))
+            v_next = max(v + a * dt, 0.0)
+            advance = 0.5 * (v + v_next) * dt
+            s += advance
+            gap = gap - advance + leader_speed * dt
+            v = v_next
+            if (k + 1) % steps_per_pose == 0:
+                arcs.append(s)
+        world = sample_path(line, np.array(arcs) - PACIFICA.rear_axle_to_center)  # centre path -> rear axle, approximately
+        return Trajectory(to_local(world, ego.pose), self.interval)
+
+    def _leader(self, obs: Observation, line: np.ndarray, s0: float) -> tuple[float, float]:
+        """Bumper-to-bumper gap [m] and speed [m/s] of the nearest obstacle ahead in the corridor."""
+        best_gap, best_speed = np.inf, 0.0
+        front = s0 + PACIFICA.length / 2
+        agents = obs.agents
+        now = agents.valid[-1]
+        if now.any():
+            arc, lateral = polyline_project(agents.center[-1, now], line)
+            half = (PACIFICA.width + agents.width[now]) / 2 + 0.3
+            ahead = (arc > s0) & (lateral < half)
+            gaps = arc - front - agents.length[now] / 2
+            if np.any(ahead):
+                k = np.argmin(np.where(ahead, gaps, np.inf))
+                best_gap = float(gaps[k])
+                heading = obs.agents.heading[-1, now][k]
+                best_speed = float(max(np.dot(agents.velocity[-1, now][k], [np.cos(heading), np.sin(heading)]), 0.0))
+        red = obs.red_lights
+        for r in np.flatnonzero(red.active[-1]) if red.active.size else []:
+            arc, lateral = polyline_project(red.polygons[r], line)
+            if np.min(lateral) < 2.0 and np.min(arc) > s0:
+                gap = float(np.min(arc)) - front - 1.0
+                if gap < best_gap:
+                    best_gap, best_speed = gap, 0.0
+        return best_gap, best_speed

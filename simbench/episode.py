@@ -1,0 +1,191 @@
+"""The closed loop: replan every ``replan_interval``, track at 0.1 s, step SUMO; and the episode log it leaves.
+
+Between two SUMO steps everything is pure: the plan is simulated by the same tracker the scorer
+uses, and the ego is placed at the tracker's next state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from simbench.geometry import polyline_project, segment_distance, to_local
+from simbench.observation import HISTORY_FRAMES, RADIUS, Observation
+from simbench.policy import Policy, ScenarioInfo, drives_in_sumo
+from simbench.scene import AGENT_STEP, AgentTracks, Areas, EgoHistory, EgoState, Lanes, MapGeometry, NavigationCommand, Ragged, RedLights
+from simbench.states import PACIFICA, StateIndex as S, rear_axle_to_center
+from simbench.sumo_build import BuiltScenario
+from simbench.sumo_world import SumoWorld
+from simbench.tracking import Tracker
+from simbench.trajectory import Trajectory
+
+OFF_MAP_DISTANCE = 20.0  # [m] from every lane centreline: the episode ends
+
+
+@dataclass(frozen=True, slots=True)
+class PlanRecord:
+    step: int  # episode step at which the plan was made
+    poses: np.ndarray  # (K, 3) rear axle, ego frame at that step
+    interval: float
+    states: np.ndarray  # (41, 11) the tracker's simulation of the plan from that step
+
+
+@dataclass(frozen=True, slots=True)
+class EpisodeLog:
+    """One executed episode: ego states ``(T, 11)`` at 0.1 s, the other agents and lights over the same frames."""
+
+    scenario_id: str
+    family: str
+    seed: int
+    policy: str
+    ego_states: np.ndarray
+    agents: AgentTracks
+    red_lights: RedLights
+    map: MapGeometry
+    plans: tuple[PlanRecord, ...]
+    collisions: tuple[dict, ...]
+    termination: str  # "goal", "duration" or "off_map"
+    replan_steps: int
+
+    @property
+    def duration(self) -> float:
+        return (len(self.ego_states) - 1) * AGENT_STEP
+
+    def route_progress(self) -> float:
+        """Box-centre progress [m] along the route centreline over the episode."""
+        center = rear_axle_to_center(self.ego_states[[0, -1], :3], PACIFICA)
+        arc, _ = polyline_project(center[:, :2], self.map.centerline)
+        return float(max(arc[1] - arc[0], 0.0))
+
+
+def run_episode(built: BuiltScenario, policy: Policy, tracker: Tracker | None = None, policy_seed: int = 0) -> EpisodeLog:
+    """Drive ``policy`` through ``built`` until the goal, the duration or the ego leaving the map."""
+    spec = built.spec
+    tracker = tracker or Tracker()
+    expert = drives_in_sumo(policy)
+    steps_per_plan = max(int(round(spec.replan_interval / AGENT_STEP)), 1)
+    total = int(round(spec.duration / AGENT_STEP))
+    policy.reset(ScenarioInfo(spec.scenario_id, spec.family, spec.seed, spec.replan_interval))
+    plans: list[PlanRecord] = []
+    ego_states = []
+    termination = "duration"
+    with SumoWorld(built, expert=expert) as world:
+        goal = _goal_progress(world)
+        ego_states.append(world.ego_state)
+        cursor, states = 0, None
+        for step in range(total):
+            if expert:
+                world.step()
+            else:
+                if step % steps_per_plan == 0:
+                    plan = _checked(policy.plan(observe(world, ego_states)), policy)
+                    states = tracker.simulate_plan(plan, world.ego_state)[0]
+                    plans.append(PlanRecord(step, plan.poses[0], plan.interval, states))
+                    cursor = 1
+                world.step(states[min(cursor, len(states) - 1)])
+                cursor += 1
+            ego_states.append(world.ego_state)
+            if world.ego_route_progress() >= goal:
+                termination = "goal"
+                break
+            if _off_map(world):
+                termination = "off_map"
+                break
+        recorder = world.recorder
+        return EpisodeLog(
+            scenario_id=spec.scenario_id, family=spec.family, seed=spec.seed, policy=getattr(policy, "name", type(policy).__name__),
+            ego_states=np.stack(ego_states), agents=recorder.agent_tracks(),
+            red_lights=recorder.red_lights(world.red_light_ids, world.red_light_polygons), map=world.map.geometry,
+            plans=tuple(plans), collisions=tuple(world.collisions), termination=termination, replan_steps=steps_per_plan,
+        )
+
+
+def _checked(plan, policy) -> Trajectory:
+    if not isinstance(plan, Trajectory):
+        raise TypeError(f"policy {getattr(policy, 'name', policy)!r}: plan() returned {type(plan).__name__}, expected a simbench Trajectory")
+    if plan.num_trajectories != 1:
+        raise ValueError(f"policy {getattr(policy, 'name', policy)!r}: plan() returned {plan.num_trajectories} trajectories, expected 1")
+    return plan
+
+
+def _goal_progress(world: SumoWorld) -> float:
+    spec = world.spec
+    total = float(np.sum(np.linalg.norm(np.diff(world.map.geometry.centerline, axis=0), axis=1)))
+    if spec.ego.goal is None:
+        return total - 5.0  # stop short of the dead end at the last edge's end
+    last_lane = world.map.geometry.lanes.centerlines[int(world.map.geometry.route[-1])]
+    last_length = float(np.sum(np.linalg.norm(np.diff(last_lane, axis=0), axis=1)))
+    return total - last_length + spec.ego.goal
+
+
+def _off_map(world: SumoWorld) -> bool:
+    lines = world.map.geometry.lanes.centerlines
+    row = lines.row_index()
+    same = row[:-1] == row[1:]
+    distance = segment_distance(world.ego_state[:2], lines.values[:-1][same], lines.values[1:][same])
+    return bool(distance[0] > OFF_MAP_DISTANCE)
+
+
+def _command(world: SumoWorld, ego_state: np.ndarray) -> NavigationCommand:
+    """The turn at the next junction on the route, from SUMO's connection direction."""
+    lane = world.sumo.vehicle.getLaneID("ego") if "ego" in world.sumo.vehicle.getIDList() else ""
+    direction = world.map.turn_at.get(lane, "s")
+    return NavigationCommand.LEFT if direction in "lL" else NavigationCommand.RIGHT if direction in "rR" else NavigationCommand.STRAIGHT
+
+
+def observe(world: SumoWorld, ego_states: list[np.ndarray]) -> Observation:
+    """The policy's view of the world now (see :class:`~simbench.observation.Observation`)."""
+    k = len(world.recorder.frames)
+    start = max(k - HISTORY_FRAMES, 0)
+    agents = world.recorder.agent_tracks(start, k)
+    ego = world.ego_state
+    past = np.stack(ego_states[-HISTORY_FRAMES:])
+    lanes, keep = crop_lanes(world.map.geometry.lanes, ego[:2], RADIUS)
+    areas = world.map.geometry.areas
+    near_areas = [areas.polygons[i] for i in range(len(areas.ids)) if _near(areas.polygons[i], ego[:2], RADIUS)]
+    red = world.recorder.red_lights(world.red_light_ids, world.red_light_polygons, k - 1, k)
+    limits = lanes.speed_limit[np.isfinite(lanes.speed_limit)]
+    return Observation(
+        scenario_id=world.spec.scenario_id,
+        time=world.time,
+        ego=EgoState(ego[:3].copy(), np.array([ego[S.VELOCITY_X], ego[S.VELOCITY_Y]]), np.array([ego[S.ACCELERATION_X], ego[S.ACCELERATION_Y]]),
+                     float(ego[S.ANGULAR_VELOCITY]), float(ego[S.STEERING_ANGLE]), PACIFICA),
+        history=EgoHistory((np.arange(len(past)) - (len(past) - 1)) * AGENT_STEP, past),
+        command=_command(world, ego),
+        agents=agents,
+        lanes=lanes,
+        drivable=Ragged.from_rows(near_areas),
+        route_centerline=world.map.geometry.centerline,
+        red_lights=red,
+        speed_limit=float(limits.max()) if len(limits) else float("nan"),
+    )
+
+
+def _near(points: np.ndarray, center: np.ndarray, radius: float) -> bool:
+    _, d = polyline_project(center, np.asarray(points)) if len(points) > 1 else (0, np.linalg.norm(points[0] - center))
+    return bool(d <= radius)
+
+
+def crop_lanes(lanes: Lanes, center: np.ndarray, radius: float) -> tuple[Lanes, np.ndarray]:
+    """Lanes with a centreline point or segment within ``radius`` of ``center``; successors re-indexed."""
+    keep = np.array([_near(lanes.centerlines[i], center, radius) for i in range(len(lanes.ids))], dtype=bool)
+    new_index = np.full(len(lanes.ids), -1)
+    new_index[keep] = np.arange(keep.sum())
+    kept = np.flatnonzero(keep)
+    successors = [[int(new_index[s]) for s in lanes.successors[i] if new_index[s] >= 0] for i in kept]
+    return Lanes(
+        ids=tuple(lanes.ids[i] for i in kept),
+        centerlines=Ragged.from_rows([lanes.centerlines[i] for i in kept]),
+        polygons=Ragged.from_rows([lanes.polygons[i] for i in kept]),
+        width=lanes.width[keep], successors=Ragged.from_rows(successors, width=None, dtype=np.int64),
+        on_route=lanes.on_route[keep], is_connector=lanes.is_connector[keep], speed_limit=lanes.speed_limit[keep],
+    ), keep
+
+
+def ego_frame_path(states: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """Rear-axle poses ``(T, 3)`` of ``states`` in the ego frame at ``origin`` (a pose)."""
+    return to_local(states[:, :3], origin)
+
+
+__all__ = ["EpisodeLog", "PlanRecord", "crop_lanes", "ego_frame_path", "observe", "run_episode", "Areas"]

@@ -1,0 +1,124 @@
+"""Scoring an executed episode with the scoring core's metric functions (definitions in docs/metrics.md).
+
+Run-level sub-metrics, on the executed ego states against what the traffic actually did:
+NC, DAC, DDC (intersections skipped), TLC over the whole run; TTC over the run; C and HC (nuPlan's
+comfort windows over the run, centre accelerations); LK over the run; EC as the mean over
+consecutive plans; EP as route progress relative to the reference policy's run of the same scenario.
+They combine as PDMS = NC DAC (5 EP + 5 TTC + 2 C) / 12 and EPDMS = NC DAC DDC TLC (5 EP + 5 TTC
++ 2 LK + 2 HC + 2 EC) / 16. Each plan is also scored NAVSIM-style against the next 4 s of the log.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from simbench.ego_areas import EgoRollout
+from simbench.episode import EpisodeLog
+from simbench.metrics import (
+    comfort, drivable_area_compliance, driving_direction_compliance, extended_comfort, lane_keeping,
+    no_at_fault_collision, time_to_collision, traffic_light_compliance,
+)
+from simbench.metrics.comfort import V2_2_WINDOWS
+from simbench.scene import NUM_AGENT_FRAMES, AgentTracks, EgoHistory, EgoState, RedLights, Scene, SceneMeta
+from simbench.scene_index import SceneIndex
+from simbench.scoring import score_trajectories
+from simbench.states import PACIFICA, StateIndex as S
+from simbench.trajectory import Trajectory
+
+PROGRESS_THRESHOLD = 5.0  # [m] below it (for the reference) EP = 1, as NAVSIM's threshold
+
+
+def _ego(state: np.ndarray) -> EgoState:
+    return EgoState(state[:3].copy(), np.array([state[S.VELOCITY_X], state[S.VELOCITY_Y]]),
+                    np.array([state[S.ACCELERATION_X], state[S.ACCELERATION_Y]]), vehicle=PACIFICA)
+
+
+def episode_scene(log: EpisodeLog) -> Scene:
+    """The whole episode as one Scene: agents and lights over every frame, the ego at the first state."""
+    return Scene(SceneMeta(log.scenario_id, log.family, log.seed), _ego(log.ego_states[0]), EgoHistory.empty(),
+                 log.agents, log.map, log.red_lights)
+
+
+def score_episode(log: EpisodeLog, reference_progress: float | None) -> dict:
+    """Run-level sub-scores, totals, first violation times [s], and the mean per-plan scores."""
+    index = SceneIndex.build(episode_scene(log))
+    rollout = EgoRollout.build(log.ego_states[None], index)
+    results = {
+        "nc": no_at_fault_collision(rollout, index),
+        "dac": drivable_area_compliance(rollout),
+        "ddc": driving_direction_compliance(rollout, skip_intersections=True),
+        "tlc": traffic_light_compliance(rollout, index),
+        "ttc": time_to_collision(rollout, index),
+        "lk": lane_keeping(rollout, index),
+    }
+    if len(log.ego_states) > 15:
+        results["c"] = results["hc"] = comfort(log.ego_states[None], PACIFICA.rear_axle_to_center, V2_2_WINDOWS)
+    scores = {name: float(r.value[0]) for name, r in results.items()}
+    scores.setdefault("c", 1.0)
+    scores.setdefault("hc", 1.0)
+    first = {name: float(r.first_step[0]) * 0.1 for name, r in results.items() if r.first_step[0] >= 0}
+    progress = log.route_progress()
+    if reference_progress is None or reference_progress < PROGRESS_THRESHOLD:
+        scores["ep"] = 1.0
+    else:
+        scores["ep"] = float(np.clip(progress / reference_progress, 0.0, 1.0))
+    ec = _plan_consistency(log)
+    if ec is not None:
+        scores["ec"] = ec
+    scores["pdms"] = scores["nc"] * scores["dac"] * (5 * scores["ep"] + 5 * scores["ttc"] + 2 * scores["c"]) / 12
+    weighted = [(scores["ep"], 5), (scores["ttc"], 5), (scores["lk"], 2), (scores["hc"], 2)] + ([(ec, 2)] if ec is not None else [])
+    product = scores["nc"] * scores["dac"] * scores["ddc"] * scores["tlc"]
+    scores["epdms"] = product * sum(v * w for v, w in weighted) / sum(w for _, w in weighted)
+    plan_scores = score_plans(log)
+    return {
+        "scores": scores, "first_violation_s": first, "progress_m": progress, "reference_progress_m": reference_progress,
+        "plan_pdms": plan_scores.get("navsim-v1.1"), "plan_epdms": plan_scores.get("navsim-v2.2"),
+    }
+
+
+def _plan_consistency(log: EpisodeLog) -> float | None:
+    """EC over the run: the fraction of consecutive plan pairs that pass NAVSIM's two-frame check."""
+    plans = log.plans
+    if len(plans) < 2:
+        return None
+    pairs = [(b.states, a.states) for a, b in zip(plans[:-1], plans[1:]) if b.step - a.step == log.replan_steps]
+    if not pairs:
+        return None
+    current = np.stack([p[0] for p in pairs])
+    previous = np.stack([p[1] for p in pairs])
+    return float(extended_comfort(current, previous, shift=log.replan_steps).value.mean())
+
+
+def plan_scene(log: EpisodeLog, step: int) -> Scene:
+    """The scene at ``step``, with the agents' recorded next 5 s (NAVSIM's open-loop view of the log)."""
+    stop = step + NUM_AGENT_FRAMES
+    agents = log.agents
+    t = np.arange(step, stop)
+    inside = t < agents.num_frames
+    ts = np.minimum(t, agents.num_frames - 1)
+    window = AgentTracks(agents.ids, agents.kind, agents.length, agents.width, agents.center[ts], agents.heading[ts],
+                         agents.velocity[ts], agents.valid[ts] & inside[:, None])
+    lights = log.red_lights
+    red = RedLights(lights.ids, lights.polygons, lights.active[np.minimum(t, max(len(lights.active) - 1, 0))] & inside[:, None]
+                    if len(lights.active) else np.zeros((NUM_AGENT_FRAMES, len(lights.ids)), bool))
+    past = log.ego_states[max(step - 15, 0) : step + 1]
+    history = EgoHistory((np.arange(len(past)) - (len(past) - 1)) * 0.1, past)
+    return Scene(SceneMeta(f"{log.scenario_id}@{step}", log.family, log.seed, step * 0.1), _ego(log.ego_states[step]), history,
+                 window, log.map, red)
+
+
+def score_plans(log: EpisodeLog) -> dict[str, float]:
+    """Mean NAVSIM score of the plans (each against the traffic's actual next 4 s), per preset."""
+    if not log.plans:
+        return {}
+    totals = {"navsim-v1.1": [], "navsim-v2.2": []}
+    previous = None
+    for plan in log.plans:
+        scene = plan_scene(log, plan.step)
+        index = SceneIndex.build(scene)
+        trajectory = Trajectory(plan.poses, plan.interval)
+        for preset in totals:
+            prev = previous[None] if (preset == "navsim-v2.2" and previous is not None) else None
+            totals[preset].append(float(score_trajectories(index, trajectory, preset, previous_states=prev).score[0]))
+        previous = plan.states
+    return {k: float(np.mean(v)) for k, v in totals.items()}

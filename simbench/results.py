@@ -1,0 +1,80 @@
+"""Run results on disk: one JSON line per scenario, appended atomically as each finishes, and a summary.
+
+A line is written with a single ``write`` on an ``O_APPEND`` descriptor and fsynced, so an
+interrupted run leaves whole lines (a torn last line is ignored on resume). The summary and the
+config are written to a temporary file and renamed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+METRIC_ORDER = ("epdms", "pdms", "nc", "dac", "ddc", "tlc", "ep", "ttc", "c", "lk", "hc", "ec", "plan_pdms", "plan_epdms")
+
+
+def append_record(path: Path, record: dict) -> None:
+    line = (json.dumps(record, sort_keys=True) + "\n").encode()
+    fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, line)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def read_records(path: Path) -> list[dict]:
+    """Complete records in ``path`` (a torn last line from an interruption is skipped); later lines win."""
+    if not path.exists():
+        return []
+    records = {}
+    for line in path.read_text().splitlines():
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        records[record["scenario_id"]] = record
+    return list(records.values())
+
+
+def write_json_atomic(path: Path, data) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
+    os.replace(tmp, path)
+
+
+def _metric_values(record: dict) -> dict[str, float]:
+    values = dict(record.get("scores", {}))
+    for key in ("plan_pdms", "plan_epdms"):
+        if record.get(key) is not None:
+            values[key] = record[key]
+    return values
+
+
+def summarise(records: list[dict]) -> dict:
+    """Per-family and overall means of every sub-metric over successful scenarios, with counts.
+
+    Failed scenarios (status ``error``) are counted and listed, not averaged in (as NAVSIM skips
+    failed scenes), so ``errors`` must be read beside the means.
+    """
+    groups: dict[str, list[dict]] = {}
+    for r in records:
+        groups.setdefault(r["family"], []).append(r)
+    out = {"families": {}, "overall": _group(records)}
+    for family in sorted(groups):
+        out["families"][family] = _group(groups[family])
+    return out
+
+
+def _group(records: list[dict]) -> dict:
+    ok = [r for r in records if r["status"] == "ok"]
+    means = {}
+    for metric in METRIC_ORDER:
+        values = [_metric_values(r)[metric] for r in ok if metric in _metric_values(r)]
+        if values:
+            means[metric] = float(np.mean(values))
+    return {"scenarios": len(records), "ok": len(ok), "errors": len(records) - len(ok),
+            "failed_ids": sorted(r["scenario_id"] for r in records if r["status"] != "ok"), "means": means}

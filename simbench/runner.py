@@ -1,0 +1,129 @@
+"""``simbench run``: a policy through a suite, in worker processes, with results written as they finish."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from simbench.results import append_record, read_records, summarise, write_json_atomic
+from simbench.sumo_build import default_cache_dir
+
+
+@dataclass(frozen=True, slots=True)
+class RunConfig:
+    policy: str
+    suite: str
+    scenario_ids: tuple[str, ...]
+    out: Path
+    workers: int = 1
+    resume: bool = False
+    seed: int = 0  # passed to the policy's reset; scenarios keep their own seeds
+    cache_dir: Path | None = None
+    timeout: float = 900.0  # [s] per scenario
+
+
+def reference_progress(scenario_id: str, cache_dir: Path) -> float:
+    """Route progress [m] of the scenario's reference policy run, cached by scenario content hash."""
+    from simbench.episode import run_episode
+    from simbench.policy import make_policy
+    from simbench.sumo_build import build
+    from simbench.suites import load_scenario
+
+    spec, spec_dir = load_scenario(scenario_id)
+    path = cache_dir / "reference" / f"{scenario_id}-{spec.content_hash()}-{spec.reference_policy}.json"
+    if path.exists():
+        return json.loads(path.read_text())["progress_m"]
+    log = run_episode(build(spec, spec_dir, cache_dir), make_policy(spec.reference_policy))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(path, {"scenario_id": scenario_id, "policy": spec.reference_policy, "progress_m": log.route_progress()})
+    return log.route_progress()
+
+
+def run_scenario(scenario_id: str, policy_name: str, cache_dir: str, policy_seed: int) -> dict:
+    """One scenario, end to end (worker side): build, reference run, the policy's episode, scores."""
+    from simbench.episode import run_episode
+    from simbench.episode_scoring import score_episode
+    from simbench.policy import make_policy
+    from simbench.sumo_build import build
+    from simbench.suites import load_scenario
+
+    start = time.perf_counter()
+    cache = Path(cache_dir)
+    spec, spec_dir = load_scenario(scenario_id)
+    built = build(spec, spec_dir, cache)
+    reference = reference_progress(scenario_id, cache) if policy_name != spec.reference_policy else None
+    policy = make_policy(policy_name)
+    log = run_episode(built, policy, policy_seed=policy_seed)
+    result = score_episode(log, reference)
+    return {
+        **result, "termination": log.termination, "duration_s": log.duration, "plans": len(log.plans),
+        "sumo_collisions": len({(c["collider"], c["victim"]) for c in log.collisions}), "wall_s": time.perf_counter() - start,
+    }
+
+
+def _git_revision() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def run_config_record(config: RunConfig, policy_version: str) -> dict:
+    from importlib.metadata import version
+
+    packages = {}
+    for name in ("simbench", "numpy", "scipy", "python-fcl", "numba", "libsumo"):
+        try:
+            packages[name] = version(name)
+        except Exception:
+            packages[name] = "not installed"
+    return {"policy": config.policy, "policy_version": policy_version, "suite": config.suite, "seed": config.seed,
+            "scenarios": len(config.scenario_ids), "git_revision": _git_revision(), "python": platform.python_version(),
+            "packages": packages, "config": {k: str(v) for k, v in asdict(config).items() if k != "scenario_ids"}}
+
+
+def execute(config: RunConfig, on_result=None) -> tuple[list[dict], dict]:
+    """Run (or resume) ``config``; returns every record of the run and the summary. Records are on disk as they finish."""
+    from simbench.policy import load_policy_class
+    from simbench.suites import parse_scenario_id
+    from simbench.workers import WorkerPool
+
+    cls = load_policy_class(config.policy)  # fail fast, in the parent, on an unknown policy
+    out = config.out
+    out.mkdir(parents=True, exist_ok=True)
+    results_path = out / "results.jsonl"
+    if results_path.exists() and not config.resume:
+        raise FileExistsError(f"{results_path} exists; pass --resume to continue that run, or choose another --out")
+    done = {r["scenario_id"] for r in read_records(results_path)}
+    todo = [s for s in config.scenario_ids if s not in done]
+    write_json_atomic(out / "config.json", run_config_record(config, getattr(cls, "version", "")))
+    cache = str(config.cache_dir or default_cache_dir())
+    tasks = [(s, (s, config.policy, cache, config.seed)) for s in todo]
+    pool = WorkerPool(run_scenario, config.workers, timeout=config.timeout)
+    for scenario_id, status, value in pool.run(tasks):
+        family, seed = parse_scenario_id(scenario_id)
+        record = {"scenario_id": scenario_id, "family": family, "seed": seed, "policy": config.policy, "status": status}
+        if status == "ok":
+            record.update(value)
+        else:
+            record["error"] = value
+        append_record(results_path, record)
+        if on_result:
+            on_result(record)
+    wanted = set(config.scenario_ids)
+    records = [r for r in read_records(results_path) if r["scenario_id"] in wanted]
+    summary = summarise(records)
+    write_json_atomic(out / "summary.json", summary)
+    return records, summary
+
+
+def default_out(policy: str, suite: str) -> Path:
+    return Path("runs") / f"{policy.replace(':', '_').replace('/', '_')}-{Path(suite).stem}"
+
+
+__all__ = ["RunConfig", "default_out", "execute", "reference_progress", "run_scenario", "os"]

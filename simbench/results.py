@@ -26,6 +26,16 @@ def append_record(path: Path, record: dict) -> None:
         os.close(fd)
 
 
+def drop_torn_tail(path: Path) -> None:
+    """Cut a partly written last line (an interrupted append) so that new records start on a line of their own."""
+    if not path.exists():
+        return
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        with open(path, "r+b") as f:
+            f.truncate(data.rfind(b"\n") + 1)
+
+
 def read_records(path: Path) -> list[dict]:
     """Complete records in ``path`` (a torn last line from an interruption is skipped); later lines win."""
     if not path.exists():

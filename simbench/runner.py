@@ -10,7 +10,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from simbench.results import append_record, read_records, summarise, write_json_atomic
+from simbench.results import append_record, drop_torn_tail, read_records, summarise, write_json_atomic
 from simbench.sumo_build import default_cache_dir
 
 
@@ -99,6 +99,7 @@ def execute(config: RunConfig, on_result=None) -> tuple[list[dict], dict]:
     results_path = out / "results.jsonl"
     if results_path.exists() and not config.resume:
         raise FileExistsError(f"{results_path} exists; pass --resume to continue that run, or choose another --out")
+    drop_torn_tail(results_path)
     done = {r["scenario_id"] for r in read_records(results_path)}
     todo = [s for s in config.scenario_ids if s not in done]
     write_json_atomic(out / "config.json", run_config_record(config, getattr(cls, "version", "")))

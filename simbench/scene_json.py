@@ -64,7 +64,7 @@ class _Reader:
             raise self.fail("an object")
         unknown = sorted(set(self.value) - allowed)
         if unknown:
-            close = difflib.get_close_matches(unknown[0], allowed, n=1)
+            close = difflib.get_close_matches(unknown[0], allowed, n=1, cutoff=0.5)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise self._child(None, unknown[0]).fail(f"one of the known keys {sorted(allowed)}{hint}", unknown[0])
         return self

@@ -7,6 +7,7 @@ list), or explicit ``scenarios`` ids. ``smoke``: one short scenario per family (
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +21,10 @@ SCENARIO_ID = re.compile(r"^(?P<family>[A-Za-z0-9_]+)-(?P<seed>\d+)$")
 
 
 def scenarios_root() -> Path:
-    """The ``scenarios/`` folder (package data)."""
+    """The ``scenarios/`` folder (package data), or ``$SIMBENCH_SCENARIOS`` (a folder with ``families/`` and ``suites/``)."""
+    override = os.environ.get("SIMBENCH_SCENARIOS")
+    if override:
+        return Path(override)
     import scenarios
 
     return Path(scenarios.__file__).resolve().parent

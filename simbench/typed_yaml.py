@@ -96,7 +96,7 @@ def _dataclass(cls: type, value: Any, source: str, path: str) -> Any:
     fields = {f.name.rstrip("_"): f for f in dataclasses.fields(cls) if f.init}
     for key in value:
         if key not in fields:
-            close = difflib.get_close_matches(str(key), list(fields), n=1)
+            close = difflib.get_close_matches(str(key), list(fields), n=1, cutoff=0.5)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             where = f"{path}.{key}" if path else str(key)
             raise SpecError(f"{source}: {where}: unknown key {key!r}{hint}; known keys: {', '.join(fields)}")

@@ -1,0 +1,2 @@
+families: [follow_stop, parked_ahead, curve]
+seeds: [1]

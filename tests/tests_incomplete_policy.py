@@ -1,0 +1,8 @@
+"""A policy class missing ``plan`` and ``version``: the registry must refuse it."""
+
+
+class Incomplete:
+    name = "incomplete"
+
+    def reset(self, scenario) -> None:
+        pass

@@ -92,13 +92,14 @@ class EpisodeRecorder:
 class SumoWorld:
     """A running SUMO simulation of one built scenario. Use as a context manager."""
 
-    def __init__(self, built: BuiltScenario, expert: bool = False):
+    def __init__(self, built: BuiltScenario, expert: bool = False, shadow: bool = True):
         import libsumo
 
         self.sumo = libsumo
         self.built = built
         self.spec: ScenarioSpec = built.spec
         self.expert = expert
+        self.shadow = shadow  # keep the straddling ego visible to the second lane (see the module docstring)
         self.recorder = EpisodeRecorder()
         self.step_index = 0
         self.map: SumoMap = extract_map(load_net(built.net_file), self.spec.ego.route, self.spec.ego.lane)
@@ -154,7 +155,8 @@ class SumoWorld:
             x, y, heading = ego_next[S.X], ego_next[S.Y], ego_next[S.HEADING]
             fx, fy = x + PACIFICA.front * math.cos(heading), y + PACIFICA.front * math.sin(heading)
             self.sumo.vehicle.moveToXY(EGO_ID, "", -1, fx, fy, heading_to_sumo(heading), keepRoute=2)
-            self._place_shadow(ego_next)
+            if self.shadow:
+                self._place_shadow(ego_next)
             self.sumo.simulationStep()
             self.sumo.vehicle.setPreviousSpeed(EGO_ID, float(max(ego_next[S.VELOCITY_X], 0.0)), float(ego_next[S.ACCELERATION_X]))
             self._ego = np.array(ego_next, dtype=np.float64)

@@ -153,3 +153,28 @@ def test_an_ego_driving_the_lane_centreline_stays_on_it_within_5cm_in_the_closed
             assert world.sumo.vehicle.getLaneID("ego") == "WE_0"
             assert abs(world.sumo.vehicle.getLateralLanePosition("ego")) < 0.05
         assert world.ego_route_progress() > 50.0
+
+
+def _straddle(shadow: bool) -> tuple[float, list]:
+    """The ego slows to 2 m/s astride its lane boundary; returns the left-lane follower's lowest speed."""
+    with SumoWorld(built("straddle-0001"), shadow=shadow) as world:
+        lanes = world.map.geometry.lanes
+        y_mid = (lanes.centerlines[world.map.lane_index["WE_0"]][0, 1] + lanes.centerlines[world.map.lane_index["WE_1"]][0, 1]) / 2
+        state, lowest = world.ego_state, math.inf
+        for _ in range(100):
+            state = state.copy()
+            state[S.VELOCITY_X] = max(state[S.VELOCITY_X] - 0.2, 2.0)
+            state[S.X] += state[S.VELOCITY_X] * 0.1
+            state[S.Y] = y_mid
+            world.step(state)
+            follower = world.recorder.frames[-1].get(world.recorder.columns["left_follower"])
+            lowest = min(lowest, math.hypot(follower[3], follower[4]))
+        return lowest, world.collisions
+
+
+def test_traffic_in_the_second_lane_brakes_for_an_ego_straddling_two_lanes():
+    lowest, collisions = _straddle(shadow=True)
+    assert lowest < 4.0 and not collisions
+    # Without the shadow SUMO does not see the ego in the second lane: the follower drives on through it.
+    lowest_without, _ = _straddle(shadow=False)
+    assert lowest_without > 10.0

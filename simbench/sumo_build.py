@@ -19,7 +19,7 @@ from xml.sax.saxutils import quoteattr
 from simbench.scenario import DEFAULT_TYPES, ScenarioSpec, VehicleType
 from simbench.states import PACIFICA
 
-BUILD_VERSION = 1  # bump when the generated files change
+BUILD_VERSION = 2  # bump when the generated files change
 EGO_ID = "ego"
 EGO_TYPE = "simbench_ego"
 #: Options shared by libsumo runs and the generated .sumocfg (see reference: sumo.md section 1).
@@ -209,16 +209,16 @@ def _random_trips(spec: ScenarioSpec, out: Path) -> None:
 
 
 def route_files(built: BuiltScenario) -> list[Path]:
+    """The route files to load: the scenario's, then the random trips' (which carry their vehicle type)."""
     files = [built.route_file]
     if (built.folder / "trips.rou.xml").exists():
-        files.insert(0, built.folder / "trip_types.add.xml")
         files.append(built.folder / "trips.rou.xml")
     return files
 
 
 def _write_config(out: Path) -> None:
     routes = ["routes.rou.xml"] + (["trips.rou.xml"] if (out / "trips.rou.xml").exists() else [])
-    adds = '    <additional-files value="trip_types.add.xml"/>\n' if (out / "trip_types.add.xml").exists() else ""
+    adds = ""
     options = "".join(f'    <{k} value="{v}"/>\n' for k, v in SUMO_OPTIONS.items() if k not in ("no-step-log", "no-warnings"))
     (out / "scenario.sumocfg").write_text(
         "<configuration>\n  <input>\n    <net-file value=\"net.net.xml\"/>\n"

@@ -111,10 +111,7 @@ class SumoWorld:
     # -- lifecycle -------------------------------------------------------------------------------
 
     def __enter__(self) -> "SumoWorld":
-        cmd = ["sumo", "-n", str(self.built.net_file), "-r", ",".join(str(p) for p in route_files(self.built) if p.name.endswith(".rou.xml"))]
-        adds = [str(p) for p in route_files(self.built) if p.name.endswith(".add.xml")]
-        if adds:
-            cmd += ["-a", ",".join(adds)]
+        cmd = ["sumo", "-n", str(self.built.net_file), "-r", ",".join(str(p) for p in route_files(self.built))]
         for key, value in SUMO_OPTIONS.items():
             cmd += [f"--{key}", value]
         cmd += ["--seed", str(self.spec.seed)]

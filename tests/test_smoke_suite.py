@@ -1,0 +1,36 @@
+"""Every family of the built-in smoke suite runs end to end with idm and constant_velocity, and idm is better."""
+
+from __future__ import annotations
+
+import pytest
+
+from simbench.runner import RunConfig, execute
+from simbench.suites import family_files, load_suite
+
+
+@pytest.fixture(scope="module")
+def smoke_runs(tmp_path_factory):
+    cache = tmp_path_factory.mktemp("cache")
+    ids = load_suite("smoke").scenario_ids
+    return {
+        policy: execute(RunConfig(policy, "smoke", ids, tmp_path_factory.mktemp(policy), workers=2, cache_dir=cache))
+        for policy in ("idm", "constant_velocity")
+    }
+
+
+@pytest.mark.parametrize("policy", ["idm", "constant_velocity"])
+def test_every_smoke_family_runs_end_to_end(smoke_runs, policy):
+    records, summary = smoke_runs[policy]
+    errors = {r["scenario_id"]: r["error"].splitlines()[0] for r in records if r["status"] != "ok"}
+    assert not errors, errors
+    assert set(summary["families"]) == set(family_files())
+    for r in records:
+        assert r["plans"] > 0 and r["duration_s"] > 0
+        assert 0.0 <= r["scores"]["epdms"] <= 1.0 and 0.0 <= r["scores"]["pdms"] <= 1.0
+
+
+def test_idm_scores_higher_than_constant_velocity_overall(smoke_runs):
+    idm = smoke_runs["idm"][1]["overall"]["means"]
+    cv = smoke_runs["constant_velocity"][1]["overall"]["means"]
+    assert idm["epdms"] > cv["epdms"] and idm["pdms"] > cv["pdms"]
+    assert idm["nc"] >= cv["nc"]

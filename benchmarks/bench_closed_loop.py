@@ -21,9 +21,9 @@ from simbench.episode import run_episode  # noqa: E402
 from simbench.episode_scoring import score_episode  # noqa: E402
 from simbench.policy import make_policy  # noqa: E402
 from simbench.scenario import Background, Ego, GridNetwork, NetworkSpec, RandomTrips, ScenarioSpec  # noqa: E402
+from simbench.suites import load_scenario, load_suite  # noqa: E402
 from simbench.sumo_build import build  # noqa: E402
 from simbench.sumo_world import SumoWorld  # noqa: E402
-from simbench.suites import load_scenario, load_suite  # noqa: E402
 
 
 class Timers:

@@ -13,8 +13,9 @@ import numpy as np
 from simbench.geometry import polyline_project, segment_distance, to_local
 from simbench.observation import HISTORY_FRAMES, RADIUS, Observation
 from simbench.policy import Policy, ScenarioInfo, drives_in_sumo
-from simbench.scene import AGENT_STEP, AgentTracks, Areas, EgoHistory, EgoState, Lanes, MapGeometry, NavigationCommand, Ragged, RedLights
-from simbench.states import PACIFICA, StateIndex as S, rear_axle_to_center
+from simbench.scene import AGENT_STEP, AgentTracks, EgoHistory, EgoState, Lanes, MapGeometry, Ragged, RedLights
+from simbench.states import PACIFICA, rear_axle_to_center
+from simbench.states import StateIndex as S
 from simbench.sumo_build import BuiltScenario
 from simbench.sumo_world import SumoWorld
 from simbench.tracking import Tracker
@@ -66,7 +67,7 @@ def run_episode(built: BuiltScenario, policy: Policy, tracker: Tracker | None = 
     expert = drives_in_sumo(policy)
     steps_per_plan = max(int(round(spec.replan_interval / AGENT_STEP)), 1)
     total = int(round(spec.duration / AGENT_STEP))
-    policy.reset(ScenarioInfo(spec.scenario_id, spec.family, spec.seed, spec.replan_interval))
+    policy.reset(ScenarioInfo(spec.scenario_id, spec.family, spec.seed, spec.replan_interval, policy_seed))
     plans: list[PlanRecord] = []
     ego_states = []
     termination = "duration"
@@ -127,13 +128,6 @@ def _off_map(world: SumoWorld) -> bool:
     return bool(distance[0] > OFF_MAP_DISTANCE)
 
 
-def _command(world: SumoWorld, ego_state: np.ndarray) -> NavigationCommand:
-    """The turn at the next junction on the route, from SUMO's connection direction."""
-    lane = world.sumo.vehicle.getLaneID("ego") if "ego" in world.sumo.vehicle.getIDList() else ""
-    direction = world.map.turn_at.get(lane, "s")
-    return NavigationCommand.LEFT if direction in "lL" else NavigationCommand.RIGHT if direction in "rR" else NavigationCommand.STRAIGHT
-
-
 def observe(world: SumoWorld, ego_states: list[np.ndarray]) -> Observation:
     """The policy's view of the world now (see :class:`~simbench.observation.Observation`)."""
     k = len(world.recorder.frames)
@@ -152,7 +146,7 @@ def observe(world: SumoWorld, ego_states: list[np.ndarray]) -> Observation:
         ego=EgoState(ego[:3].copy(), np.array([ego[S.VELOCITY_X], ego[S.VELOCITY_Y]]), np.array([ego[S.ACCELERATION_X], ego[S.ACCELERATION_Y]]),
                      float(ego[S.ANGULAR_VELOCITY]), float(ego[S.STEERING_ANGLE]), PACIFICA),
         history=EgoHistory((np.arange(len(past)) - (len(past) - 1)) * AGENT_STEP, past),
-        command=_command(world, ego),
+        command=world.navigation_command(),
         agents=agents,
         lanes=lanes,
         drivable=Ragged.from_rows(near_areas),
@@ -188,4 +182,4 @@ def ego_frame_path(states: np.ndarray, origin: np.ndarray) -> np.ndarray:
     return to_local(states[:, :3], origin)
 
 
-__all__ = ["EpisodeLog", "PlanRecord", "crop_lanes", "ego_frame_path", "observe", "run_episode", "Areas"]
+__all__ = ["EpisodeLog", "PlanRecord", "crop_lanes", "ego_frame_path", "observe", "run_episode"]

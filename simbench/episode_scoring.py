@@ -15,14 +15,21 @@ import numpy as np
 from simbench.ego_areas import EgoRollout
 from simbench.episode import EpisodeLog
 from simbench.metrics import (
-    comfort, drivable_area_compliance, driving_direction_compliance, extended_comfort, lane_keeping,
-    no_at_fault_collision, time_to_collision, traffic_light_compliance,
+    comfort,
+    drivable_area_compliance,
+    driving_direction_compliance,
+    extended_comfort,
+    lane_keeping,
+    no_at_fault_collision,
+    time_to_collision,
+    traffic_light_compliance,
 )
 from simbench.metrics.comfort import V2_2_WINDOWS
 from simbench.scene import NUM_AGENT_FRAMES, AgentTracks, EgoHistory, EgoState, RedLights, Scene, SceneMeta
 from simbench.scene_index import SceneIndex
 from simbench.scoring import score_trajectories
-from simbench.states import PACIFICA, StateIndex as S
+from simbench.states import PACIFICA
+from simbench.states import StateIndex as S
 from simbench.trajectory import Trajectory
 
 PROGRESS_THRESHOLD = 5.0  # [m] below it (for the reference) EP = 1, as NAVSIM's threshold

@@ -26,6 +26,7 @@ class ScenarioInfo:
     family: str
     seed: int
     replan_interval: float  # [s]
+    policy_seed: int = 0  # for stochastic policies (``simbench run --seed``)
 
 
 @runtime_checkable

@@ -31,8 +31,8 @@ def reference_progress(scenario_id: str, cache_dir: Path) -> float:
     """Route progress [m] of the scenario's reference policy run, cached by scenario content hash."""
     from simbench.episode import run_episode
     from simbench.policy import make_policy
-    from simbench.sumo_build import build
     from simbench.suites import load_scenario
+    from simbench.sumo_build import build
 
     spec, spec_dir = load_scenario(scenario_id)
     path = cache_dir / "reference" / f"{scenario_id}-{spec.content_hash()}-{spec.reference_policy}.json"
@@ -49,8 +49,8 @@ def run_scenario(scenario_id: str, policy_name: str, cache_dir: str, policy_seed
     from simbench.episode import run_episode
     from simbench.episode_scoring import score_episode
     from simbench.policy import make_policy
-    from simbench.sumo_build import build
     from simbench.suites import load_scenario
+    from simbench.sumo_build import build
 
     start = time.perf_counter()
     cache = Path(cache_dir)

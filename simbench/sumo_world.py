@@ -23,8 +23,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from simbench.scenario import ScenarioSpec
-from simbench.scene import AGENT_STEP, AgentTracks, AgentType, Ragged, RedLights
-from simbench.states import PACIFICA, STATE_SIZE, StateIndex as S
+from simbench.scene import AGENT_STEP, AgentTracks, AgentType, NavigationCommand, Ragged, RedLights
+from simbench.states import PACIFICA, STATE_SIZE
+from simbench.states import StateIndex as S
 from simbench.sumo_build import EGO_ID, SUMO_OPTIONS, BuiltScenario, route_files
 from simbench.sumo_map import SumoMap, extract_map, load_net
 
@@ -333,6 +334,14 @@ class SumoWorld:
     def collisions(self) -> list[dict]:
         """SUMO's own collision reports involving the ego (it re-reports an overlap every step)."""
         return list(self._collisions)
+
+    def navigation_command(self) -> NavigationCommand:
+        """The turn at the next junction of the route, from SUMO's direction of the connection leaving the ego's lane."""
+        lane = self.sumo.vehicle.getLaneID(EGO_ID) if EGO_ID in self.sumo.vehicle.getIDList() else ""
+        direction = self.map.turn_at.get(lane, "s")
+        if direction in "lL":
+            return NavigationCommand.LEFT
+        return NavigationCommand.RIGHT if direction in "rR" else NavigationCommand.STRAIGHT
 
     def ego_route_progress(self) -> float:
         """Arc length [m] of the ego's box centre along the route centreline."""

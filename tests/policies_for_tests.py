@@ -53,8 +53,8 @@ def episode_fingerprint(scenario_id: str, policy: str) -> tuple[str, dict]:
     from simbench.episode import run_episode
     from simbench.episode_scoring import score_episode
     from simbench.policy import make_policy
-    from simbench.sumo_build import build
     from simbench.suites import load_scenario
+    from simbench.sumo_build import build
 
     spec, folder = load_scenario(scenario_id)
     log = run_episode(build(spec, folder), make_policy(policy))

@@ -13,10 +13,11 @@ from simbench.episode import run_episode
 from simbench.episode_scoring import score_episode
 from simbench.policy import make_policy
 from simbench.runner import RunConfig, execute
-from simbench.states import PACIFICA, StateIndex as S
+from simbench.states import PACIFICA
+from simbench.states import StateIndex as S
+from simbench.suites import load_scenario, load_suite
 from simbench.sumo_build import build
 from simbench.sumo_world import SumoWorld, heading_from_sumo, heading_to_sumo
-from simbench.suites import load_scenario, load_suite
 from simbench.workers import WorkerPool
 
 FIXTURES = Path(__file__).parent / "scenarios"

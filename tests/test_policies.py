@@ -8,14 +8,13 @@ import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from simbench.episode import observe, run_episode
 from simbench.policy import load_policy_class, make_policy, registered
+from simbench.suites import load_scenario
 from simbench.sumo_build import build
 from simbench.sumo_world import SumoWorld
-from simbench.suites import load_scenario
 
 FIXTURES = Path(__file__).parent / "scenarios"
 

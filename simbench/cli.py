@@ -123,7 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--policy", required=True, help="registered policy name, or module:Class")
     run.add_argument("--suite", default="smoke", help="smoke, test, train or a suite .yaml file (default: smoke)")
     run.add_argument("--scenario", help="run just this scenario id (FAMILY-SEED)")
-    run.add_argument("--workers", type=int, default=max((os.cpu_count() or 1) // 1, 1), help="worker processes (default: CPU count)")
+    run.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: CPU count)")
     run.add_argument("--out", help="output folder (default: runs/POLICY-SUITE)")
     run.add_argument("--seed", type=int, default=0, help="seed handed to the policy (scenarios keep their own seeds)")
     run.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")

@@ -13,7 +13,7 @@ import numpy as np
 from simbench.geometry import polyline_project, segment_distance, to_local
 from simbench.observation import HISTORY_FRAMES, RADIUS, Observation
 from simbench.policy import Policy, ScenarioInfo, drives_in_sumo
-from simbench.scene import AGENT_STEP, AgentTracks, EgoHistory, EgoState, Lanes, MapGeometry, Ragged, RedLights
+from simbench.scene import AGENT_STEP, AgentTracks, Areas, EgoHistory, EgoState, Lanes, MapGeometry, Ragged, RedLights
 from simbench.states import PACIFICA, rear_axle_to_center
 from simbench.states import StateIndex as S
 from simbench.sumo_build import BuiltScenario
@@ -137,7 +137,7 @@ def observe(world: SumoWorld, ego_states: list[np.ndarray]) -> Observation:
     past = np.stack(ego_states[-HISTORY_FRAMES:])
     lanes, keep = crop_lanes(world.map.geometry.lanes, ego[:2], RADIUS)
     areas = world.map.geometry.areas
-    near_areas = [areas.polygons[i] for i in range(len(areas.ids)) if _near(areas.polygons[i], ego[:2], RADIUS)]
+    near = [i for i in range(len(areas.ids)) if _near(areas.polygons[i], ego[:2], RADIUS)]
     red = world.recorder.red_lights(world.red_light_ids, world.red_light_polygons, k - 1, k)
     limits = lanes.speed_limit[np.isfinite(lanes.speed_limit)]
     return Observation(
@@ -149,7 +149,7 @@ def observe(world: SumoWorld, ego_states: list[np.ndarray]) -> Observation:
         command=world.navigation_command(),
         agents=agents,
         lanes=lanes,
-        drivable=Ragged.from_rows(near_areas),
+        areas=Areas(tuple(areas.ids[i] for i in near), areas.kind[near], Ragged.from_rows([areas.polygons[i] for i in near])),
         route_centerline=world.map.geometry.centerline,
         red_lights=red,
         speed_limit=float(limits.max()) if len(limits) else float("nan"),

@@ -96,7 +96,7 @@ def _plan_consistency(log: EpisodeLog) -> float | None:
     return float(extended_comfort(current, previous, shift=log.replan_steps).value.mean())
 
 
-def plan_scene(log: EpisodeLog, step: int) -> Scene:
+def scene_at(log: EpisodeLog, step: int) -> Scene:
     """The scene at ``step``, with the agents' recorded next 5 s (NAVSIM's open-loop view of the log)."""
     stop = step + NUM_AGENT_FRAMES
     agents = log.agents
@@ -121,7 +121,7 @@ def score_plans(log: EpisodeLog) -> dict[str, float]:
     totals = {"navsim-v1.1": [], "navsim-v2.2": []}
     previous = None
     for plan in log.plans:
-        scene = plan_scene(log, plan.step)
+        scene = scene_at(log, plan.step)
         index = SceneIndex.build(scene)
         trajectory = Trajectory(plan.poses, plan.interval)
         for preset in totals:

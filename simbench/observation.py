@@ -13,7 +13,7 @@ import numpy as np
 
 from simbench.geometry import to_local
 from simbench.map_index import PolygonIndex
-from simbench.scene import AgentTracks, EgoHistory, EgoState, Lanes, NavigationCommand, Ragged, RedLights
+from simbench.scene import AgentTracks, Areas, EgoHistory, EgoState, Lanes, NavigationCommand, Ragged, RedLights
 
 HISTORY_FRAMES = 16  # t0 - 1.5 s ... t0
 RADIUS = 100.0  # [m]
@@ -31,7 +31,7 @@ class Observation:
     command: NavigationCommand
     agents: AgentTracks
     lanes: Lanes
-    drivable: Ragged  # drivable-area polygons (roadblocks, intersections) near the ego
+    areas: Areas  # drivable areas (roadblocks, intersections, car parks) near the ego
     route_centerline: np.ndarray  # (C, 2)
     red_lights: RedLights
     speed_limit: float  # [m/s] of the ego's current lane (NaN if unknown)
@@ -49,7 +49,7 @@ class Observation:
         c, s = np.cos(pose[2]), np.sin(pose[2])
         world = np.stack([pose[0] + c * gx - s * gy, pose[1] + s * gx + c * gy], axis=-1).reshape(-1, 2)
         out = np.zeros((len(RASTER_CHANNELS), size, size), dtype=np.float32)
-        out[0] = PolygonIndex.build(self.drivable).contains_any(world).reshape(size, size)
+        out[0] = PolygonIndex.build(self.areas.polygons).contains_any(world).reshape(size, size)
         out[1] = _rasterise_lines([self.lanes.centerlines[i] for i in range(len(self.lanes.ids))], pose, size, resolution)
         out[2] = _rasterise_lines([self.route_centerline], pose, size, resolution)
         now = self.agents.valid[-1]

@@ -69,12 +69,18 @@ def score_trajectories(
     *,
     previous_states: np.ndarray | None = None,
     tracker: Tracker | None = None,
+    ep_normalisation: str = "reference",
 ) -> Scores:
     """Score plans ``(G, K, 3)`` (rear axle, ego frame at t0) in ``scene`` under ``preset``.
 
     ``previous_states`` ``(G, 41, 11)`` or ``(1, 41, 11)``: the simulated states of the plans made
-    0.5 s earlier (``Scores.states`` of that call), for EC.
+    0.5 s earlier (``Scores.states`` of that call), for EC. ``ep_normalisation``: ``"reference"``
+    (each plan against the reference alone: the value it would get scored alone) or ``"batch"``
+    (NAVSIM's scorer on a set of proposals: against the best of all plans and the reference, as
+    PDM-Closed selects among its proposals).
     """
+    if ep_normalisation not in ("reference", "batch"):
+        raise ValueError(f"ep_normalisation: expected 'reference' or 'batch', got {ep_normalisation!r}")
     p = get_preset(preset)
     index = scene if isinstance(scene, SceneIndex) else SceneIndex.build(scene)
     tracker = tracker or Tracker()
@@ -96,7 +102,7 @@ def score_trajectories(
     progress = raw_progress(rollout, index)
     multiplier = np.prod([raw[n] for n in p.multipliers], axis=0)
     ref = g if s.reference is not None else None
-    raw["ep"] = _normalised_progress(progress, multiplier, ref, g, p)
+    raw["ep"] = _normalised_progress(progress, multiplier, ref, g, p, batch=ep_normalisation == "batch")
     if previous_states is not None and "ec" in dict(p.weights):
         ec = extended_comfort(states[:g], np.broadcast_to(previous_states, states[:g].shape), EC_SHIFT)
         raw["ec"], first["ec"] = ec.value, ec.first_step
@@ -106,10 +112,16 @@ def score_trajectories(
     return Scores(p.name, agent, filtered, first, _combine(filtered, p), progress[:g], states[:g])
 
 
-def _normalised_progress(progress: np.ndarray, multiplier: np.ndarray, ref: int | None, g: int, p: Preset) -> np.ndarray:
-    """EP for all rows; plan rows ``0..g-1`` against the reference row ``ref`` only (or alone without one)."""
+def _normalised_progress(
+    progress: np.ndarray, multiplier: np.ndarray, ref: int | None, g: int, p: Preset, batch: bool = False
+) -> np.ndarray:
+    """EP for all rows; plan rows ``0..g-1`` against the reference row ``ref`` only (or alone without
+    one), or with ``batch`` against the best of the plans and the reference."""
     masked = progress * multiplier
-    best = masked if ref is None else np.maximum(masked, masked[ref])
+    if batch:
+        best = np.full_like(masked, masked[: g + (ref is not None)].max())
+    else:
+        best = masked if ref is None else np.maximum(masked, masked[ref])
     best[g:] = masked[g:]  # reference and human rows normalise against themselves
     above = best > p.progress_threshold
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -1,0 +1,55 @@
+"""PDM-Closed's world model: the t0 agents extrapolated at constant velocity, and the t0 lights held."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from simbench.observation import Observation
+from simbench.scene import AGENT_STEP, NUM_AGENT_FRAMES, AgentTracks, AgentType, MapGeometry, RedLights, Scene, SceneMeta
+
+#: Nearest objects kept per type within the radius (NAVSIM's PDMObjectManager).
+KEEP = {AgentType.VEHICLE: 50, AgentType.PEDESTRIAN: 25, AgentType.BICYCLE: 10, AgentType.STATIC: 50}
+RADIUS = 100.0  # [m]
+
+
+def constant_velocity_agents(obs: Observation, num_frames: int = NUM_AGENT_FRAMES) -> AgentTracks:
+    """The agents valid at t0, moving at their t0 velocity (heading flipped for one moving backwards)."""
+    a = obs.agents
+    now = a.valid[-1].copy()
+    center0 = a.center[-1]
+    distance = np.linalg.norm(center0 - obs.ego.pose[:2], axis=1)
+    now &= distance <= RADIUS
+    for kind, count in KEEP.items():
+        of_kind = np.flatnonzero(now & (a.kind == kind))
+        if len(of_kind) > count:
+            now[of_kind[np.argsort(distance[of_kind])[count:]]] = False
+    idx = np.flatnonzero(now)
+    t = np.arange(num_frames) * AGENT_STEP
+    velocity = a.velocity[-1, idx]
+    heading = a.heading[-1, idx].copy()
+    backwards = (velocity[:, 0] * np.cos(heading) + velocity[:, 1] * np.sin(heading)) < 0
+    heading[backwards] += np.pi
+    center = center0[idx][None] + t[:, None, None] * velocity[None]
+    return AgentTracks(
+        ids=tuple(a.ids[i] for i in idx), kind=a.kind[idx], length=a.length[idx], width=a.width[idx],
+        center=center, heading=np.broadcast_to(heading, (num_frames, len(idx))).copy(),
+        velocity=np.broadcast_to(velocity, (num_frames, len(idx), 2)).copy(), valid=np.ones((num_frames, len(idx)), bool),
+    )
+
+
+def forecast_scene(obs: Observation, num_frames: int = NUM_AGENT_FRAMES) -> Scene:
+    """The scene PDM-Closed scores its proposals in: forecast agents, lights held from t0, no history (HC = 1)."""
+    from simbench.scene import EgoHistory
+
+    lanes = obs.lanes
+    route = np.flatnonzero(lanes.on_route)
+    red = obs.red_lights
+    active = np.broadcast_to(red.active[-1:], (num_frames, len(red.ids))).copy() if red.active.size else np.zeros((num_frames, len(red.ids)), bool)
+    return Scene(
+        meta=SceneMeta(f"{obs.scenario_id}@{obs.time:.1f}:pdm-forecast"),
+        ego=obs.ego,
+        history=EgoHistory.empty(),
+        agents=constant_velocity_agents(obs, num_frames),
+        map=MapGeometry(lanes, obs.areas, route, obs.route_centerline),
+        red_lights=RedLights(red.ids, red.polygons, active),
+    )

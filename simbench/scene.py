@@ -206,6 +206,7 @@ class Scene:
     reference: Trajectory | None = None
     human: Trajectory | None = None
     command: NavigationCommand = NavigationCommand.STRAIGHT
+    past_agents: AgentTracks | None = None  # the agents over the 1.5 s before t0 (last frame = t0), for observations
 
     def validate(self) -> "Scene":
         """Check shapes, dtypes and values; raise ``ValueError`` naming the field. Returns ``self``."""

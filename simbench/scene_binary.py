@@ -49,13 +49,18 @@ def scene_to_arrays(scene: Scene) -> tuple[dict[str, np.ndarray], dict]:
     for name, traj in (("reference", scene.reference), ("human", scene.human)):
         if traj is not None:
             arrays[name + ".poses"] = traj.poses
+    past = scene.past_agents
+    if past is not None:
+        for name in ("kind", "length", "width", "center", "heading", "velocity", "valid"):
+            arrays[f"past_agents.{name}"] = getattr(past, name)
     v = scene.ego.vehicle
     meta = {
         "format": FORMAT, "version": VERSION,
         "scene": {"id": scene.meta.scene_id, "scenario": scene.meta.scenario, "seed": scene.meta.seed, "t0": scene.meta.t0},
         "ego": {"yaw_rate": scene.ego.yaw_rate, "steering_angle": scene.ego.steering_angle,
                 "vehicle": [v.width, v.front, v.rear, v.wheel_base]},
-        "ids": {"agents": list(a.ids), "lanes": list(lanes.ids), "areas": list(m.areas.ids), "red_lights": list(scene.red_lights.ids)},
+        "ids": {"agents": list(a.ids), "lanes": list(lanes.ids), "areas": list(m.areas.ids), "red_lights": list(scene.red_lights.ids),
+                **({"past_agents": list(scene.past_agents.ids)} if scene.past_agents is not None else {})},
         "intervals": {n: t.interval for n, t in (("reference", scene.reference), ("human", scene.human)) if t is not None},
         "command": int(scene.command),
     }
@@ -90,9 +95,17 @@ def scene_from_arrays(arr: dict[str, np.ndarray], meta: dict, source: str = "sce
             red_lights=RedLights(tuple(ids["red_lights"]), rag["red_lights.polygons"], arr["red_lights.active"]),
             reference=trajectories["reference"], human=trajectories["human"],
             command=NavigationCommand(meta["command"]),
+            past_agents=_past_agents(arr, ids),
         )
     except KeyError as e:
         raise ValueError(f"{source}: missing field {e.args[0]!r}") from None
+
+
+def _past_agents(arr: dict, ids: dict) -> AgentTracks | None:
+    if "past_agents" not in ids:
+        return None
+    p = {name: arr[f"past_agents.{name}"] for name in ("kind", "length", "width", "center", "heading", "velocity", "valid")}
+    return AgentTracks(tuple(ids["past_agents"]), **p)
 
 
 def save_scene(scene: Scene, path: str | os.PathLike) -> None:

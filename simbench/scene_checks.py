@@ -31,6 +31,8 @@ def validate_scene(scene) -> None:
     if len(h.t) and (np.any(np.diff(h.t) <= 0) or h.t[-1] > 1e-9):
         raise ValueError(f"history.t: expected strictly increasing times <= 0 s, got {h.t.tolist()}")
     _validate_agents(scene.agents)
+    if scene.past_agents is not None:
+        _validate_agents(scene.past_agents, "past_agents")
     _validate_map(scene.map)
     r = scene.red_lights
     r.polygons.validate("red_lights.polygons", min_length=3)
@@ -39,26 +41,26 @@ def validate_scene(scene) -> None:
         raise ValueError(f"red_lights.polygons: expected {len(r.ids)} polygons (one per id), got {len(r.polygons)}")
 
 
-def _validate_agents(a) -> None:
+def _validate_agents(a, field: str = "agents") -> None:
     t, n = a.valid.shape if a.valid.ndim == 2 else (None, None)
-    _check("agents.valid", a.valid, (None, None), "b")
+    _check(f"{field}.valid", a.valid, (None, None), "b")
     if len(a.ids) != n:
-        raise ValueError(f"agents.ids: expected {n} ids (one per agent column), got {len(a.ids)}")
+        raise ValueError(f"{field}.ids: expected {n} ids (one per agent column), got {len(a.ids)}")
     if len(set(a.ids)) != len(a.ids):
-        raise ValueError("agents.ids: expected unique ids, got duplicates")
-    _check("agents.kind", a.kind, (n,), "iu")
+        raise ValueError(f"{field}.ids: expected unique ids, got duplicates")
+    _check(f"{field}.kind", a.kind, (n,), "iu")
     if n and (a.kind.min() < 0 or a.kind.max() > 3):
-        raise ValueError(f"agents.kind: expected values in 0..3 (vehicle, pedestrian, bicycle, static), got {np.unique(a.kind)}")
-    _check("agents.length", a.length, (n,), "f")
-    _check("agents.width", a.width, (n,), "f")
+        raise ValueError(f"{field}.kind: expected values in 0..3 (vehicle, pedestrian, bicycle, static), got {np.unique(a.kind)}")
+    _check(f"{field}.length", a.length, (n,), "f")
+    _check(f"{field}.width", a.width, (n,), "f")
     if n and (np.any(a.length <= 0) or np.any(a.width <= 0)):
-        raise ValueError("agents.length/width: expected positive box sizes [m]")
-    _check("agents.center", a.center, (t, n, 2), "f", finite=False)
-    _check("agents.heading", a.heading, (t, n), "f", finite=False)
-    _check("agents.velocity", a.velocity, (t, n, 2), "f", finite=False)
+        raise ValueError(f"{field}.length/width: expected positive box sizes [m]")
+    _check(f"{field}.center", a.center, (t, n, 2), "f", finite=False)
+    _check(f"{field}.heading", a.heading, (t, n), "f", finite=False)
+    _check(f"{field}.velocity", a.velocity, (t, n, 2), "f", finite=False)
     for name, arr in (("center", a.center), ("heading", a.heading), ("velocity", a.velocity)):
         if not np.all(np.isfinite(arr[a.valid])):
-            raise ValueError(f"agents.{name}: expected finite values wherever valid, got NaN or inf")
+            raise ValueError(f"{field}.{name}: expected finite values wherever valid, got NaN or inf")
 
 
 def _validate_map(m) -> None:

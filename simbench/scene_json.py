@@ -129,7 +129,8 @@ def _names(enum) -> dict[str, int]:
 def scene_from_json(data: dict, source: str = "scene") -> Scene:
     """Parse a JSON scene object; raises :class:`SceneFormatError` naming the field."""
     r = _Reader(data, "", source).obj(
-        {"format", "version", "id", "scenario", "seed", "t0", "command", "ego", "history", "agents", "map", "red_lights", "reference", "human"}
+        {"format", "version", "id", "scenario", "seed", "t0", "command", "ego", "history", "agents", "past_agents", "map", "red_lights",
+         "reference", "human"}
     )
     if r.get("format").value != FORMAT:
         raise r.get("format").fail(f"{FORMAT!r}")
@@ -147,6 +148,8 @@ def scene_from_json(data: dict, source: str = "scene") -> Scene:
         reference=_trajectory(r.get("reference")) if r.has("reference") else None,
         human=_trajectory(r.get("human")) if r.has("human") else None,
         command=NavigationCommand(r.get("command", "straight").choice(_names(NavigationCommand))),
+        past_agents=_agents(r.get("past_agents"), r.get("past_agents").obj({"num_frames", "tracks"}).get("num_frames", 16).integer(minimum=1))
+        if r.has("past_agents") else None,
     ).validate()
 
 
@@ -317,9 +320,7 @@ def _trajectory(r: _Reader) -> Trajectory:
     return Trajectory(poses, r.get("interval", 0.5).number(positive=True, unit="s"))
 
 
-def scene_to_json(scene: Scene) -> dict:
-    """The JSON form of ``scene`` (explicit per-frame arrays; values at invalid frames are not kept)."""
-    a, m = scene.agents, scene.map
+def _tracks_to_json(a: AgentTracks) -> dict:
     tracks = []
     for k, agent_id in enumerate(a.ids):
         frames = np.flatnonzero(a.valid[:, k])
@@ -334,6 +335,12 @@ def scene_to_json(scene: Scene) -> dict:
         if not a.valid[lo:hi, k].all():
             track["valid"] = a.valid[lo:hi, k].tolist()
         tracks.append(track)
+    return {"num_frames": a.num_frames, "tracks": tracks}
+
+
+def scene_to_json(scene: Scene) -> dict:
+    """The JSON form of ``scene`` (explicit per-frame arrays; values at invalid frames are not kept)."""
+    a, m = scene.agents, scene.map
     lanes = m.lanes
     v = scene.ego.vehicle
     h = scene.history
@@ -350,7 +357,7 @@ def scene_to_json(scene: Scene) -> dict:
              "acceleration": h.states[k, 5:7].tolist(), "yaw_rate": float(h.states[k, S.ANGULAR_VELOCITY])}
             for k in range(len(h.t))
         ],
-        "agents": {"num_frames": a.num_frames, "tracks": tracks},
+        "agents": _tracks_to_json(a),
         "map": {
             "lanes": [
                 {"id": lid, "centerline": lanes.centerlines[k].tolist(), "width": float(lanes.width[k]),
@@ -372,6 +379,8 @@ def scene_to_json(scene: Scene) -> dict:
     for name, traj in (("reference", scene.reference), ("human", scene.human)):
         if traj is not None:
             out[name] = {"interval": traj.interval, "poses": traj.poses[0].tolist()}
+    if scene.past_agents is not None:
+        out["past_agents"] = _tracks_to_json(scene.past_agents)
     return out
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 from pathlib import Path
@@ -35,10 +36,12 @@ def scene():
     map_ = with_area(straight_road(lanes=2, oncoming_lanes=1), [[20, -2], [30, -2], [30, 9], [20, 9]])
     lights = RedLights(("tl",), Ragged.from_rows([[[40, -1.75], [42, -1.75], [42, 1.75], [40, 1.75]]]), np.zeros((51, 1), bool))
     lights.active[10:30, 0] = True
-    return make_scene(
+    scene = make_scene(
         map_, ego_speed=8.0, red_lights=lights, human=constant_speed_plan(7.0), scene_id="io-test",
         agents=[agent("lead", x=30.0, speed=5.0, frames=(3, 40)), agent("cone", x=60.0, y=3.5, kind=AgentType.STATIC, length=0.5, width=0.5)],
     )
+    past = agent_tracks([agent("lead", x=22.5, speed=5.0, frames=(2, 16))], num_frames=16)
+    return dataclasses.replace(scene, past_agents=past).validate()
 
 
 def assert_same(a, b):

@@ -15,6 +15,7 @@ from simbench.scene import AgentType, Ragged, RedLights
 from simbench.scene_binary import load_scene, save_scene, scene_to_arrays
 from simbench.scene_builder import (
     agent,
+    agent_tracks,
     constant_speed_plan,
     make_scene,
     straight_road,

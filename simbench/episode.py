@@ -11,9 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from simbench.geometry import polyline_project, segment_distance, to_local
-from simbench.observation import HISTORY_FRAMES, RADIUS, Observation
+from simbench.observation import HISTORY_FRAMES, RADIUS, Observation, crop_areas, crop_lanes
 from simbench.policy import Policy, ScenarioInfo, drives_in_sumo
-from simbench.scene import AGENT_STEP, AgentTracks, Areas, EgoHistory, EgoState, Lanes, MapGeometry, Ragged, RedLights
+from simbench.scene import AGENT_STEP, AgentTracks, EgoHistory, EgoState, MapGeometry, RedLights
 from simbench.states import PACIFICA, rear_axle_to_center
 from simbench.states import StateIndex as S
 from simbench.sumo_build import BuiltScenario
@@ -48,6 +48,7 @@ class EpisodeLog:
     collisions: tuple[dict, ...]
     termination: str  # "goal", "duration" or "off_map"
     replan_steps: int
+    commands: np.ndarray  # (T,) int8 NavigationCommand per step
 
     @property
     def duration(self) -> float:
@@ -69,11 +70,12 @@ def run_episode(built: BuiltScenario, policy: Policy, tracker: Tracker | None = 
     total = int(round(spec.duration / AGENT_STEP))
     policy.reset(ScenarioInfo(spec.scenario_id, spec.family, spec.seed, spec.replan_interval, policy_seed))
     plans: list[PlanRecord] = []
-    ego_states = []
+    ego_states, commands = [], []
     termination = "duration"
     with SumoWorld(built, expert=expert) as world:
         goal = _goal_progress(world)
         ego_states.append(world.ego_state)
+        commands.append(int(world.navigation_command()))
         cursor, states = 0, None
         for step in range(total):
             if expert:
@@ -87,6 +89,7 @@ def run_episode(built: BuiltScenario, policy: Policy, tracker: Tracker | None = 
                 world.step(states[min(cursor, len(states) - 1)])
                 cursor += 1
             ego_states.append(world.ego_state)
+            commands.append(int(world.navigation_command()))
             if world.ego_route_progress() >= goal:
                 termination = "goal"
                 break
@@ -99,6 +102,7 @@ def run_episode(built: BuiltScenario, policy: Policy, tracker: Tracker | None = 
             ego_states=np.stack(ego_states), agents=recorder.agent_tracks(),
             red_lights=recorder.red_lights(world.red_light_ids, world.red_light_polygons), map=world.map.geometry,
             plans=tuple(plans), collisions=tuple(world.collisions), termination=termination, replan_steps=steps_per_plan,
+            commands=np.array(commands, dtype=np.int8),
         )
 
 
@@ -135,9 +139,7 @@ def observe(world: SumoWorld, ego_states: list[np.ndarray]) -> Observation:
     agents = world.recorder.agent_tracks(start, k)
     ego = world.ego_state
     past = np.stack(ego_states[-HISTORY_FRAMES:])
-    lanes, keep = crop_lanes(world.map.geometry.lanes, ego[:2], RADIUS)
-    areas = world.map.geometry.areas
-    near = [i for i in range(len(areas.ids)) if _near(areas.polygons[i], ego[:2], RADIUS)]
+    lanes, _ = crop_lanes(world.map.geometry.lanes, ego[:2], RADIUS)
     red = world.recorder.red_lights(world.red_light_ids, world.red_light_polygons, k - 1, k)
     limits = lanes.speed_limit[np.isfinite(lanes.speed_limit)]
     return Observation(
@@ -149,32 +151,11 @@ def observe(world: SumoWorld, ego_states: list[np.ndarray]) -> Observation:
         command=world.navigation_command(),
         agents=agents,
         lanes=lanes,
-        areas=Areas(tuple(areas.ids[i] for i in near), areas.kind[near], Ragged.from_rows([areas.polygons[i] for i in near])),
+        areas=crop_areas(world.map.geometry.areas, ego[:2], RADIUS),
         route_centerline=world.map.geometry.centerline,
         red_lights=red,
         speed_limit=float(limits.max()) if len(limits) else float("nan"),
     )
-
-
-def _near(points: np.ndarray, center: np.ndarray, radius: float) -> bool:
-    _, d = polyline_project(center, np.asarray(points)) if len(points) > 1 else (0, np.linalg.norm(points[0] - center))
-    return bool(d <= radius)
-
-
-def crop_lanes(lanes: Lanes, center: np.ndarray, radius: float) -> tuple[Lanes, np.ndarray]:
-    """Lanes with a centreline point or segment within ``radius`` of ``center``; successors re-indexed."""
-    keep = np.array([_near(lanes.centerlines[i], center, radius) for i in range(len(lanes.ids))], dtype=bool)
-    new_index = np.full(len(lanes.ids), -1)
-    new_index[keep] = np.arange(keep.sum())
-    kept = np.flatnonzero(keep)
-    successors = [[int(new_index[s]) for s in lanes.successors[i] if new_index[s] >= 0] for i in kept]
-    return Lanes(
-        ids=tuple(lanes.ids[i] for i in kept),
-        centerlines=Ragged.from_rows([lanes.centerlines[i] for i in kept]),
-        polygons=Ragged.from_rows([lanes.polygons[i] for i in kept]),
-        width=lanes.width[keep], successors=Ragged.from_rows(successors, width=None, dtype=np.int64),
-        on_route=lanes.on_route[keep], is_connector=lanes.is_connector[keep], speed_limit=lanes.speed_limit[keep],
-    ), keep
 
 
 def ego_frame_path(states: np.ndarray, origin: np.ndarray) -> np.ndarray:
@@ -182,4 +163,4 @@ def ego_frame_path(states: np.ndarray, origin: np.ndarray) -> np.ndarray:
     return to_local(states[:, :3], origin)
 
 
-__all__ = ["EpisodeLog", "PlanRecord", "crop_lanes", "ego_frame_path", "observe", "run_episode"]
+__all__ = ["EpisodeLog", "PlanRecord", "ego_frame_path", "observe", "run_episode"]

@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simbench.geometry import to_local
+from simbench.geometry import polyline_project, to_local
 from simbench.map_index import PolygonIndex
-from simbench.scene import AgentTracks, Areas, EgoHistory, EgoState, Lanes, NavigationCommand, Ragged, RedLights
+from simbench.scene import AgentTracks, Areas, EgoHistory, EgoState, Lanes, NavigationCommand, Ragged, RedLights, Scene
 
 HISTORY_FRAMES = 16  # t0 - 1.5 s ... t0
 RADIUS = 100.0  # [m]
@@ -78,3 +78,49 @@ def _rasterise_lines(lines: list[np.ndarray], pose: np.ndarray, size: int, resol
         ok = (i >= 0) & (i < size) & (j >= 0) & (j < size)
         grid[i[ok], j[ok]] = 1.0
     return grid
+
+
+def _near(points: np.ndarray, center: np.ndarray, radius: float) -> bool:
+    _, d = polyline_project(center, np.asarray(points)) if len(points) > 1 else (0, np.linalg.norm(points[0] - center))
+    return bool(d <= radius)
+
+
+def crop_lanes(lanes: Lanes, center: np.ndarray, radius: float) -> tuple[Lanes, np.ndarray]:
+    """Lanes with a centreline point or segment within ``radius`` of ``center``; successors re-indexed."""
+    keep = np.array([_near(lanes.centerlines[i], center, radius) for i in range(len(lanes.ids))], dtype=bool)
+    new_index = np.full(len(lanes.ids), -1)
+    new_index[keep] = np.arange(keep.sum())
+    kept = np.flatnonzero(keep)
+    successors = [[int(new_index[s]) for s in lanes.successors[i] if new_index[s] >= 0] for i in kept]
+    return Lanes(
+        ids=tuple(lanes.ids[i] for i in kept),
+        centerlines=Ragged.from_rows([lanes.centerlines[i] for i in kept]),
+        polygons=Ragged.from_rows([lanes.polygons[i] for i in kept]),
+        width=lanes.width[keep], successors=Ragged.from_rows(successors, width=None, dtype=np.int64),
+        on_route=lanes.on_route[keep], is_connector=lanes.is_connector[keep], speed_limit=lanes.speed_limit[keep],
+    ), keep
+
+
+
+def crop_areas(areas: Areas, center: np.ndarray, radius: float) -> Areas:
+    """Areas with an outline point or edge within ``radius`` of ``center``."""
+    near = [i for i in range(len(areas.ids)) if _near(np.vstack([areas.polygons[i], areas.polygons[i][:1]]), center, radius)]
+    return Areas(tuple(areas.ids[i] for i in near), areas.kind[near], Ragged.from_rows([areas.polygons[i] for i in near]))
+
+
+def observation_from_scene(scene: Scene) -> Observation:
+    """What a planner sees at a cached scene's t0 (its past agents, or frame 0 without them)."""
+    pose = scene.ego.pose
+    past = scene.past_agents
+    if past is None:
+        a = scene.agents
+        past = AgentTracks(a.ids, a.kind, a.length, a.width, a.center[:1], a.heading[:1], a.velocity[:1], a.valid[:1])
+    lanes, _ = crop_lanes(scene.map.lanes, pose[:2], RADIUS)
+    red = scene.red_lights
+    limits = lanes.speed_limit[np.isfinite(lanes.speed_limit)]
+    return Observation(
+        scenario_id=scene.meta.scenario or scene.meta.scene_id, time=scene.meta.t0, ego=scene.ego, history=scene.history,
+        command=scene.command, agents=past, lanes=lanes, areas=crop_areas(scene.map.areas, pose[:2], RADIUS),
+        route_centerline=scene.map.centerline, red_lights=RedLights(red.ids, red.polygons, red.active[:1]),
+        speed_limit=float(limits.max()) if len(limits) else float("nan"),
+    )

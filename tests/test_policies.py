@@ -64,9 +64,9 @@ def planner_server():
 
 
 def test_registry_holds_the_baselines_and_unknown_names_list_them():
-    assert {"constant_velocity", "idm", "expert", "remote"} <= set(registered())
-    with pytest.raises(ValueError, match="unknown policy 'pdm'; known: constant_velocity, expert, idm, remote"):
-        load_policy_class("pdm")
+    assert {"constant_velocity", "idm", "expert", "remote", "pdm_closed"} <= set(registered())
+    with pytest.raises(ValueError, match="unknown policy 'pdm_open'; known: constant_velocity, expert, idm, pdm_closed, remote"):
+        load_policy_class("pdm_open")
 
 
 def test_an_incomplete_policy_class_is_refused():
@@ -76,7 +76,7 @@ def test_an_incomplete_policy_class_is_refused():
         load_policy_class("no_such_module:Thing")
 
 
-@pytest.mark.parametrize("name", ["constant_velocity", "idm", "expert", "remote"])
+@pytest.mark.parametrize("name", sorted(registered()))
 def test_every_registered_policy_drives_a_short_episode(name, planner_server, monkeypatch):
     monkeypatch.setenv("SIMBENCH_REMOTE_URL", planner_server[0])
     spec, folder = load_scenario("follow_stop-0001")

@@ -109,6 +109,79 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
         return 2
 
 
+def cmd_cache(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.table import Table
+
+    from simbench.scene_cache import CacheOptions, SceneCache, build_cache
+    from simbench.suites import load_suite
+
+    try:
+        if args.action == "info":
+            cache = SceneCache(args.dir)
+            table = Table(title=f"{args.dir}: {len(cache)} scenes")
+            for column in ("split", "family", "scenes"):
+                table.add_column(column)
+            for (split, family), count in sorted(cache.counts().items()):
+                table.add_row(split, family, str(count))
+            Console().print(table)
+            return 0
+        suite = load_suite(args.suite)
+        out = Path(args.out or f"cache/{Path(args.suite).stem}")
+        options = CacheOptions(native_10hz=args.native_10hz)
+        stats = {"failed": 0}
+        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
+                      TimeRemainingColumn(), console=Console(stderr=True)) as progress:
+            task = progress.add_task(f"cache {suite.name}", total=len(suite.scenario_ids), info="")
+
+            def on_result(scenario_id, status, value):
+                stats["failed"] += status != "ok"
+                progress.update(task, advance=1, info=f"failed {stats['failed']}")
+
+            counts = build_cache(suite.scenario_ids, suite.name, out, options, args.workers, args.resume, on_result)
+        print(f"{out}: {counts['scenes']} scenes from {counts['scenarios']} scenarios ({counts['errors']} failed)")
+        return 0
+    except (ValueError, OSError) as e:
+        print(f"simbench cache: {e}", file=sys.stderr)
+        return 2
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from simbench.evaluation import evaluate
+    from simbench.report_table import eval_table
+    from simbench.scene_cache import SceneCache
+
+    try:
+        cache = SceneCache(args.cache)
+        scenarios = len({e.scenario_id for e in cache.entries})
+        out = Path(args.out or f"runs/eval-{args.policy.replace(':', '_')}-{Path(args.cache).name}-{args.preset}")
+        stats = {"scores": [], "failed": 0}
+        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
+                      TimeRemainingColumn(), console=Console(stderr=True)) as progress:
+            task = progress.add_task(f"eval {args.policy}", total=scenarios, info="")
+
+            def on_result(scenario_id, rows):
+                stats["failed"] += sum(r["status"] != "ok" for r in rows)
+                stats["scores"] += [r["score"] for r in rows if r["status"] == "ok"]
+                mean = sum(stats["scores"]) / len(stats["scores"]) if stats["scores"] else float("nan")
+                progress.update(task, advance=1, info=f"failed scenes {stats['failed']}  mean {mean:.3f}")
+
+            records, summary = evaluate(args.policy, Path(args.cache), args.preset, out, args.workers, args.resume, on_result)
+    except (ValueError, OSError, TypeError) as e:
+        print(f"simbench eval: {e}", file=sys.stderr)
+        return 2
+    eval_table(summary, f"{args.policy} on {args.cache} ({args.preset}) -> {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="simbench", description="Closed-loop and NAVSIM-style benchmark for driving planners.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -138,6 +211,27 @@ def build_parser() -> argparse.ArgumentParser:
         p = scen_sub.add_parser(action, help=f"{action} one scenario (FAMILY-SEED)")
         p.add_argument("id")
     scen.set_defaults(run=cmd_scenarios)
+
+    cache = sub.add_parser("cache", help="build or inspect a scene cache (NAVSIM-style scenes from expert runs)")
+    cache_sub = cache.add_subparsers(dest="action", required=True)
+    cbuild = cache_sub.add_parser("build", help="run the expert through a suite and cache a scene every 0.5 s")
+    cbuild.add_argument("--suite", required=True, help="train, test, smoke or a suite .yaml file")
+    cbuild.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    cbuild.add_argument("--out", help="cache folder (default: cache/SUITE)")
+    cbuild.add_argument("--resume", action="store_true", help="continue an interrupted build")
+    cbuild.add_argument("--native-10hz", action="store_true", help="keep SUMO's 10 Hz actor states (NAVSIM interpolates 2 Hz)")
+    cinfo = cache_sub.add_parser("info", help="scene counts per split and family")
+    cinfo.add_argument("dir")
+    cache.set_defaults(run=cmd_cache)
+
+    ev = sub.add_parser("eval", help="NAVSIM-style open-loop evaluation on a scene cache")
+    ev.add_argument("--policy", required=True)
+    ev.add_argument("--cache", required=True, help="a folder built by 'simbench cache build'")
+    ev.add_argument("--preset", default="navsim-v1.1", choices=sorted(PRESETS))
+    ev.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ev.add_argument("--out", help="output folder (default: runs/eval-POLICY-CACHE-PRESET)")
+    ev.add_argument("--resume", action="store_true")
+    ev.set_defaults(run=cmd_eval)
     return parser
 
 

@@ -109,7 +109,7 @@ def _half_planes(triangles: np.ndarray) -> np.ndarray:
 def _triangulate(polygons: Ragged) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     tris, bounds, owners = [], [], []
     for k in range(len(polygons)):
-        ring = np.asarray(polygons[k], dtype=np.float64)
+        ring = np.array(polygons[k], dtype=np.float64)  # a writable copy: earcut refuses read-only (memory-mapped) arrays
         if len(ring) > 3 and np.array_equal(ring[0], ring[-1]):
             ring = ring[:-1]
         n = len(ring)

@@ -42,3 +42,20 @@ def summary_table(summary: dict, title: str, console: Console | None = None) -> 
         table.add_row(name if name != "overall" else "[bold]overall[/bold]", f"{g['ok']}/{g['scenarios']}", *cells,
                       end_section=name == rows[-2][0] if len(rows) > 1 else False)
     (console or Console(width=None if sys.stdout.isatty() else 200)).print(table)
+
+
+def eval_table(summary: dict, title: str, console: Console | None = None) -> None:
+    """Per-family and overall: the final score and every filtered sub-score (raw in brackets where it differs)."""
+    groups = list(summary["families"].items()) + [("overall", summary["overall"])]
+    names = sorted({k for _, g in groups for k in g["filtered"]})
+    table = Table(title=title)
+    for column in ["family", "ok/all", "score"] + [n.upper() for n in names]:
+        table.add_column(column, justify="left" if column == "family" else "right")
+    for name, g in groups:
+        cells = []
+        for n in names:
+            f, r = g["filtered"].get(n), g["raw"].get(n)
+            cells.append("-" if f is None else f"{f:.3f}" + (f" ({r:.3f})" if r is not None and abs(r - f) > 5e-4 else ""))
+        score = "-" if g["score"] is None else f"{g['score']:.4f}"
+        table.add_row(name, f"{g['ok']}/{g['scenes']}", score, *cells)
+    (console or Console(width=None if sys.stdout.isatty() else 220)).print(table)

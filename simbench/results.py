@@ -36,8 +36,8 @@ def drop_torn_tail(path: Path) -> None:
             f.truncate(data.rfind(b"\n") + 1)
 
 
-def read_records(path: Path) -> list[dict]:
-    """Complete records in ``path`` (a torn last line from an interruption is skipped); later lines win."""
+def read_records(path: Path, key: str = "scenario_id") -> list[dict]:
+    """Complete records in ``path`` (a torn last line from an interruption is skipped); for a repeated ``key``, the later line wins."""
     if not path.exists():
         return []
     records = {}
@@ -46,7 +46,7 @@ def read_records(path: Path) -> list[dict]:
             record = json.loads(line)
         except json.JSONDecodeError:
             continue
-        records[record["scenario_id"]] = record
+        records[record[key]] = record
     return list(records.values())
 
 

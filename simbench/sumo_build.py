@@ -19,7 +19,7 @@ from xml.sax.saxutils import quoteattr
 from simbench.scenario import DEFAULT_TYPES, ScenarioSpec, VehicleType
 from simbench.states import PACIFICA
 
-BUILD_VERSION = 2  # bump when the generated files change
+BUILD_VERSION = 3  # bump when the generated files change
 EGO_ID = "ego"
 EGO_TYPE = "simbench_ego"
 #: Options shared by libsumo runs and the generated .sumocfg (see reference: sumo.md section 1).
@@ -165,8 +165,10 @@ def _vtype_xml(t: VehicleType) -> str:
 def _write_routes(spec: ScenarioSpec, out: Path) -> None:
     types = {t.id: t for t in DEFAULT_TYPES} | {t.id: t for t in spec.vehicle_types}
     xml = ["<routes>\n"] + [_vtype_xml(t) for t in types.values()]
-    xml.append(f'  <vType id="{EGO_TYPE}" length="{PACIFICA.length}" width="{PACIFICA.width}" minGap="1.0" accel="2.6" '
-               f'decel="6.0" sigma="0" tau="1.0" maxSpeed="40"/>\n')
+    # The expert ego drives with SUMO's IDM (smooth accelerations: a human-like history for HC) rather
+    # than Krauss, whose bang-bang accelerations fail every jerk bound.
+    xml.append(f'  <vType id="{EGO_TYPE}" length="{PACIFICA.length}" width="{PACIFICA.width}" minGap="2.0" accel="2.0" '
+               f'decel="3.5" emergencyDecel="9.0" tau="1.2" maxSpeed="40" carFollowModel="IDM" delta="4"/>\n')
     for f in spec.background.flows:
         xml.append(f'  <route id="route_{f.id}" edges="{" ".join(f.route)}"/>\n')
     departures = []  # (depart, xml) sorted: SUMO reads route files in departure order

@@ -131,7 +131,7 @@ def cmd_cache(args: argparse.Namespace) -> int:
             return 0
         suite = load_suite(args.suite)
         out = Path(args.out or f"cache/{Path(args.suite).stem}")
-        options = CacheOptions(native_10hz=args.native_10hz)
+        options = CacheOptions(native_10hz=args.native_10hz, two_stage_every=args.two_stage_every)
         stats = {"failed": 0}
         with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
                       TimeRemainingColumn(), console=Console(stderr=True)) as progress:
@@ -179,6 +179,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
         print(f"simbench eval: {e}", file=sys.stderr)
         return 2
     eval_table(summary, f"{args.policy} on {args.cache} ({args.preset}) -> {out}")
+    if "two_stage" in summary:
+        ts = summary["two_stage"]
+        print(f"two-stage EPDMS {ts['epdms']:.4f} over {ts['ok']}/{ts['groups']} groups (stage one {ts['stage_one']:.4f}, stage two {ts['stage_two']:.4f})")
     return 0
 
 
@@ -220,6 +223,8 @@ def build_parser() -> argparse.ArgumentParser:
     cbuild.add_argument("--out", help="cache folder (default: cache/SUITE)")
     cbuild.add_argument("--resume", action="store_true", help="continue an interrupted build")
     cbuild.add_argument("--native-10hz", action="store_true", help="keep SUMO's 10 Hz actor states (NAVSIM interpolates 2 Hz)")
+    cbuild.add_argument("--two-stage-every", type=float, default=0.0, metavar="SECONDS",
+                        help="also cache v2.2 second-stage scenes for a group every SECONDS (0: none)")
     cinfo = cache_sub.add_parser("info", help="scene counts per split and family")
     cinfo.add_argument("dir")
     cache.set_defaults(run=cmd_cache)

@@ -18,8 +18,9 @@ from simbench.results import append_record, drop_torn_tail, read_records, write_
 from simbench.scene_cache import SceneCache
 
 
-def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, preset: str) -> list[dict]:
-    """Worker side: every scene of one scenario in time order (so EC can see the previous plan)."""
+def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, preset: str, two_stage: bool = False) -> list[dict]:
+    """Worker side: every scene of one scenario in time order (so EC can see the previous plan);
+    with ``two_stage``, then the scenario's two-stage groups (records with a ``group`` key)."""
     from simbench.observation import observation_from_scene
     from simbench.policy import make_policy
     from simbench.scoring import score_trajectories
@@ -27,6 +28,7 @@ def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, pr
     cache = SceneCache(cache_dir)
     policy = make_policy(policy_name)
     records, previous, previous_step = [], None, None
+    plans = {}
     for scene_id in scene_ids:
         entry = cache._by_id[scene_id]
         record = {"scene_id": scene_id, "scenario_id": entry.scenario_id, "family": entry.family, "split": entry.split}
@@ -39,14 +41,81 @@ def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, pr
                           filtered={k: float(v[0]) for k, v in scores.filtered.items()},
                           raw={k: float(v[0]) for k, v in scores.raw.items()})
             previous, previous_step = scores.states[0], entry.step
+            plans[scene_id] = (scene, plan, scores)
         except Exception as e:  # one scene's failure is its own error record
             record.update(status="error", error=f"{type(e).__name__}: {e}")
             previous = None
         records.append(record)
+    if two_stage:
+        records += _two_stage_groups(cache, scene_ids, plans, policy, preset)
     return records
 
 
+def _two_stage_groups(cache: SceneCache, scene_ids: list[str], plans: dict, policy, preset: str) -> list[dict]:
+    """One record per group: 1/2 [S1(orig) sum w S2(now) + S1(prev) sum w' S2(prev)] (simbench.two_stage)."""
+    from simbench.geometry import to_world
+    from simbench.metrics import extended_comfort
+    from simbench.observation import observation_from_scene
+    from simbench.presets import preset as get_preset
+    from simbench.scoring import combine, score_trajectories
+    from simbench.two_stage import group_score, weights
+
+    p = get_preset(preset)
+    shift = int(round(cache.options.interval / 0.1))
+    second = {}
+    for e in cache.entries:
+        if e.stage == 2 and e.group in scene_ids:
+            second.setdefault(e.group, {}).setdefault(e.pair, {})[e.role] = e
+    out = []
+    for group, pairs in sorted(second.items()):
+        entry = cache._by_id[group]
+        record = {"group": group, "scene_id": f"{group}#two-stage", "scenario_id": entry.scenario_id, "family": entry.family,
+                  "split": entry.split}
+        prev_id = next((i for i in scene_ids if cache._by_id[i].step == entry.step - shift), None)
+        try:
+            if group not in plans or prev_id not in plans:
+                raise RuntimeError(f"first-stage scene {group if group not in plans else prev_id} failed")
+            stage1 = {}
+            orig_scene, orig_plan, orig_scores = plans[group]
+            prev_scene, prev_plan, prev_scores = plans[prev_id]
+            ec = float(orig_scores.filtered.get("ec", np.ones(1))[0])
+            for name, scores in (("orig", orig_scores), ("prev", prev_scores)):
+                sub = {k: v.copy() for k, v in scores.filtered.items()}
+                sub["ec"] = np.array([ec])
+                stage1[name] = float(combine(sub, p)[0])
+            s2 = {"now": [], "prev": []}
+            starts = {"now": [], "prev": []}
+            for i in sorted(pairs):
+                states, results = {}, {}
+                for role in ("now", "prev"):
+                    scene = cache.load(pairs[i][role].scene_id)
+                    plan = policy.plan(observation_from_scene(scene))
+                    results[role] = score_trajectories(scene, plan, preset)
+                    states[role] = results[role].states
+                    starts[role].append(scene.ego.pose[:2])
+                pair_ec = extended_comfort(states["now"], states["prev"], shift).value
+                for role in ("now", "prev"):
+                    sub = {k: v.copy() for k, v in results[role].filtered.items()}
+                    sub["ec"] = pair_ec
+                    s2[role].append(float(combine(sub, p)[0]))
+            end_now = to_world(orig_plan.poses[0, -1], orig_scene.ego.pose)[:2]
+            end_prev = to_world(prev_plan.poses[0, -1], prev_scene.ego.pose)[:2]
+            w_now, w_prev = weights(end_now, np.array(starts["now"])), weights(end_prev, np.array(starts["prev"]))
+            record.update(status="ok", score=group_score(stage1["orig"], stage1["prev"], np.array(s2["now"]), w_now, np.array(s2["prev"]), w_prev),
+                          stage_one={"orig": stage1["orig"], "prev": stage1["prev"]},
+                          stage_two={"now": float(np.dot(w_now, s2["now"])), "prev": float(np.dot(w_prev, s2["prev"]))},
+                          filtered={}, raw={})
+        except Exception as e:
+            record.update(status="error", error=f"{type(e).__name__}: {e}")
+        out.append(record)
+    return out
+
+
 def summarise_eval(records: list[dict], preset: str) -> dict:
+    """Means over scenes (one-stage) and, where the cache has second-stage scenes, over two-stage groups."""
+    groups = [r for r in records if "group" in r]
+    records = [r for r in records if "group" not in r]
+
     def group(rows):
         ok = [r for r in rows if r["status"] == "ok"]
         out = {"scenes": len(rows), "ok": len(ok), "errors": len(rows) - len(ok), "score": float(np.mean([r["score"] for r in ok])) if ok else None}
@@ -56,12 +125,25 @@ def summarise_eval(records: list[dict], preset: str) -> dict:
         return out
 
     families = sorted({r["family"] for r in records})
-    return {"preset": preset, "overall": group(records), "families": {f: group([r for r in records if r["family"] == f]) for f in families},
-            "failed_ids": sorted(r["scene_id"] for r in records if r["status"] != "ok")}
+    out = {"preset": preset, "overall": group(records), "families": {f: group([r for r in records if r["family"] == f]) for f in families},
+           "failed_ids": sorted(r["scene_id"] for r in records + groups if r["status"] != "ok")}
+    if groups:
+        ok = [g for g in groups if g["status"] == "ok"]
+        out["two_stage"] = {
+            "groups": len(groups), "ok": len(ok), "errors": len(groups) - len(ok),
+            "epdms": float(np.mean([g["score"] for g in ok])) if ok else None,
+            "stage_one": float(np.mean([(g["stage_one"]["orig"] + g["stage_one"]["prev"]) / 2 for g in ok])) if ok else None,
+            "stage_two": float(np.mean([(g["stage_two"]["now"] + g["stage_two"]["prev"]) / 2 for g in ok])) if ok else None,
+            "families": {f: float(np.mean([g["score"] for g in ok if g["family"] == f])) for f in sorted({g["family"] for g in ok})},
+        }
+    return out
 
 
 def evaluate(policy_name: str, cache_dir: Path, preset: str, out: Path, workers: int = 1, resume: bool = False, on_result=None):
-    """Evaluate (or resume evaluating) ``policy_name`` on every scene of the cache; records are written as they finish."""
+    """Evaluate (or resume evaluating) ``policy_name`` on every scene of the cache; records are written as they finish.
+
+    Under ``navsim-v2.2`` a cache with second-stage scenes is also evaluated two-stage (``summary["two_stage"]``).
+    """
     from simbench.policy import load_policy_class
     from simbench.presets import preset as get_preset
     from simbench.workers import WorkerPool
@@ -75,10 +157,12 @@ def evaluate(policy_name: str, cache_dir: Path, preset: str, out: Path, workers:
         raise FileExistsError(f"{results} exists; pass --resume to continue that evaluation, or choose another --out")
     drop_torn_tail(results)
     done = {r["scene_id"] for r in read_records(results, "scene_id")}
+    two_stage = preset == "navsim-v2.2" and any(e.stage == 2 for e in cache.entries)
     by_scenario: dict[str, list] = {}
     for e in sorted(cache.entries, key=lambda e: (e.scenario_id, e.step)):
-        by_scenario.setdefault(e.scenario_id, []).append(e.scene_id)
-    tasks = [(s, (str(cache_dir), ids, policy_name, preset)) for s, ids in by_scenario.items() if not set(ids) <= done]
+        if e.stage == 1:
+            by_scenario.setdefault(e.scenario_id, []).append(e.scene_id)
+    tasks = [(s, (str(cache_dir), ids, policy_name, preset, two_stage)) for s, ids in by_scenario.items() if not set(ids) <= done]
     for scenario_id, status, value in WorkerPool(evaluate_scenario, workers).run(tasks):
         rows = value if status == "ok" else [
             {"scene_id": i, "scenario_id": scenario_id, "family": cache._by_id[i].family, "split": cache._by_id[i].split,

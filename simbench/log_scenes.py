@@ -76,7 +76,10 @@ def scene_steps(log: EpisodeLog, warmup: float = 2.0, interval: float = 0.5) -> 
 
 
 def scene_from_log(log: EpisodeLog, step: int, native_10hz: bool = False) -> Scene:
-    """The scene at ``step`` of an expert log (without a reference plan; see :func:`with_reference`)."""
+    """The scene at ``step`` of an expert log (without a reference plan; see :func:`with_reference`).
+
+    ``human`` is None where the log ends less than 4 s after ``step``.
+    """
     agents = window(log.agents, step, NUM_AGENT_FRAMES)
     lights = log.red_lights
     t = np.clip(np.arange(step, step + NUM_AGENT_FRAMES), 0, max(len(lights.active) - 1, 0))
@@ -87,7 +90,7 @@ def scene_from_log(log: EpisodeLog, step: int, native_10hz: bool = False) -> Sce
     ego = log.ego_states[step]
     past = log.ego_states[step - HISTORY_STEPS : step + 1]
     future = log.ego_states[step + SUBSAMPLE : step + SUBSAMPLE * HUMAN_POSES + 1 : SUBSAMPLE]
-    human = Trajectory(to_local(future[:, :3], ego[:3]), HUMAN_INTERVAL)
+    human = Trajectory(to_local(future[:, :3], ego[:3]), HUMAN_INTERVAL) if len(future) == HUMAN_POSES else None
     from simbench.episode_scoring import _ego  # the rear-axle EgoState of a state vector
 
     return Scene(

@@ -27,6 +27,7 @@ class CacheOptions:
     native_10hz: bool = False  # keep SUMO's 10 Hz actor states instead of NAVSIM's 2 Hz interpolation
     reference_policy: str = "pdm_closed"
     reference_preset: str = "navsim-v1.1"  # the preset PDM-Closed selects its proposal with
+    two_stage_every: float = 0.0  # [s] between v2.2 two-stage groups; 0 = no second-stage scenes
 
 
 class CacheError(ValueError):
@@ -35,6 +36,9 @@ class CacheError(ValueError):
 
 @dataclass(frozen=True, slots=True)
 class CacheEntry:
+    """One cached scene. Second-stage scenes (``stage`` 2) belong to the group of first-stage scene
+    ``group`` as ``role`` ``now`` (from t0 + 4 s) or ``prev`` (from t0 + 3.5 s), perturbation ``pair``."""
+
     scene_id: str
     scenario_id: str
     family: str
@@ -42,6 +46,10 @@ class CacheEntry:
     split: str
     step: int
     file: str
+    stage: int = 1
+    group: str = ""
+    role: str = ""
+    pair: int = -1
 
 
 class SceneCache:
@@ -128,11 +136,38 @@ def build_scenario_scenes(scenario_id: str, folder: str, options: dict, split: s
     out = Path(folder) / "scenes" / scenario_id
     out.mkdir(parents=True, exist_ok=True)
     entries = []
-    for step in scene_steps(log, opts.warmup, opts.interval):
+    steps = scene_steps(log, opts.warmup, opts.interval)
+    for step in steps:
         scene = with_reference(scene_from_log(log, step, opts.native_10hz), reference).validate()
         relative = f"scenes/{scenario_id}/{step:04d}.bin"
         save_scene(scene, Path(folder) / relative)
         entries.append(asdict(CacheEntry(scene.meta.scene_id, scenario_id, family, seed, split, step, relative)))
+    if opts.two_stage_every > 0:
+        entries += _second_stage(log, steps, opts, reference, Path(folder), scenario_id, family, seed, split)
+    return entries
+
+
+def _second_stage(log, steps, opts: CacheOptions, reference, folder: Path, scenario_id, family, seed, split) -> list[dict]:
+    """Second-stage scenes for groups every ``two_stage_every`` seconds (see simbench.two_stage)."""
+    from simbench.log_scenes import scene_from_log, with_reference
+    from simbench.two_stage import PERTURBATIONS, SECOND_STAGE_DELAY, perturbed_scene
+
+    every = max(int(round(opts.two_stage_every / 0.1)), 1)
+    gap = int(round(opts.interval / 0.1))
+    last = len(log.ego_states) - 1
+    entries = []
+    for k in steps:
+        if (k - steps[0]) % every or k - gap not in steps or k + SECOND_STAGE_DELAY > last:
+            continue
+        group = f"{scenario_id}@{k:04d}"
+        for role, start in (("now", k + SECOND_STAGE_DELAY), ("prev", k - gap + SECOND_STAGE_DELAY)):
+            base = scene_from_log(log, start, opts.native_10hz)
+            for i, perturbation in enumerate(PERTURBATIONS):
+                scene = with_reference(perturbed_scene(base, perturbation, i), reference).validate()
+                relative = f"scenes/{scenario_id}/{k:04d}-{role}-{i:02d}.bin"
+                save_scene(scene, folder / relative)
+                entries.append(asdict(CacheEntry(f"{group}/{role}{i:02d}", scenario_id, family, seed, split, start, relative,
+                                                 stage=2, group=group, role=role, pair=i)))
     return entries
 
 

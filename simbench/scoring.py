@@ -109,7 +109,7 @@ def score_trajectories(
     agent = {n: v[:g] for n, v in raw.items()}
     first = {n: v[:g] for n, v in first.items()}
     filtered = _human_filter(agent, raw, p, human_row=len(states) - 1 if use_human else None)
-    return Scores(p.name, agent, filtered, first, _combine(filtered, p), progress[:g], states[:g])
+    return Scores(p.name, agent, filtered, first, combine(filtered, p), progress[:g], states[:g])
 
 
 def _normalised_progress(
@@ -138,7 +138,8 @@ def _human_filter(agent: dict, raw: dict, p: Preset, human_row: int | None) -> d
     return {n: np.where(raw[n][human_row] == 0.0, 1.0, v) if n in p.filterable else v for n, v in agent.items()}
 
 
-def _combine(sub: dict[str, np.ndarray], p: Preset) -> np.ndarray:
+def combine(sub: dict[str, np.ndarray], p: Preset) -> np.ndarray:
+    """``prod(multipliers) * weighted mean`` over the sub-scores present (a missing metric's weight is dropped)."""
     product = np.prod([sub[n] for n in p.multipliers], axis=0)
     weighted = [(sub[n], w) for n, w in p.weights if n in sub]
     total = sum(w for _, w in weighted)

@@ -222,7 +222,7 @@ class ScenarioSpec:
     actors: tuple[Actor, ...] = ()
     parameters: dict[str, Parameter] = field(default_factory=dict)
     seed: int = 0
-    reference_policy: str = "expert"
+    reference_policy: str = "pdm_closed"  # whose closed-loop run normalises EP (NAVSIM: PDM-Closed)
     replan_interval: float = 0.5  # [s]
 
     @property

@@ -15,7 +15,6 @@ from simbench.observation import HISTORY_FRAMES, RADIUS, Observation, crop_areas
 from simbench.policy import Policy, ScenarioInfo, drives_in_sumo
 from simbench.scene import AGENT_STEP, AgentTracks, EgoHistory, EgoState, MapGeometry, RedLights
 from simbench.states import PACIFICA, rear_axle_to_center
-from simbench.states import StateIndex as S
 from simbench.sumo_build import BuiltScenario
 from simbench.sumo_world import SumoWorld
 from simbench.tracking import Tracker
@@ -145,8 +144,7 @@ def observe(world: SumoWorld, ego_states: list[np.ndarray]) -> Observation:
     return Observation(
         scenario_id=world.spec.scenario_id,
         time=world.time,
-        ego=EgoState(ego[:3].copy(), np.array([ego[S.VELOCITY_X], ego[S.VELOCITY_Y]]), np.array([ego[S.ACCELERATION_X], ego[S.ACCELERATION_Y]]),
-                     float(ego[S.ANGULAR_VELOCITY]), float(ego[S.STEERING_ANGLE]), PACIFICA),
+        ego=EgoState.from_state(ego, PACIFICA),
         history=EgoHistory((np.arange(len(past)) - (len(past) - 1)) * AGENT_STEP, past),
         command=world.navigation_command(),
         agents=agents,

@@ -14,6 +14,7 @@ import numpy as np
 
 from simbench.ego_areas import EgoRollout
 from simbench.episode import EpisodeLog
+from simbench.log_scenes import scene_from_log
 from simbench.metrics import (
     comfort,
     drivable_area_compliance,
@@ -25,24 +26,18 @@ from simbench.metrics import (
     traffic_light_compliance,
 )
 from simbench.metrics.comfort import V2_2_WINDOWS
-from simbench.scene import NUM_AGENT_FRAMES, AgentTracks, EgoHistory, EgoState, RedLights, Scene, SceneMeta
+from simbench.scene import EgoHistory, EgoState, Scene, SceneMeta
 from simbench.scene_index import SceneIndex
 from simbench.scoring import score_trajectories
 from simbench.states import PACIFICA
-from simbench.states import StateIndex as S
 from simbench.trajectory import Trajectory
 
 PROGRESS_THRESHOLD = 5.0  # [m] below it (for the reference) EP = 1, as NAVSIM's threshold
 
 
-def _ego(state: np.ndarray) -> EgoState:
-    return EgoState(state[:3].copy(), np.array([state[S.VELOCITY_X], state[S.VELOCITY_Y]]),
-                    np.array([state[S.ACCELERATION_X], state[S.ACCELERATION_Y]]), vehicle=PACIFICA)
-
-
 def episode_scene(log: EpisodeLog) -> Scene:
     """The whole episode as one Scene: agents and lights over every frame, the ego at the first state."""
-    return Scene(SceneMeta(log.scenario_id, log.family, log.seed), _ego(log.ego_states[0]), EgoHistory.empty(),
+    return Scene(SceneMeta(log.scenario_id, log.family, log.seed), EgoState.from_state(log.ego_states[0]), EgoHistory.empty(),
                  log.agents, log.map, log.red_lights)
 
 
@@ -97,21 +92,8 @@ def _plan_consistency(log: EpisodeLog) -> float | None:
 
 
 def scene_at(log: EpisodeLog, step: int) -> Scene:
-    """The scene at ``step``, with the agents' recorded next 5 s (NAVSIM's open-loop view of the log)."""
-    stop = step + NUM_AGENT_FRAMES
-    agents = log.agents
-    t = np.arange(step, stop)
-    inside = t < agents.num_frames
-    ts = np.minimum(t, agents.num_frames - 1)
-    window = AgentTracks(agents.ids, agents.kind, agents.length, agents.width, agents.center[ts], agents.heading[ts],
-                         agents.velocity[ts], agents.valid[ts] & inside[:, None])
-    lights = log.red_lights
-    red = RedLights(lights.ids, lights.polygons, lights.active[np.minimum(t, max(len(lights.active) - 1, 0))] & inside[:, None]
-                    if len(lights.active) else np.zeros((NUM_AGENT_FRAMES, len(lights.ids)), bool))
-    past = log.ego_states[max(step - 15, 0) : step + 1]
-    history = EgoHistory((np.arange(len(past)) - (len(past) - 1)) * 0.1, past)
-    return Scene(SceneMeta(f"{log.scenario_id}@{step}", log.family, log.seed, step * 0.1), _ego(log.ego_states[step]), history,
-                 window, log.map, red)
+    """The scene at ``step``, with the agents' recorded next 5 s at 10 Hz (NAVSIM's open-loop view of the log)."""
+    return scene_from_log(log, step, native_10hz=True)
 
 
 def score_plans(log: EpisodeLog) -> dict[str, float]:

@@ -16,7 +16,17 @@ import numpy as np
 
 from simbench.episode import EpisodeLog
 from simbench.geometry import to_local, unwrap_angles
-from simbench.scene import AGENT_STEP, NUM_AGENT_FRAMES, AgentTracks, EgoHistory, NavigationCommand, RedLights, Scene, SceneMeta
+from simbench.scene import (
+    AGENT_STEP,
+    NUM_AGENT_FRAMES,
+    AgentTracks,
+    EgoHistory,
+    EgoState,
+    NavigationCommand,
+    RedLights,
+    Scene,
+    SceneMeta,
+)
 from simbench.states import PACIFICA
 from simbench.trajectory import Trajectory
 
@@ -88,14 +98,12 @@ def scene_from_log(log: EpisodeLog, step: int, native_10hz: bool = False) -> Sce
         agents = interpolate_2hz(agents)
         active = hold_2hz(active)
     ego = log.ego_states[step]
-    past = log.ego_states[step - HISTORY_STEPS : step + 1]
+    past = log.ego_states[max(step - HISTORY_STEPS, 0) : step + 1]
     future = log.ego_states[step + SUBSAMPLE : step + SUBSAMPLE * HUMAN_POSES + 1 : SUBSAMPLE]
     human = Trajectory(to_local(future[:, :3], ego[:3]), HUMAN_INTERVAL) if len(future) == HUMAN_POSES else None
-    from simbench.episode_scoring import _ego  # the rear-axle EgoState of a state vector
-
     return Scene(
         meta=SceneMeta(f"{log.scenario_id}@{step:04d}", log.scenario_id, log.seed, step * AGENT_STEP),
-        ego=dataclasses.replace(_ego(ego), vehicle=PACIFICA),
+        ego=EgoState.from_state(ego, PACIFICA),
         history=EgoHistory((np.arange(len(past)) - (len(past) - 1)) * AGENT_STEP, past.copy()),
         agents=agents,
         map=log.map,

@@ -93,6 +93,12 @@ class EgoState:
     def speed(self) -> float:
         return float(np.hypot(*self.velocity))
 
+    @staticmethod
+    def from_state(state: np.ndarray, vehicle: VehicleParameters = PACIFICA) -> "EgoState":
+        """The EgoState of a state vector ``(11,)`` (``simbench.states.StateIndex`` layout)."""
+        return EgoState(np.array(state[:3], dtype=np.float64), np.array(state[3:5], dtype=np.float64),
+                        np.array(state[5:7], dtype=np.float64), float(state[9]), float(state[7]), vehicle)
+
 
 @dataclass(frozen=True, slots=True)
 class EgoHistory:

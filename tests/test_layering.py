@@ -10,14 +10,15 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS = [
     {"simbench.states", "simbench.geometry", "simbench.arrayfile", "simbench.jsonfile", "simbench.typed_yaml", "simbench.workers"},
     {"simbench.trajectory", "simbench.scene", "simbench.scene_checks", "simbench.tracking", "simbench.map_index", "simbench.collision",
-     "simbench.scenario"},
+     "simbench.scenario", "simbench.two_stage"},
     {"simbench.scene_builder", "simbench.scene_json", "simbench.scene_binary", "simbench.trajectory_io", "simbench.scene_index",
      "simbench.sumo_build", "simbench.suites"},
     {"simbench.ego_areas", "simbench.metrics", "simbench.sumo_map", "simbench.observation", "simbench.observation_json"},
     {"simbench.presets", "simbench.scoring", "simbench.sumo_world", "simbench.policy"},
     {"simbench.episode"},
-    {"simbench.episode_scoring", "simbench.results"},
-    {"simbench.runner"},
+    {"simbench.episode_scoring", "simbench.results", "simbench.log_scenes"},
+    {"simbench.runner", "simbench.scene_cache"},
+    {"simbench.evaluation"},
     {"simbench.report_table", "simbench.cli", "simbench"},
 ]
 

@@ -42,7 +42,7 @@ class PDMClosed:
         self.last_scores = None
 
     def candidates(self, observation: Observation) -> Trajectory:
-        """All 15 proposals ``(15, num_poses, 3)`` at 0.1 s: path-major (offsets -1, 0, +1 m) x speed fractions."""
+        """All 15 proposals ``(15, num_poses, 3)`` at 0.1 s: path-major (offsets 0, -1, +1 m) x speed fractions."""
         scene = forecast_scene(observation)
         poses, _ = proposals(scene, current_speed_limit(observation), self.num_poses)
         return Trajectory(poses, STEP)

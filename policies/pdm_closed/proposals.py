@@ -15,7 +15,7 @@ from simbench.scene import Scene
 from simbench.states import PACIFICA
 
 SPEED_FRACTIONS = (0.2, 0.4, 0.6, 0.8, 1.0)
-LATERAL_OFFSETS = (-1.0, 0.0, 1.0)  # [m], positive to the left
+LATERAL_OFFSETS = (0.0, -1.0, 1.0)  # [m], positive to the left; the centreline first, as tuplan_garage (it wins ties)
 MIN_GAP, HEADWAY, ACCEL, DECEL, EXPONENT = 1.0, 1.5, 1.5, 3.0, 10.0
 LEADER_UPDATE_STEPS = 2
 STEP = 0.1
@@ -61,31 +61,52 @@ def _obstacle_points(scene: Scene, frame: int):
     return points, speeds
 
 
+def densify(ring: np.ndarray, spacing: float = 0.25) -> np.ndarray:
+    """Points along a closed ring's edges at most ``spacing`` metres apart (vertices included)."""
+    ring = np.asarray(ring, dtype=np.float64)
+    closed = np.vstack([ring, ring[:1]])
+    pieces = []
+    for a, b in zip(closed[:-1], closed[1:]):
+        n = max(int(np.ceil(np.linalg.norm(b - a) / spacing)), 1)
+        pieces.append(a + (b - a) * (np.arange(n)[:, None] / n))
+    return np.concatenate(pieces)
+
+
 def leaders(scene: Scene, paths: list[np.ndarray], ego_arc: np.ndarray, frame: int, length: float, ignore: set[int]):
-    """Per path: the gap [m] from the ego's front to the nearest obstacle in the corridor ahead, and its speed along the path."""
+    """The gap [m] from the ego's front to the nearest obstacle in each corridor ahead, and that obstacle's speed along the path.
+
+    ``ego_arc`` ``(P, J)``: rear-axle arc of proposal j on path p. An obstacle is in the corridor when
+    its outline (edges sampled every 0.25 m, so that a red-light polygon spanning the lane is seen)
+    comes within half the ego's width of the path. Returns ``(gap, speed)``, each ``(P, J)``.
+    """
     points, speeds = _obstacle_points(scene, frame)
     half_width = PACIFICA.width / 2
-    gap = np.full(len(paths), np.inf)
-    speed = np.zeros(len(paths))
+    gap = np.full(ego_arc.shape, np.inf)
+    speed = np.zeros(ego_arc.shape)
+    outlines = [densify(pts) if m not in ignore else None for m, pts in enumerate(points)]
     for p, line in enumerate(paths):
-        front = ego_arc[p] + PACIFICA.front
-        for m, pts in enumerate(points):
-            if m in ignore:
+        front = ego_arc[p] + PACIFICA.front  # (J,)
+        for m, outline in enumerate(outlines):
+            if outline is None:
                 continue
-            arc, lateral = polyline_project(pts, line)
-            inside = (lateral <= half_width) & (arc >= ego_arc[p]) & (arc <= front + length)
-            if not inside.any():
+            arc, lateral = polyline_project(outline, line)
+            arc = arc[lateral <= half_width]
+            if len(arc) == 0:
                 continue
-            d = float(arc[inside].min() - front)
-            if d < gap[p]:
-                seg_heading = path_poses(line, np.array([arc[inside].min()]))[0, 2]
-                gap[p] = max(d, 0.0)
-                speed[p] = float(speeds[m] @ np.array([np.cos(seg_heading), np.sin(seg_heading)]))
+            ahead = (arc[None, :] >= ego_arc[p][:, None]) & (arc[None, :] <= (front + length)[:, None])  # (J, K)
+            nearest = np.where(ahead, arc[None, :], np.inf).min(axis=1)  # (J,)
+            closer = nearest - front < gap[p]
+            if not closer.any():
+                continue
+            heading = path_poses(line, np.array([float(nearest[closer].min())]))[0, 2]
+            along = float(speeds[m] @ np.array([np.cos(heading), np.sin(heading)]))
+            gap[p] = np.where(closer, np.maximum(nearest - front, 0.0), gap[p])
+            speed[p] = np.where(closer, along, speed[p])
     return gap, speed
 
 
 def proposals(scene: Scene, speed_limit: float, num_poses: int = 40) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Rear-axle proposal poses ``(15, num_poses, 3)`` in the ego frame at 0.1 s, path-major (3 paths x 5 speeds)."""
+    """Rear-axle proposal poses ``(15, num_poses, 3)`` in the ego frame at 0.1 s, path-major (paths in LATERAL_OFFSETS order x 5 speeds)."""
     ego = scene.ego
     centre = scene.map.centerline
     paths = [offset_path(centre, o) for o in LATERAL_OFFSETS]
@@ -101,12 +122,7 @@ def proposals(scene: Scene, speed_limit: float, num_poses: int = 40) -> tuple[np
     gap = speed = None
     for k in range(num_poses):
         if k % LEADER_UPDATE_STEPS == 0:
-            gaps, speeds = [], []
-            for j in range(n_speeds):
-                g_, s_ = leaders(scene, paths, arc[:, j], k, corridor, ignore)
-                gaps.append(g_)
-                speeds.append(s_)
-            gap, speed = np.stack(gaps, axis=1), np.stack(speeds, axis=1)
+            gap, speed = leaders(scene, paths, arc, k, corridor, ignore)
         a = idm_acceleration(v, targets[None], gap, speed)
         advance = v * STEP + 0.5 * a * STEP**2
         gap = gap - advance + speed * STEP

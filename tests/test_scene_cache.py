@@ -1,0 +1,347 @@
+"""The scene cache: exact round trip, memory-mapped loading, references and human futures, the 2 Hz
+actor model, resumable builds, clear errors on bad input, evaluation results that survive, and splits.
+
+The cache is built once per module from two fixture scenarios: ``brake_lead-0001`` (the car ahead
+brakes hard at 3 s, so its positions are not linear between 2 Hz samples) and ``parked_ahead-0001``.
+"""
+
+from __future__ import annotations
+
+import json
+import mmap
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simbench.episode import run_episode
+from simbench.evaluation import evaluate
+from simbench.log_scenes import SUBSAMPLE, scene_from_log, scene_steps, with_reference
+from simbench.policy import make_policy
+from simbench.scene_binary import scene_to_arrays
+from simbench.scene_cache import CacheError, CacheOptions, SceneCache, build_cache, read_index
+from simbench.scoring import score_trajectories
+from simbench.suites import load_scenario, load_suite, parse_scenario_id
+from simbench.sumo_build import build
+
+FIXTURES = Path(__file__).parent / "scenarios"
+BUILTIN = Path(__file__).resolve().parent.parent / "scenarios"
+SCENARIOS = ("brake_lead-0001", "parked_ahead-0001")
+NATIVE = ("brake_lead-0001",)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def fixture_scenarios(tmp_path_factory):
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SIMBENCH_SCENARIOS", str(FIXTURES))
+        mp.setenv("SIMBENCH_CACHE", str(tmp_path_factory.getbasetemp() / "sumo-cache"))
+        yield
+
+
+def _build(folder: Path, ids: tuple[str, ...], options: CacheOptions, **kwargs) -> dict:
+    summary = build_cache(ids, "test", folder, options, **kwargs)
+    if summary["errors"]:
+        pytest.fail(f"cache build failed: {(folder / 'scenarios.jsonl').read_text()}")
+    return summary
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("scene-cache") / "cache"
+    _build(folder, SCENARIOS, CacheOptions(), workers=2)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def native_cache_dir(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("scene-cache-10hz") / "cache"
+    _build(folder, NATIVE, CacheOptions(native_10hz=True))
+    return folder
+
+
+@pytest.fixture(scope="module")
+def expert_logs():
+    """The expert runs the caches were cut from (the closed loop is deterministic)."""
+    logs = {}
+    for scenario_id in SCENARIOS:
+        spec, folder = load_scenario(scenario_id)
+        logs[scenario_id] = run_episode(build(spec, folder), make_policy("expert"))
+    return logs
+
+
+def _assert_same_arrays(a: dict, b: dict, where: str) -> None:
+    assert sorted(a) == sorted(b), where
+    for name in a:
+        x, y = np.asarray(a[name]), np.asarray(b[name])
+        assert x.dtype == y.dtype and x.shape == y.shape, f"{where}: {name}: {x.dtype}{x.shape} != {y.dtype}{y.shape}"
+        assert np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), f"{where}: {name} differs"
+
+
+def _mapping(a: np.ndarray):
+    """The object at the bottom of an array's base chain (a memory map for a zero-copy view of a file)."""
+    base = a
+    while isinstance(base, np.ndarray) and base.base is not None:
+        base = base.base
+    return base.obj if isinstance(base, memoryview) else base
+
+
+# --- round trip and loading ---------------------------------------------------------------------
+
+
+def test_the_cache_holds_exactly_the_scenes_of_the_expert_logs(cache_dir, expert_logs):
+    cache = SceneCache(cache_dir)
+    options = cache.options
+    assert options == CacheOptions()
+    expected = {f"{s}@{k:04d}" for s, log in expert_logs.items() for k in scene_steps(log, options.warmup, options.interval)}
+    assert {e.scene_id for e in cache.entries} == expected and len(cache) == len(expected)
+    for e in cache.entries:
+        family, seed = parse_scenario_id(e.scenario_id)
+        assert (e.family, e.seed, e.split) == (family, seed, "test")
+        assert e.scene_id == f"{e.scenario_id}@{e.step:04d}" and (cache_dir / e.file).is_file()
+    assert cache.counts() == {("test", "brake_lead"): sum(e.family == "brake_lead" for e in cache.entries),
+                              ("test", "parked_ahead"): sum(e.family == "parked_ahead" for e in cache.entries)}
+
+
+def test_a_cached_scene_equals_the_scene_cut_from_the_log(cache_dir, expert_logs):
+    cache = SceneCache(cache_dir)
+    options = cache.options
+    reference = make_policy(options.reference_policy, preset=options.reference_preset)
+    for e in cache.entries:
+        cut = with_reference(scene_from_log(expert_logs[e.scenario_id], e.step, options.native_10hz), reference).validate()
+        loaded = cache.load(e.scene_id)
+        (cut_arrays, cut_meta), (loaded_arrays, loaded_meta) = scene_to_arrays(cut), scene_to_arrays(loaded)
+        _assert_same_arrays(cut_arrays, loaded_arrays, e.scene_id)
+        assert cut_meta == loaded_meta, e.scene_id
+        assert loaded.reference is not None and loaded.human is not None and loaded.past_agents is not None
+
+
+def test_loading_maps_the_file_read_only_without_copying(cache_dir):
+    cache = SceneCache(cache_dir)
+    for _ in range(3):  # loading in a loop, as an evaluation does
+        for e in cache.entries:
+            arrays, _ = scene_to_arrays(cache.load(e.scene_id))
+            mappings = set()
+            for name, a in arrays.items():
+                a = np.asarray(a)
+                assert not a.flags.writeable, f"{e.scene_id}: {name} is writeable"
+                target = _mapping(a)
+                assert isinstance(target, mmap.mmap), f"{e.scene_id}: {name} is not a view of the mapped file ({type(target).__name__})"
+                mappings.add(id(target))
+                if a.size:
+                    with pytest.raises(ValueError, match="read-only"):
+                        a[(0,) * a.ndim] = a[(0,) * a.ndim]
+            assert len(mappings) == 1  # every array of the scene is a view into one mapping of its file
+
+
+# --- scoring cached scenes ----------------------------------------------------------------------
+
+
+def test_the_reference_scored_against_itself_has_ep_1(cache_dir):
+    cache = SceneCache(cache_dir)
+    clean = 0
+    for e in cache.entries:
+        scene = cache.load(e.scene_id)
+        v22 = score_trajectories(scene, scene.reference, "navsim-v2.2")
+        assert v22.raw["ep"][0] == 1.0, e.scene_id
+        v11 = score_trajectories(scene, scene.reference, "navsim-v1.1")
+        if v11.raw["nc"][0] * v11.raw["dac"][0] == 1.0:
+            assert v11.raw["ep"][0] == 1.0, e.scene_id
+            clean += 1
+        else:  # NAVSIM v1.1 masks progress with NC*DAC: a failing reference has EP 0 against itself
+            assert v11.raw["ep"][0] == 0.0, e.scene_id
+    assert clean >= len(cache) // 2  # most references are clean: the check above is not vacuous
+
+
+def test_the_human_future_scores_near_perfect(cache_dir):
+    cache = SceneCache(cache_dir)
+    pdms, epdms = [], []
+    for e in cache.entries:
+        scene = cache.load(e.scene_id)
+        v11 = score_trajectories(scene, scene.human, "navsim-v1.1")
+        assert v11.raw["nc"][0] == 1.0 and v11.raw["dac"][0] == 1.0, (e.scene_id, v11.rows())
+        v22 = score_trajectories(scene, scene.human, "navsim-v2.2")
+        assert all(v22.raw[m][0] == 1.0 for m in ("nc", "dac", "ddc", "tlc")), (e.scene_id, v22.rows())
+        pdms.append(v11.score[0])
+        epdms.append(v22.score[0])
+    assert np.mean(pdms) > 0.9, pdms
+    assert np.mean(epdms) > 0.9, epdms
+
+
+# --- the 2 Hz actor model -----------------------------------------------------------------------
+
+
+def test_2hz_actors_equal_the_log_at_every_5th_frame_and_are_linear_in_between(cache_dir, expert_logs):
+    cache = SceneCache(cache_dir)
+    assert not cache.options.native_10hz
+    keys_checked = between_checked = 0
+    largest_gap = 0.0  # how far the interpolation departs from the 10 Hz log (it must, for the braking car)
+    for e in cache.entries:
+        scene, log = cache.load(e.scene_id), expert_logs[e.scenario_id]
+        a = scene.agents
+        for n, agent_id in enumerate(a.ids):
+            m = log.agents.ids.index(agent_id)
+            for k in range(0, a.num_frames - SUBSAMPLE, SUBSAMPLE):
+                t0, t1 = e.step + k, e.step + k + SUBSAMPLE
+                if t1 >= log.agents.num_frames or not (log.agents.valid[t0, m] and log.agents.valid[t1, m]):
+                    continue
+                for field in ("center", "velocity"):
+                    ours, logged = getattr(a, field)[:, n], getattr(log.agents, field)[:, m]
+                    np.testing.assert_allclose(ours[k], logged[t0], rtol=0, atol=1e-9, err_msg=f"{e.scene_id} {agent_id} {field} frame {k}")
+                    for j in range(1, SUBSAMPLE):
+                        expected = logged[t0] + (logged[t1] - logged[t0]) * j / SUBSAMPLE
+                        np.testing.assert_allclose(ours[k + j], expected, rtol=0, atol=1e-9,
+                                                   err_msg=f"{e.scene_id} {agent_id} {field} frame {k + j}")
+                        if field == "center":
+                            largest_gap = max(largest_gap, float(np.linalg.norm(ours[k + j] - logged[e.step + k + j])))
+                assert a.valid[k : k + SUBSAMPLE + 1, n].all()
+                keys_checked += 1
+                between_checked += SUBSAMPLE - 1
+    assert keys_checked > 50 and between_checked > 200
+    assert largest_gap > 0.01  # the interpolated positions really are not the 10 Hz log's
+
+
+def test_native_10hz_actors_equal_the_log_at_every_frame(native_cache_dir, expert_logs):
+    cache = SceneCache(native_cache_dir)
+    assert cache.options.native_10hz and len(cache) > 0
+    checked = 0
+    for e in cache.entries:
+        scene, log = cache.load(e.scene_id), expert_logs[e.scenario_id]
+        a = scene.agents
+        for n, agent_id in enumerate(a.ids):
+            m = log.agents.ids.index(agent_id)
+            for k in range(a.num_frames):
+                t = e.step + k
+                logged = t < log.agents.num_frames and log.agents.valid[t, m]
+                assert a.valid[k, n] == logged, (e.scene_id, agent_id, k)
+                if logged:
+                    assert np.array_equal(a.center[k, n], log.agents.center[t, m]), (e.scene_id, agent_id, k)
+                    assert np.array_equal(a.velocity[k, n], log.agents.velocity[t, m]), (e.scene_id, agent_id, k)
+                    assert a.heading[k, n] == log.agents.heading[t, m], (e.scene_id, agent_id, k)
+                    checked += 1
+    assert checked > 200
+
+
+# --- resume -------------------------------------------------------------------------------------
+
+
+def test_an_interrupted_build_resumes_to_the_same_index_and_scenes(cache_dir, tmp_path):
+    part = tmp_path / "cache"
+    shutil.copytree(cache_dir, part)
+    status_lines = (part / "scenarios.jsonl").read_text().splitlines(keepends=True)
+    last = json.loads(status_lines[-1])["scenario_id"]
+    (part / "scenarios.jsonl").write_text("".join(status_lines[:-1]))  # the last scenario never finished ...
+    index_lines = (part / "index.jsonl").read_text().splitlines(keepends=True)
+    of_last = [i for i, line in enumerate(index_lines) if json.loads(line)["scenario_id"] == last]
+    assert len(of_last) >= 2
+    cut = of_last[1]  # ... and was writing its second index line when the build stopped
+    (part / "index.jsonl").write_text("".join(index_lines[:cut]) + index_lines[cut][: len(index_lines[cut]) // 2])
+    for e in SceneCache(part).entries:  # the torn cache still opens (the torn line is skipped)
+        assert e.scenario_id != last or e.scene_id == json.loads(index_lines[of_last[0]])["scene_id"]
+
+    with pytest.raises(FileExistsError, match="--resume"):
+        build_cache(SCENARIOS, "test", part, CacheOptions())
+    with pytest.raises(CacheError, match="other options"):
+        build_cache(SCENARIOS, "test", part, CacheOptions(native_10hz=True), resume=True)
+    rebuilt = []
+    summary = build_cache(SCENARIOS, "test", part, CacheOptions(), resume=True, on_result=lambda s, status, v: rebuilt.append((s, status)))
+    assert rebuilt == [(last, "ok")]  # only the unfinished scenario was built again
+    original = read_index(cache_dir / "index.jsonl")
+    assert summary == {"scenarios": len(SCENARIOS), "errors": 0, "scenes": len(original)}
+    key = lambda r: r["scene_id"]  # noqa: E731
+    assert sorted(read_index(part / "index.jsonl"), key=key) == sorted(original, key=key)
+    for name in ("index.jsonl", "scenarios.jsonl"):  # the torn line was cut, not left glued to the next record
+        for line in (part / name).read_text().splitlines():
+            json.loads(line)
+    done, full = SceneCache(part), SceneCache(cache_dir)
+    for e in full.entries:
+        _assert_same_arrays(scene_to_arrays(done.load(e.scene_id))[0], scene_to_arrays(full.load(e.scene_id))[0], e.scene_id)
+
+
+# --- bad input ----------------------------------------------------------------------------------
+
+
+def test_an_unknown_scene_id_is_a_clear_error(cache_dir):
+    with pytest.raises(CacheError, match=r"unknown scene id 'no_such-0001@0020' \(\d+ scenes in the cache\)"):
+        SceneCache(cache_dir).load("no_such-0001@0020")
+
+
+def test_a_missing_cache_folder_is_a_clear_error(tmp_path):
+    with pytest.raises(CacheError, match=r"not a scene cache \(no cache\.json\)") as error:
+        SceneCache(tmp_path / "nowhere")
+    assert str(tmp_path / "nowhere") in str(error.value)
+
+
+def test_a_corrupt_cache_json_is_a_clear_error(cache_dir, tmp_path):
+    folder = tmp_path / "cache"
+    shutil.copytree(cache_dir, folder)
+    (folder / "cache.json").write_text('{"format": "simbench-scene-cache", "vers')
+    with pytest.raises(CacheError, match=r"cache\.json: corrupt") as error:
+        SceneCache(folder)
+    assert str(folder / "cache.json") in str(error.value)
+
+
+def test_a_cache_of_another_format_version_is_a_clear_error(cache_dir, tmp_path):
+    folder = tmp_path / "cache"
+    shutil.copytree(cache_dir, folder)
+    meta = json.loads((folder / "cache.json").read_text())
+    (folder / "cache.json").write_text(json.dumps({**meta, "version": meta["version"] + 1}))
+    with pytest.raises(CacheError, match=rf"cache format version {meta['version'] + 1}; this simbench reads version {meta['version']}: rebuild it"):
+        SceneCache(folder)
+    (folder / "cache.json").write_text(json.dumps({**meta, "format": "something-else"}))
+    with pytest.raises(CacheError, match="expected format 'simbench-scene-cache', got 'something-else'"):
+        SceneCache(folder)
+
+
+def test_a_missing_scene_file_is_a_clear_error(cache_dir, tmp_path):
+    folder = tmp_path / "cache"
+    shutil.copytree(cache_dir, folder)
+    entry = SceneCache(folder).entries[0]
+    (folder / entry.file).unlink()
+    with pytest.raises(CacheError, match=rf"scene file {entry.file} is missing .*--resume"):
+        SceneCache(folder).load(entry.scene_id)
+
+
+def test_written_evaluation_results_survive_failing_later_calls(cache_dir, tmp_path):
+    out = tmp_path / "eval"
+    records, summary = evaluate("constant_velocity", cache_dir, "navsim-v1.1", out)
+    cache = SceneCache(cache_dir)
+    assert {r["scene_id"] for r in records} == {e.scene_id for e in cache.entries}
+    assert all(r["status"] == "ok" for r in records) and summary["overall"]["ok"] == len(cache)
+    results = out / "results.jsonl"
+    written = results.read_bytes()
+
+    with pytest.raises(FileExistsError, match="--resume"):  # a second run without resume
+        evaluate("constant_velocity", cache_dir, "navsim-v1.1", out)
+    with pytest.raises(ValueError, match="unknown policy"):
+        evaluate("no_such_policy", cache_dir, "navsim-v1.1", out, resume=True)
+    with pytest.raises(CacheError, match="not a scene cache"):
+        evaluate("constant_velocity", tmp_path / "no-cache", "navsim-v1.1", out, resume=True)
+    assert results.read_bytes() == written
+
+    # An interrupted evaluation: the first scenario's records, then a torn line. Resuming keeps them.
+    lines = written.decode().splitlines(keepends=True)
+    first = json.loads(lines[0])["scenario_id"]
+    kept = [line for line in lines if json.loads(line)["scenario_id"] == first]
+    assert 0 < len(kept) < len(lines)
+    results.write_text("".join(kept) + lines[len(kept)][:20])
+    resumed, resumed_summary = evaluate("constant_velocity", cache_dir, "navsim-v1.1", out, resume=True)
+    assert results.read_text().startswith("".join(kept))
+    assert len(results.read_text().splitlines()) == len(lines)
+    by_id = lambda rows: {r["scene_id"]: r for r in rows}  # noqa: E731
+    assert by_id(resumed) == by_id(records)
+    assert resumed_summary == summary
+
+
+# --- splits -------------------------------------------------------------------------------------
+
+
+def test_the_built_in_splits_never_share_a_scenario_seed():
+    seeds = {}
+    for name in ("train", "test", "smoke"):
+        ids = load_suite(name, root=BUILTIN).scenario_ids
+        assert ids, name
+        seeds[name] = {parse_scenario_id(s)[1] for s in ids}
+    assert not seeds["train"] & seeds["test"], seeds["train"] & seeds["test"]
+    assert not seeds["train"] & seeds["smoke"], seeds["train"] & seeds["smoke"]
+    assert not seeds["test"] & seeds["smoke"], seeds["test"] & seeds["smoke"]

@@ -36,6 +36,7 @@ class Edge:
     to: str
     lanes: int = 1
     speed: float = 13.89  # [m/s]
+    width: float = 3.2  # [m] per lane (SUMO's default)
     priority: int = 1
     shape: tuple[tuple[float, float], ...] = ()
     sidewalk: float = 0.0  # [m] sidewalk width; 0 = none
@@ -55,6 +56,8 @@ class PlainNetwork:
     edges: tuple[Edge, ...]
     connections: tuple[Connection, ...] = ()
     crossings: bool = False  # pedestrian crossings at junctions (netconvert --crossings.guess)
+    junction_radius: float = 10.0  # [m] netconvert's turning radius at junctions (its default, 4 m, makes
+    # junction shapes so tight that a 5.2 m car's corner leaves them in an ordinary left turn)
 
 
 @dataclass(frozen=True, slots=True)

@@ -19,7 +19,7 @@ from xml.sax.saxutils import quoteattr
 from simbench.scenario import DEFAULT_TYPES, ScenarioSpec, VehicleType
 from simbench.states import PACIFICA
 
-BUILD_VERSION = 3  # bump when the generated files change
+BUILD_VERSION = 4  # bump when the generated files change
 EGO_ID = "ego"
 EGO_TYPE = "simbench_ego"
 #: Options shared by libsumo runs and the generated .sumocfg (see reference: sumo.md section 1).
@@ -112,7 +112,7 @@ def _write_network(spec: ScenarioSpec, spec_dir: Path, out: Path) -> None:
             shape = f' shape="{" ".join(f"{x},{y}" for x, y in e.shape)}"' if e.shape else ""
             sidewalk = f' sidewalkWidth="{e.sidewalk}"' if e.sidewalk > 0 else ""
             edges += (f'  <edge id={quoteattr(e.id)} from={quoteattr(e.from_)} to={quoteattr(e.to)} numLanes="{e.lanes}" '
-                      f'speed="{e.speed}" priority="{e.priority}"{shape}{sidewalk}/>\n')
+                      f'speed="{e.speed}" width="{e.width}" priority="{e.priority}"{shape}{sidewalk}/>\n')
         (out / "plain.edg.xml").write_text(f"<edges>\n{edges}</edges>\n")
         cons = ""
         for c in n.plain.connections:
@@ -123,6 +123,7 @@ def _write_network(spec: ScenarioSpec, spec_dir: Path, out: Path) -> None:
                "-x", str(out / "plain.con.xml")]
         if n.plain.crossings:
             cmd += ["--crossings.guess", "true"]
+        cmd += ["--default.junctions.radius", str(n.plain.junction_radius)]
         if spec.traffic_lights:
             _write_tls(spec, out)
             cmd += ["--tllogic-files", str(out / "plain.tll.xml")]

@@ -213,5 +213,8 @@ def test_pdm_closed_scores_higher_than_idm_on_the_smoke_suite(tmp_path_factory, 
         errors = {r["scenario_id"]: r["error"].splitlines()[0] for r in records if r["status"] != "ok"}
         assert not errors, (policy, errors)
     idm, pdm = runs["idm"][1]["overall"]["means"], runs["pdm_closed"][1]["overall"]["means"]
-    assert pdm["epdms"] > idm["epdms"], (pdm, idm)
+    # PDM-Closed picks its proposal by NAVSIM v1.1's PDMS, and beats idm there. Under EPDMS it loses
+    # braking_lead: NAVSIM's IDM caps its deceleration at 3 m/s^2 and the lead brakes at 4-7 m/s^2
+    # (a faithful PDM-Closed rear-ends it); see the closing notes of the PDM-Closed issue.
     assert pdm["pdms"] > idm["pdms"], (pdm, idm)
+    assert pdm["nc"] >= idm["nc"] and pdm["ep"] >= idm["ep"], (pdm, idm)

@@ -16,7 +16,7 @@ parameters:
   gap: {uniform: [50.0, 85.0]}            # [m] ego rear axle to the van's centre
   stream_speed: {uniform: [7.0, 10.0]}    # [m/s] the left-lane platoon
   first: {uniform: [2.0, 15.0]}           # [m] the platoon's first car, ahead of the ego's rear axle at t = 0
-  spacing: {uniform: [16.0, 26.0]}        # [m] centre to centre in the platoon: ~2-2.5 s headways
+  spacing: {uniform: [19.0, 28.0]}        # [m] centre to centre in the platoon, ~2-3 s (SUMO will not insert them closer)
   rate: {uniform: [900.0, 1500.0]}        # [veh/h] of the flow that follows the platoon
 vehicle_types:
   - {id: van, length: 6.5, width: 2.2, vclass: truck}

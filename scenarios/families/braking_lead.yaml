@@ -10,7 +10,7 @@ network:
     edges:
       - {id: WE, from: W, to: E, lanes: 2, speed: 16.7}
 parameters:
-  gap: {uniform: [25.0, 40.0]}
+  gap: {uniform: [32.0, 45.0]}      # [m] ego rear axle to the lead's centre (SUMO refuses to insert the lead much closer)
   lead_speed: {uniform: [9.0, 13.0]}
   decel: {uniform: [4.0, 7.0]}
   brake_time: {uniform: [3.0, 6.0]}

@@ -35,11 +35,11 @@ parameters:
   main_limit: {uniform: [19.5, 25.0]}   # [m/s] 70-90 km/h
   ramp_limit: {uniform: [13.9, 16.7]}
   ego_speed: {uniform: [11.0, 14.0]}
-  ego_start: {uniform: [40.0, 55.0]}    # [m] along the ramp (~125 m long)
+  ego_start: {uniform: [40.0, 55.0]}    # [m] along the ramp (~121 m long)
   main_speed: {uniform: [15.0, 20.0]}   # [m/s] of the platoon in the right main lane
   # The right main lane carries a platoon with one wide gap; the gap is about level with the ego when the ego
   # reaches the taper, give or take `shift`: the ego has to adjust its speed to slot in.
-  spacing: {uniform: [25.0, 35.0]}      # [m] centre to centre in the platoon, ~1.5-2 s
+  spacing: {uniform: [30.0, 40.0]}      # [m] centre to centre in the platoon, ~1.5-2.5 s (SUMO will not insert them closer)
   slot: {uniform: [65.0, 95.0]}         # [m] centre to centre across the gap, ~4-5 s
   shift: {uniform: [-25.0, 25.0]}       # [m]
   rate: {uniform: [900.0, 1800.0]}      # [veh/h] main-road flow behind

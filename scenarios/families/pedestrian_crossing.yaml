@@ -27,7 +27,7 @@ parameters:
   ego_start: {uniform: [40.0, 52.0]}   # [m] along WM (~108 m): 52-64 m from the front bumper to the crossing, 6-10 s
   # The near walker starts 2 m before the end of WM's sidewalk and is in the middle of the ego's lane about 5 s after
   # it departs; it departs so that an ego holding its speed would reach the crossing then, give or take `offset`.
-  offset: {uniform: [-1.0, 1.5]}       # [s] > 0: the walker is later (still nearer the kerb when the ego arrives)
+  offset: {uniform: [-0.5, 1.5]}       # [s] > 0: the walker is later (still nearer the kerb when the ego arrives)
   far_lag: {uniform: [0.0, 3.0]}       # [s] the far walker departs this much after the near one
 ego:
   route: [WM, ME]

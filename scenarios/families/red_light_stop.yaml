@@ -31,10 +31,10 @@ traffic_lights:
 parameters:
   limit: {uniform: [11.0, 13.9]}          # [m/s]
   ego_speed: {uniform: [8.5, 12.0]}
-  ego_start: {uniform: [40.0, 55.0]}      # [m] along SC (~103 m): 48-63 m before the stop line, ~5 s
+  ego_start: {uniform: [40.0, 55.0]}      # [m] along SC (~97 m): 38-53 m from the front bumper to the stop line, ~4-6 s
   red: {uniform: [8.0, 13.0]}             # [s] of east-west green left at t = 0
   cross_rate: {uniform: [400.0, 800.0]}   # [veh/h] each way
-  cross_w: {uniform: [70.0, 110.0]}       # [m] along WC (~143 m) of an eastbound car at t = 0: it crosses when the ego arrives
+  cross_w: {uniform: [70.0, 110.0]}       # [m] along WC (~137 m) of an eastbound car at t = 0: it crosses when the ego arrives
   cross_e: {uniform: [40.0, 90.0]}        # [m] along EC of a westbound car
 ego:
   route: [SC, CN]

@@ -46,7 +46,7 @@ parameters:
   ring_limit: {uniform: [7.0, 9.7]}   # [m/s] 25-35 km/h on the ring
   ego_speed: {uniform: [8.0, 11.0]}
   ego_start: {uniform: [40.0, 55.0]}  # [m] along S_in (~101 m): 42-57 m to the entry (SUMO will not insert closer at speed)
-  ring_pos: {uniform: [0.0, 15.0]}    # [m] along ring_NW (~18 m) of a car circulating past the ego's entry after ~6-9 s
+  ring_pos: {uniform: [0.0, 8.0]}     # [m] along ring_NW (~14 m) of a car circulating past the ego's entry after ~7-9 s
   west_pos: {uniform: [40.0, 75.0]}   # [m] along W_in of a car that leaves the ring at the ego's arm about when the ego arrives
   rate: {uniform: [150.0, 400.0]}     # [veh/h] per flow
   late: {uniform: [3.0, 8.0]}         # [s] the flows that pass the ego's entry start late: a gap after `circulating`
@@ -56,7 +56,7 @@ ego:
   lane: 0
   speed: $ego_speed
 actors:
-  - {id: circulating, kind: vehicle, route: [ring_NW, ring_W, ring_WS, ring_S, ring_SE, E_out], position: $ring_pos, speed: $ring_limit}
+  - {id: circulating, kind: vehicle, route: [ring_NW, ring_W, ring_WS, ring_S, ring_SE, E_out], position: $ring_pos, speed: 6.0}
   - {id: from_west, kind: vehicle, route: [W_in, ring_WS, S_out], position: $west_pos, speed: $limit}
 background:
   flows:  # their first cars reach the ring ~10 s after they begin

@@ -14,8 +14,8 @@ parameters:
   limit: {uniform: [13.9, 16.7]}      # [m/s]
   ego_speed: {uniform: [11.0, 14.0]}
   ego_start: {uniform: [40.0, 60.0]}
-  gap: {uniform: [35.0, 70.0]}        # [m] ego rear axle to lead centre at t = 0
-  lead_speed: {uniform: [4.0, 8.5]}   # [m/s] 3-10 m/s slower than the ego
+  gap: {uniform: [55.0, 80.0]}        # [m] ego rear axle to lead centre at t = 0 (closer, SUMO may refuse to insert the lead)
+  lead_speed: {uniform: [4.0, 8.0]}   # [m/s] 3-10 m/s slower than the ego
   oncoming_rate: {uniform: [200.0, 600.0]}
   oncoming_pos: {uniform: [300.0, 500.0]}  # [m] along EW
 ego:

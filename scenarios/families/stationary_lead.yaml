@@ -13,7 +13,7 @@ parameters:
   limit: {uniform: [13.0, 16.7]}       # [m/s]
   ego_speed: {uniform: [10.0, 14.0]}
   ego_start: {uniform: [40.0, 60.0]}   # [m] rear axle along WE
-  gap: {uniform: [55.0, 110.0]}        # [m] from the ego's rear axle to the stopped car's centre: 4-9 s at the ego's speed
+  gap: {uniform: [65.0, 110.0]}       # [m] ego rear axle to the stopped car's centre, 5-10 s (SUMO will not insert it much closer)
 ego:
   route: [WE]
   position: $ego_start

@@ -31,9 +31,9 @@ traffic_lights:
 parameters:
   limit: {uniform: [11.0, 13.9]}          # [m/s]
   ego_speed: {uniform: [7.0, 10.0]}
-  ego_start: {uniform: [40.0, 55.0]}      # [m] along SC (~103 m): 45-60 m before the stop line, ~5 s
+  ego_start: {uniform: [40.0, 55.0]}      # [m] along SC (~97 m): 38-53 m from the front bumper to the stop line, ~5 s
   oncoming_speed: {uniform: [9.0, 12.5]}
-  first: {uniform: [80.0, 115.0]}         # [m] along NC (~153 m) of the first oncoming car: it reaches the junction after 3-7 s
+  first: {uniform: [80.0, 115.0]}         # [m] along NC (~147 m) of the first oncoming car: it reaches the junction after 3-7 s
   headway: {uniform: [20.0, 40.0]}        # [m] between the oncoming cars: ~2-4 s gaps, too short to turn through
   cross_rate: {uniform: [200.0, 500.0]}   # [veh/h] east-west traffic (it waits at red)
 ego:

@@ -35,6 +35,9 @@ from simbench.trajectory import Trajectory
 def lane_polygon(centerline: np.ndarray, width: float) -> np.ndarray:
     """Outline ring ``(2P, 2)`` of a lane: right border forward, then left border backward."""
     p = np.asarray(centerline, dtype=np.float64)
+    keep = np.ones(len(p), bool)
+    keep[1:] = np.any(np.diff(p, axis=0) != 0, axis=1)  # repeated points have no direction
+    p = p[keep] if keep.sum() >= 2 else p
     tangent = np.gradient(p, axis=0)
     tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
     normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)

@@ -125,4 +125,14 @@ def _areas(net) -> Areas:
         ids.append(f"junction:{node.getID()}")
         kinds.append(AreaKind.INTERSECTION)
         rings.append(shape[:, :2])
+    # SUMO's junction shapes do not meet curved edges exactly (slivers up to ~0.65 m); the internal
+    # lanes, which lie inside the junction, are counted as intersection area too to close them.
+    for edge in net.getEdges(withInternal=True):
+        if edge.getFunction() != "internal":
+            continue
+        for lane in edge.getLanes():
+            if _drivable(lane) and len(lane.getShape()) >= 2:
+                ids.append(f"internal:{lane.getID()}")
+                kinds.append(AreaKind.INTERSECTION)
+                rings.append(lane_polygon(np.asarray(lane.getShape(), dtype=np.float64)[:, :2], lane.getWidth()))
     return Areas(tuple(ids), np.array(kinds, dtype=np.int8), Ragged.from_rows(rings))

@@ -122,6 +122,11 @@ class SumoWorld:
         if EGO_ID not in self.sumo.vehicle.getIDList():
             raise RuntimeError(f"{self.spec.scenario_id}: SUMO could not insert the ego (route {self.spec.ego.route}, lane {self.spec.ego.lane}, "
                                f"position {self.spec.ego.position}); check ego.position against the edge length")
+        present = set(self.sumo.vehicle.getIDList())
+        missing = [a.id for a in self.spec.actors if a.kind != "pedestrian" and a.depart <= 0.0 and a.id not in present]
+        if missing:
+            raise RuntimeError(f"{self.spec.scenario_id}: SUMO could not insert the actors {missing} at t = 0 "
+                               "(too close to a vehicle ahead or behind, or past the edge's end); move them")
         if not self.expert:
             self.sumo.vehicle.setSpeedMode(EGO_ID, 0)
             self.sumo.vehicle.setLaneChangeMode(EGO_ID, 0)

@@ -16,8 +16,8 @@ parameters:
   lead: {uniform: [25.0, 45.0]}      # [m] ego rear axle to the cutter's centre at t = 0 (the cutter is in the right lane)
   cutter_speed: {uniform: [6.0, 9.5]}  # [m/s] slower than the ego, so the ego closes in
   trigger: {uniform: [13.0, 20.0]}   # [m] centre-to-centre distance at which it pulls out
-  # [s] handed to SUMO's changeLane as the request's duration; SUMO (without --lanechange.duration) then moves the
-  # cutter across in a single 0.1 s step, so this does not stretch the manoeuvre (see the report)
+  # [s] handed to SUMO's changeLane as the request's duration; SUMO (run without --lanechange.duration) still moves
+  # the cutter across in a single 0.1 s step, so this does not stretch the manoeuvre itself
   change_time: {uniform: [1.5, 3.0]}
 ego:
   route: [WE]

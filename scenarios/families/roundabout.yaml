@@ -7,8 +7,8 @@ network:
     # Each arm meets the ring at two nodes, 40 degrees apart: X_exit (ring traffic leaves to arm X) and, after it
     # anticlockwise, X_entry (arm X joins); X_in and X_out share the far node X_end and open up into a splitter
     # island towards the ring. Ring nodes at radius 25 m, arms 130 m from the centre. All edges are straight (the
-    # ring is an octagon rounded off by its junctions): curved edges leave slivers between the edge and junction
-    # polygons of the drivable area (see the report).
+    # ring is an octagon rounded off by its junctions): with curved ring edges the edge and junction polygons of the
+    # drivable area left slivers up to 0.6 m wide between them, and even the expert failed DAC there.
     nodes:
       - {id: S_end, x: 0.00, y: -130.00}
       - {id: S_exit, x: -8.55, y: -23.49}

@@ -16,9 +16,8 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import yaml
 
-from simbench.typed_yaml import SpecError, parse
+from simbench.typed_yaml import SpecError, parse, read_yaml_mapping
 
 
 @dataclass(frozen=True, slots=True)
@@ -298,14 +297,7 @@ def load_spec(path: str | Path, seed: int = 0) -> ScenarioSpec:
     """Read a family file and instantiate it for ``seed``."""
     path = Path(path)
     source = str(path)
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise SpecError(f"{source}: no such file") from None
-    except yaml.YAMLError as e:
-        raise SpecError(f"{source}: not valid YAML ({e})") from None
-    if not isinstance(raw, dict):
-        raise SpecError(f"{source}: expected a mapping at the top level, got {type(raw).__name__}")
+    raw = read_yaml_mapping(path)
     params = parse(dict[str, Parameter], raw.get("parameters", {}), source, "parameters")
     values = sample_parameters(params, str(raw.get("family", path.stem)), seed)
     resolved = _substitute({k: v for k, v in raw.items() if k != "parameters"}, values, source)

@@ -12,10 +12,8 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
-
 from simbench.scenario import ScenarioSpec, load_spec
-from simbench.typed_yaml import SpecError
+from simbench.typed_yaml import SpecError, read_yaml_mapping
 
 SCENARIO_ID = re.compile(r"^(?P<family>[A-Za-z0-9_]+)-(?P<seed>\d+)$")
 
@@ -66,14 +64,7 @@ def load_suite(name_or_file: str, root: Path | None = None) -> Suite:
         if not path.exists():
             known = sorted(p.stem for p in (root / "suites").glob("*.yaml"))
             raise SpecError(f"unknown suite {name_or_file!r}; known: {', '.join(known)} (or give a suite .yaml file)")
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise SpecError(f"{path}: no such file") from None
-    except yaml.YAMLError as e:
-        raise SpecError(f"{path}: not valid YAML ({e})") from None
-    if not isinstance(raw, dict):
-        raise SpecError(f"{path}: expected a mapping with 'families' and 'seeds', or 'scenarios'")
+    raw = read_yaml_mapping(path, "a mapping with 'families' and 'seeds', or 'scenarios'")
     unknown = sorted(set(raw) - {"description", "families", "seeds", "scenarios"})
     if unknown:
         raise SpecError(f"{path}: {unknown[0]}: unknown key; known keys: description, families, seeds, scenarios")

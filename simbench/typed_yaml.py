@@ -28,6 +28,22 @@ def _fail(source: str, path: str, expected: str, value: Any) -> SpecError:
     return SpecError(f"{source}: {path or '<top>'}: expected {expected}, got {_show(value)}")
 
 
+def read_yaml_mapping(path, what: str = "a mapping at the top level") -> dict:
+    """The top-level mapping of a YAML file; a missing file, bad YAML or another top level raises :class:`SpecError`."""
+    import yaml
+
+    try:
+        with open(path) as f:
+            raw = yaml.safe_load(f)
+    except FileNotFoundError:
+        raise SpecError(f"{path}: no such file") from None
+    except yaml.YAMLError as e:
+        raise SpecError(f"{path}: not valid YAML ({e})") from None
+    if not isinstance(raw, dict):
+        raise SpecError(f"{path}: expected {what}, got {type(raw).__name__}")
+    return raw
+
+
 def parse(cls: type, data: Any, source: str = "<input>", path: str = "") -> Any:
     """Build ``cls`` (a dataclass) from ``data`` (a mapping)."""
     return _convert(cls, data, source, path)

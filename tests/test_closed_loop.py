@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import built  # noqa: E402
 
 from simbench.episode import run_episode
 from simbench.episode_scoring import score_episode
@@ -15,8 +16,7 @@ from simbench.policy import make_policy
 from simbench.runner import RunConfig, execute
 from simbench.states import PACIFICA
 from simbench.states import StateIndex as S
-from simbench.suites import load_scenario, load_suite
-from simbench.sumo_build import build
+from simbench.suites import load_suite
 from simbench.sumo_world import SumoWorld, heading_from_sumo, heading_to_sumo
 from simbench.workers import WorkerPool
 
@@ -24,14 +24,10 @@ FIXTURES = Path(__file__).parent / "scenarios"
 
 
 @pytest.fixture(autouse=True)
-def fixture_scenarios(monkeypatch, tmp_path_factory):
-    monkeypatch.setenv("SIMBENCH_SCENARIOS", str(FIXTURES))
-    monkeypatch.setenv("SIMBENCH_CACHE", str(tmp_path_factory.getbasetemp() / "sumo-cache"))
+def _fixture_scenarios(fixture_scenarios):
+    pass
 
 
-def built(scenario_id: str):
-    spec, folder = load_scenario(scenario_id)
-    return build(spec, folder)
 
 
 def test_sumo_angle_conversion_round_trips():

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import built  # noqa: E402
 
 from policies.pdm_closed import LATERAL_OFFSETS, SPEED_FRACTIONS, PDMClosed
 from simbench.episode import observe, run_episode
@@ -24,7 +25,6 @@ from simbench.policy import make_policy
 from simbench.states import PACIFICA
 from simbench.states import StateIndex as S
 from simbench.suites import load_scenario
-from simbench.sumo_build import build
 from simbench.sumo_world import SumoWorld
 
 FIXTURES = Path(__file__).parent / "scenarios"
@@ -32,14 +32,10 @@ BUILTIN = Path(__file__).resolve().parent.parent / "scenarios"
 
 
 @pytest.fixture(autouse=True)
-def fixture_scenarios(monkeypatch, tmp_path_factory):
-    monkeypatch.setenv("SIMBENCH_SCENARIOS", str(FIXTURES))
-    monkeypatch.setenv("SIMBENCH_CACHE", str(tmp_path_factory.getbasetemp() / "sumo-cache"))
+def _fixture_scenarios(fixture_scenarios):
+    pass
 
 
-def built(scenario_id: str):
-    spec, folder = load_scenario(scenario_id)
-    return build(spec, folder)
 
 
 def edge_speed(scenario_id: str) -> float:

@@ -20,9 +20,8 @@ FIXTURES = Path(__file__).parent / "scenarios"
 
 
 @pytest.fixture(autouse=True)
-def fixture_scenarios(monkeypatch, tmp_path_factory):
-    monkeypatch.setenv("SIMBENCH_SCENARIOS", str(FIXTURES))
-    monkeypatch.setenv("SIMBENCH_CACHE", str(tmp_path_factory.getbasetemp() / "sumo-cache"))
+def _fixture_scenarios(fixture_scenarios):
+    pass
 
 
 class _Planner(BaseHTTPRequestHandler):

@@ -15,13 +15,14 @@ import dataclasses
 import numpy as np
 
 from simbench.episode import EpisodeLog
-from simbench.geometry import to_local, unwrap_angles
+from simbench.geometry import polyline_project, to_local, unwrap_angles
 from simbench.scene import (
     AGENT_STEP,
     NUM_AGENT_FRAMES,
     AgentTracks,
     EgoHistory,
     EgoState,
+    MapGeometry,
     NavigationCommand,
     RedLights,
     Scene,
@@ -106,12 +107,53 @@ def scene_from_log(log: EpisodeLog, step: int, native_10hz: bool = False) -> Sce
         ego=EgoState.from_state(ego, PACIFICA),
         history=EgoHistory((np.arange(len(past)) - (len(past) - 1)) * AGENT_STEP, past.copy()),
         agents=agents,
-        map=log.map,
+        map=route_from_current_lane(log.map, ego[:3]),
         red_lights=RedLights(lights.ids, lights.polygons, active),
         human=human,
         command=NavigationCommand(int(log.commands[step])),
         past_agents=window(log.agents, step - HISTORY_STEPS, HISTORY_STEPS + 1),
     )
+
+
+def _edge(lane_id: str) -> str:
+    return lane_id.rsplit("_", 1)[0]
+
+
+def route_from_current_lane(map_: MapGeometry, pose: np.ndarray) -> MapGeometry:
+    """``map_`` with its route and centreline re-chained from the route lane the ego is on now.
+
+    The episode's route follows the lane the ego started in; after a lane change NAVSIM's
+    centreline (PDM-Closed's, the EP and LK reference) starts from the lane the ego occupies, so each
+    scene re-chains along the same route edges from there (back onto the original chain where the
+    new lane has no connection to the next route edge).
+    """
+    lanes, route = map_.lanes, [int(i) for i in map_.route]
+    edges = [_edge(lanes.ids[i]) for i in route]
+    best, best_d = None, np.inf
+    for i in range(len(lanes.ids)):
+        if _edge(lanes.ids[i]) not in edges:
+            continue
+        line = lanes.centerlines[i]
+        arc, d = polyline_project(pose[:2], line)
+        seg = np.diff(line, axis=0)
+        k = min(int(np.searchsorted(np.concatenate([[0.0], np.cumsum(np.linalg.norm(seg, axis=1))]), arc) - 1), len(seg) - 1)
+        aligned = np.cos(np.arctan2(seg[max(k, 0), 1], seg[max(k, 0), 0]) - pose[2]) > 0
+        if aligned and d < best_d:
+            best, best_d = i, float(d)
+    if best is None or best in route:
+        return map_
+    position = edges.index(_edge(lanes.ids[best]))
+    chain = [best]
+    for step in range(position + 1, len(route)):
+        successors = [int(j) for j in lanes.successors[chain[-1]] if _edge(lanes.ids[j]) == edges[step]]
+        if not successors:
+            chain += route[step:]
+            break
+        chain.append(successors[0])
+    centerline = np.concatenate([lanes.centerlines[i] if n == 0 else lanes.centerlines[i][1:] for n, i in enumerate(chain)])
+    keep = np.ones(len(centerline), bool)
+    keep[1:] = np.linalg.norm(np.diff(centerline, axis=0), axis=1) > 1e-6
+    return dataclasses.replace(map_, route=np.array(chain, dtype=np.int64), centerline=centerline[keep])
 
 
 def with_reference(scene: Scene, policy) -> Scene:

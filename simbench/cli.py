@@ -53,7 +53,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     try:
         ids = (args.scenario,) if args.scenario else load_suite(args.suite).scenario_ids
-        config = RunConfig(args.policy, args.suite, tuple(ids), Path(args.out) if args.out else default_out(args.policy, args.suite),
+        config = RunConfig(args.policy, args.suite, tuple(ids), Path(args.out) if args.out else default_out(args.policy, args.suite, args.resume),
                            args.workers, args.resume, args.seed, Path(args.cache_dir) if args.cache_dir else None)
         console = Console(stderr=True)
         stats = {"done": 0, "failed": 0, "sum": 0.0}
@@ -200,7 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--suite", default="smoke", help="smoke, test, train or a suite .yaml file (default: smoke)")
     run.add_argument("--scenario", help="run just this scenario id (FAMILY-SEED)")
     run.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: CPU count)")
-    run.add_argument("--out", help="output folder (default: runs/POLICY-SUITE)")
+    run.add_argument("--out", help="output folder (default: runs/POLICY-SUITE, or .2, .3 ... beside earlier runs)")
     run.add_argument("--seed", type=int, default=0, help="seed handed to the policy (scenarios keep their own seeds)")
     run.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     run.add_argument("--cache-dir", help="where built scenarios and reference runs are cached (default: ~/.cache/simbench)")

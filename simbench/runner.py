@@ -123,8 +123,14 @@ def execute(config: RunConfig, on_result=None) -> tuple[list[dict], dict]:
     return records, summary
 
 
-def default_out(policy: str, suite: str) -> Path:
-    return Path("runs") / f"{policy.replace(':', '_').replace('/', '_')}-{Path(suite).stem}"
+def default_out(policy: str, suite: str, resume: bool = False) -> Path:
+    """``runs/POLICY-SUITE``; a new run beside an earlier one gets ``runs/POLICY-SUITE.2``, ... (``--resume`` takes the latest)."""
+    base = Path("runs") / f"{policy.replace(':', '_').replace('/', '_')}-{Path(suite).stem}"
+    candidates = [base] + [base.with_name(f"{base.name}.{k}") for k in range(2, 1000)]
+    existing = [c for c in candidates if (c / "results.jsonl").exists()]
+    if resume:
+        return existing[-1] if existing else base
+    return next(c for c in candidates if not (c / "results.jsonl").exists())
 
 
 __all__ = ["RunConfig", "default_out", "execute", "reference_progress", "run_scenario", "os"]

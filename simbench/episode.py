@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simbench.geometry import polyline_project, segment_distance, to_local
+from simbench.geometry import polyline_project, segment_distance
 from simbench.observation import HISTORY_FRAMES, RADIUS, Observation, crop_areas, crop_lanes
 from simbench.policy import Policy, ScenarioInfo, drives_in_sumo
 from simbench.scene import AGENT_STEP, AgentTracks, EgoHistory, EgoState, MapGeometry, RedLights
@@ -156,9 +156,4 @@ def observe(world: SumoWorld, ego_states: list[np.ndarray]) -> Observation:
     )
 
 
-def ego_frame_path(states: np.ndarray, origin: np.ndarray) -> np.ndarray:
-    """Rear-axle poses ``(T, 3)`` of ``states`` in the ego frame at ``origin`` (a pose)."""
-    return to_local(states[:, :3], origin)
-
-
-__all__ = ["EpisodeLog", "PlanRecord", "ego_frame_path", "observe", "run_episode"]
+__all__ = ["EpisodeLog", "PlanRecord", "observe", "run_episode"]

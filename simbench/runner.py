@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import platform
 import subprocess
 import time
@@ -133,4 +132,4 @@ def default_out(policy: str, suite: str, resume: bool = False) -> Path:
     return next(c for c in candidates if not (c / "results.jsonl").exists())
 
 
-__all__ = ["RunConfig", "default_out", "execute", "reference_progress", "run_scenario", "os"]
+__all__ = ["RunConfig", "default_out", "execute", "reference_progress", "run_scenario"]

@@ -54,7 +54,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     try:
         ids = (args.scenario,) if args.scenario else load_suite(args.suite).scenario_ids
         config = RunConfig(args.policy, args.suite, tuple(ids), Path(args.out) if args.out else default_out(args.policy, args.suite, args.resume),
-                           args.workers, args.resume, args.seed, Path(args.cache_dir) if args.cache_dir else None)
+                           args.workers, args.resume, args.seed, Path(args.cache_dir) if args.cache_dir else None, record=args.record)
         console = Console(stderr=True)
         stats = {"done": 0, "failed": 0, "sum": 0.0}
         with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
@@ -77,6 +77,67 @@ def cmd_run(args: argparse.Namespace) -> int:
     for record in records:
         if record["status"] != "ok":
             print(f"error in {record['scenario_id']}: {record['error'].splitlines()[0]}", file=sys.stderr)
+    _write_report(config.out)
+    return 0
+
+
+def _write_report(run_dir) -> None:
+    from simbench.report import write_report
+
+    html, md = write_report(run_dir)
+    replays = len(list((run_dir / "replays").glob("*.rrd"))) if (run_dir / "replays").is_dir() else 0
+    print(f"report: {html} ({md.name}); {replays} replays: simbench replay {run_dir}")
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from simbench.replay_viewer import find_replays, has_display, run_viewer, viewer_command
+
+    try:
+        files = find_replays(Path(args.run_dir), args.scenario)
+        command = viewer_command(files, web=args.web, port=args.port)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"simbench replay: {e}", file=sys.stderr)
+        return 2
+    if args.web:
+        print(f"serving {len(files)} recording(s) on {command.url} (Ctrl-C stops)", file=sys.stderr)
+        return run_viewer(command)
+    if args.print_command or not has_display():
+        if not args.print_command:
+            print("no display here; open the replay on a machine with one, or run with --web:", file=sys.stderr)
+        print(command.shell())
+        return 0
+    return run_viewer(command)
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    try:
+        _write_report(Path(args.run_dir))
+    except (FileNotFoundError, ValueError) as e:
+        print(f"simbench report: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from simbench.report_table import compare_table
+    from simbench.run_compare import compare_runs
+
+    try:
+        comparison = compare_runs(Path(args.run_a), Path(args.run_b))
+    except (FileNotFoundError, ValueError) as e:
+        print(f"simbench compare: {e}", file=sys.stderr)
+        return 2
+    if args.json:
+        json.dump(comparison, sys.stdout, indent=1, default=str)
+        print()
+    else:
+        compare_table(comparison)
     return 0
 
 
@@ -132,14 +193,16 @@ def cmd_cache(args: argparse.Namespace) -> int:
         suite = load_suite(args.suite)
         out = Path(args.out or f"cache/{Path(args.suite).stem}")
         options = CacheOptions(native_10hz=args.native_10hz, two_stage_every=args.two_stage_every)
-        stats = {"failed": 0}
+        stats = {"failed": 0, "scenes": 0}
         with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
                       TimeRemainingColumn(), console=Console(stderr=True)) as progress:
             task = progress.add_task(f"cache {suite.name}", total=len(suite.scenario_ids), info="")
 
             def on_result(scenario_id, status, value):
+                # No policy is under test while caching, so there is no score to average: count scenes instead.
                 stats["failed"] += status != "ok"
-                progress.update(task, advance=1, info=f"failed {stats['failed']}")
+                stats["scenes"] += len(value) if status == "ok" else 0
+                progress.update(task, advance=1, info=f"failed {stats['failed']}  scenes {stats['scenes']}")
 
             counts = build_cache(suite.scenario_ids, suite.name, out, options, args.workers, args.resume, on_result)
         print(f"{out}: {counts['scenes']} scenes from {counts['scenarios']} scenarios ({counts['errors']} failed)")
@@ -174,11 +237,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
                 mean = sum(stats["scores"]) / len(stats["scores"]) if stats["scores"] else float("nan")
                 progress.update(task, advance=1, info=f"failed scenes {stats['failed']}  mean {mean:.3f}")
 
-            records, summary = evaluate(args.policy, Path(args.cache), args.preset, out, args.workers, args.resume, on_result)
+            records, summary = evaluate(args.policy, Path(args.cache), args.preset, out, args.workers, args.resume, on_result, args.record)
     except (ValueError, OSError, TypeError) as e:
         print(f"simbench eval: {e}", file=sys.stderr)
         return 2
     eval_table(summary, f"{args.policy} on {args.cache} ({args.preset}) -> {out}")
+    _write_report(out)
     if "two_stage" in summary:
         ts = summary["two_stage"]
         print(f"two-stage EPDMS {ts['epdms']:.4f} over {ts['ok']}/{ts['groups']} groups (stage one {ts['stage_one']:.4f}, stage two {ts['stage_two']:.4f})")
@@ -204,7 +268,27 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, default=0, help="seed handed to the policy (scenarios keep their own seeds)")
     run.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     run.add_argument("--cache-dir", help="where built scenarios and reference runs are cached (default: ~/.cache/simbench)")
+    run.add_argument("--record", default="failures", choices=("failures", "all", "none"),
+                     help="write rerun replays (OUT/replays/ID.rrd) of the failed scenarios, of all, or of none (default: failures)")
     run.set_defaults(run=cmd_run)
+
+    replay = sub.add_parser("replay", help="open a run's recordings in the rerun viewer")
+    replay.add_argument("run_dir", help="a run folder (simbench run --out)")
+    replay.add_argument("--scenario", help="just this scenario id (default: every recording, lowest score first)")
+    replay.add_argument("--web", action="store_true", help="serve the web viewer on localhost instead of opening a window")
+    replay.add_argument("--port", type=int, default=9090, help="web viewer port (default: 9090)")
+    replay.add_argument("--print-command", action="store_true", help="print the rerun command instead of running it")
+    replay.set_defaults(run=cmd_replay)
+
+    report = sub.add_parser("report", help="(re)write a run's report.html and report.md")
+    report.add_argument("run_dir")
+    report.set_defaults(run=cmd_report)
+
+    compare = sub.add_parser("compare", help="per-family and per-metric deltas of run B against run A")
+    compare.add_argument("run_a")
+    compare.add_argument("run_b")
+    compare.add_argument("--json", action="store_true", help="print the comparison as JSON")
+    compare.set_defaults(run=cmd_compare)
 
     scen = sub.add_parser("scenarios", help="list, show or build the built-in scenarios")
     scen_sub = scen.add_subparsers(dest="action", required=True)
@@ -236,6 +320,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ev.add_argument("--out", help="output folder (default: runs/eval-POLICY-CACHE-PRESET)")
     ev.add_argument("--resume", action="store_true")
+    ev.add_argument("--record", default="failures", choices=("failures", "all", "none"),
+                    help="write rerun replays (OUT/replays/SCENE.rrd) of the failed scenes, of all, or of none (default: failures)")
     ev.set_defaults(run=cmd_eval)
     return parser
 

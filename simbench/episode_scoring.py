@@ -10,12 +10,15 @@ They combine as PDMS = NC DAC (5 EP + 5 TTC + 2 C) / 12 and EPDMS = NC DAC DDC T
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from simbench.ego_areas import EgoRollout
 from simbench.episode import EpisodeLog
 from simbench.log_scenes import scene_from_log
 from simbench.metrics import (
+    MetricResult,
     comfort,
     drivable_area_compliance,
     driving_direction_compliance,
@@ -41,8 +44,17 @@ def episode_scene(log: EpisodeLog) -> Scene:
                  log.agents, log.map, log.red_lights)
 
 
-def score_episode(log: EpisodeLog, reference_progress: float | None) -> dict:
-    """Run-level sub-scores, totals, first violation times [s], and the mean per-plan scores."""
+@dataclass(frozen=True, slots=True)
+class EpisodeMetrics:
+    """The run-level metric results of an episode, with the index and rollout they were computed on."""
+
+    index: SceneIndex
+    rollout: EgoRollout
+    results: dict[str, MetricResult]  # "nc", "dac", "ddc", "tlc", "ttc", "lk", and "c" on runs longer than 1.5 s
+
+
+def episode_metrics(log: EpisodeLog) -> EpisodeMetrics:
+    """NC, DAC, DDC, TLC, TTC, LK and comfort over the executed ego states (one proposal, state t = frame t)."""
     index = SceneIndex.build(episode_scene(log))
     rollout = EgoRollout.build(log.ego_states[None], index)
     results = {
@@ -54,10 +66,19 @@ def score_episode(log: EpisodeLog, reference_progress: float | None) -> dict:
         "lk": lane_keeping(rollout, index),
     }
     if len(log.ego_states) > 15:
-        results["c"] = results["hc"] = comfort(log.ego_states[None], PACIFICA.rear_axle_to_center, V2_2_WINDOWS)
+        results["c"] = comfort(log.ego_states[None], PACIFICA.rear_axle_to_center, V2_2_WINDOWS)
+    return EpisodeMetrics(index, rollout, results)
+
+
+def score_episode(log: EpisodeLog, reference_progress: float | None, metrics: EpisodeMetrics | None = None) -> dict:
+    """Run-level sub-scores, totals, first violation times [s], and the per-plan scores (mean and series).
+
+    ``metrics``: :func:`episode_metrics` of ``log`` when the caller already has them.
+    """
+    results = (metrics or episode_metrics(log)).results
     scores = {name: float(r.value[0]) for name, r in results.items()}
     scores.setdefault("c", 1.0)
-    scores.setdefault("hc", 1.0)
+    scores["hc"] = scores["c"]
     first = {name: float(r.first_step[0]) * 0.1 for name, r in results.items() if r.first_step[0] >= 0}
     progress = log.route_progress()
     if reference_progress is None or reference_progress < PROGRESS_THRESHOLD:
@@ -72,9 +93,11 @@ def score_episode(log: EpisodeLog, reference_progress: float | None) -> dict:
     product = scores["nc"] * scores["dac"] * scores["ddc"] * scores["tlc"]
     scores["epdms"] = product * sum(v * w for v, w in weighted) / sum(w for _, w in weighted)
     plan_scores = score_plans(log)
+    means = {k: float(np.mean(v)) if len(v) else None for k, v in plan_scores.items()}
     return {
         "scores": scores, "first_violation_s": first, "progress_m": progress, "reference_progress_m": reference_progress,
-        "plan_pdms": plan_scores.get("navsim-v1.1"), "plan_epdms": plan_scores.get("navsim-v2.2"),
+        "plan_pdms": means.get("navsim-v1.1"), "plan_epdms": means.get("navsim-v2.2"),
+        "plan_scores": {k: [float(x) for x in v] for k, v in plan_scores.items()},
     }
 
 
@@ -96,11 +119,11 @@ def scene_at(log: EpisodeLog, step: int) -> Scene:
     return scene_from_log(log, step, native_10hz=True)
 
 
-def score_plans(log: EpisodeLog) -> dict[str, float]:
-    """Mean NAVSIM score of the plans (each against the traffic's actual next 4 s), per preset."""
+def score_plans(log: EpisodeLog) -> dict[str, np.ndarray]:
+    """NAVSIM score of every plan, in plan order (each against the traffic's actual next 4 s), per preset."""
+    totals = {"navsim-v1.1": [], "navsim-v2.2": []}
     if not log.plans:
         return {}
-    totals = {"navsim-v1.1": [], "navsim-v2.2": []}
     previous = None
     for plan in log.plans:
         scene = scene_at(log, plan.step)
@@ -110,4 +133,4 @@ def score_plans(log: EpisodeLog) -> dict[str, float]:
             prev = previous[None] if (preset == "navsim-v2.2" and previous is not None) else None
             totals[preset].append(float(score_trajectories(index, trajectory, preset, previous_states=prev).score[0]))
         previous = plan.states
-    return {k: float(np.mean(v)) for k, v in totals.items()}
+    return {k: np.array(v) for k, v in totals.items()}

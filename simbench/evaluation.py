@@ -14,13 +14,16 @@ from pathlib import Path
 
 import numpy as np
 
+from simbench.provenance import provenance
 from simbench.results import append_record, drop_torn_tail, read_records, write_json_atomic
 from simbench.scene_cache import SceneCache
 
 
-def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, preset: str, two_stage: bool = False) -> list[dict]:
+def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, preset: str, two_stage: bool = False,
+                      out_dir: str | None = None, record_mode: str = "none") -> list[dict]:
     """Worker side: every scene of one scenario in time order (so EC can see the previous plan);
-    with ``two_stage``, then the scenario's two-stage groups (records with a ``group`` key)."""
+    with ``two_stage``, then the scenario's two-stage groups (records with a ``group`` key).
+    Replays and failure pictures (``record_mode``, see :mod:`simbench.scene_media`) go under ``out_dir``."""
     from simbench.observation import observation_from_scene
     from simbench.policy import make_policy
     from simbench.scoring import score_trajectories
@@ -42,6 +45,8 @@ def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, pr
                           raw={k: float(v[0]) for k, v in scores.raw.items()})
             previous, previous_step = scores.states[0], entry.step
             plans[scene_id] = (scene, plan, scores)
+            if out_dir is not None:
+                record.update(_scene_media(scene, plan, scores, policy_name, Path(out_dir), record_mode))
         except Exception as e:  # one scene's failure is its own error record
             record.update(status="error", error=f"{type(e).__name__}: {e}")
             previous = None
@@ -49,6 +54,16 @@ def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, pr
     if two_stage:
         records += _two_stage_groups(cache, scene_ids, plans, policy, preset)
     return records
+
+
+def _scene_media(scene, plan, scores, policy_name: str, out_dir: Path, record: str) -> dict:
+    """The scene's replay and picture; a failure to draw them is noted on the record, never costs the score."""
+    from simbench.scene_media import write_scene_media
+
+    try:
+        return write_scene_media(scene, plan, scores, policy_name, out_dir, record)
+    except Exception as e:
+        return {"replay": None, "picture": None, "media_error": f"{type(e).__name__}: {e}"}
 
 
 def _two_stage_groups(cache: SceneCache, scene_ids: list[str], plans: dict, policy, preset: str) -> list[dict]:
@@ -139,17 +154,22 @@ def summarise_eval(records: list[dict], preset: str) -> dict:
     return out
 
 
-def evaluate(policy_name: str, cache_dir: Path, preset: str, out: Path, workers: int = 1, resume: bool = False, on_result=None):
+def evaluate(policy_name: str, cache_dir: Path, preset: str, out: Path, workers: int = 1, resume: bool = False, on_result=None,
+             record: str = "failures"):
     """Evaluate (or resume evaluating) ``policy_name`` on every scene of the cache; records are written as they finish.
 
+    ``record``: rerun replays of the failed scenes (``failures``), of all, or of none; failed scenes
+    always get their picture.
     Under ``navsim-v2.2`` a cache with second-stage scenes is also evaluated two-stage (``summary["two_stage"]``).
     """
+    from simbench.episode_media import check_record_mode
     from simbench.policy import load_policy_class
     from simbench.presets import preset as get_preset
     from simbench.workers import WorkerPool
 
     get_preset(preset)
-    load_policy_class(policy_name)
+    check_record_mode(record)
+    cls = load_policy_class(policy_name)
     cache = SceneCache(cache_dir)
     out.mkdir(parents=True, exist_ok=True)
     results = out / "results.jsonl"
@@ -158,11 +178,14 @@ def evaluate(policy_name: str, cache_dir: Path, preset: str, out: Path, workers:
     drop_torn_tail(results)
     done = {r["scene_id"] for r in read_records(results, "scene_id")}
     two_stage = preset == "navsim-v2.2" and any(e.stage == 2 for e in cache.entries)
+    write_json_atomic(out / "config.json", {"kind": "eval", "policy": policy_name, "policy_version": getattr(cls, "version", ""),
+                                             "preset": preset, "cache": str(cache_dir), "scenes": len(cache.entries),
+                                             "two_stage": two_stage, "workers": workers, "record": record, **provenance()})
     by_scenario: dict[str, list] = {}
     for e in sorted(cache.entries, key=lambda e: (e.scenario_id, e.step)):
         if e.stage == 1:
             by_scenario.setdefault(e.scenario_id, []).append(e.scene_id)
-    tasks = [(s, (str(cache_dir), ids, policy_name, preset, two_stage)) for s, ids in by_scenario.items() if not set(ids) <= done]
+    tasks = [(s, (str(cache_dir), ids, policy_name, preset, two_stage, str(out), record)) for s, ids in by_scenario.items() if not set(ids) <= done]
     for scenario_id, status, value in WorkerPool(evaluate_scenario, workers).run(tasks):
         rows = value if status == "ok" else [
             {"scene_id": i, "scenario_id": scenario_id, "family": cache._by_id[i].family, "split": cache._by_id[i].split,

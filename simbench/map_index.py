@@ -33,7 +33,7 @@ class PolygonIndex:
 
     @staticmethod
     def build(polygons: Ragged, cell: float = 2.0) -> "PolygonIndex":
-        triangles, boundary, owner = _triangulate(polygons)
+        triangles, boundary, owner = triangulate(polygons)
         edges = _half_planes(triangles)
         if len(triangles) == 0:
             empty = np.zeros(2, np.int64)
@@ -106,7 +106,7 @@ def _half_planes(triangles: np.ndarray) -> np.ndarray:
     return np.stack([normal_x, normal_y, -(normal_x * a[..., 0] + normal_y * a[..., 1])], axis=-1)
 
 
-def _triangulate(polygons: Ragged) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def triangulate(polygons: Ragged) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     tris, bounds, owners = [], [], []
     for k in range(len(polygons)):
         ring = np.array(polygons[k], dtype=np.float64)  # a writable copy: earcut refuses read-only (memory-mapped) arrays

@@ -6,6 +6,7 @@ import sys
 
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 
 def scores_table(title: str, names: list[str], scores, console: Console | None = None) -> None:
@@ -59,3 +60,52 @@ def eval_table(summary: dict, title: str, console: Console | None = None) -> Non
         score = "-" if g["score"] is None else f"{g['score']:.4f}"
         table.add_row(name, f"{g['ok']}/{g['scenes']}", score, *cells)
     (console or Console(width=None if sys.stdout.isatty() else 220)).print(table)
+
+
+def compare_table(comparison: dict, console: Console | None = None) -> None:
+    """Print :func:`simbench.run_compare.compare_runs`: per family and overall, each metric as "B (+Δ)", Δ = B − A
+    (every metric is higher-is-better: green where B is better, red where worse), then the new failures and the fixed."""
+    from simbench.report import label
+
+    a, b = comparison["a"], comparison["b"]
+    metrics = comparison["metrics"]
+    table = Table(title=Text(f"B − A  (A = {a['path']}, B = {b['path']})"))
+    table.add_column("family")
+    table.add_column("ok A → B", justify="right")
+    for m in metrics:
+        table.add_column(label(m), justify="right")
+    rows = list(comparison["families"].items()) + [("overall", comparison["overall"])]
+    for i, (name, row) in enumerate(rows):
+        only = " (only A)" if row["ok_b"] is None else " (only B)" if row["ok_a"] is None else ""
+        counts = f"{_count(row['ok_a'], row['total_a'])} → {_count(row['ok_b'], row['total_b'])}"
+        cells = [_delta_cell(row["metrics"].get(m)) for m in metrics]
+        table.add_row(Text(name + only, style="bold" if i == len(rows) - 1 else ""), counts, *cells, end_section=i == len(rows) - 2)
+    console = console or Console(width=None if sys.stdout.isatty() else 200)
+    console.print(table)
+    for key, heading, style in (("new_failures", "new failures (failed in B, not in A)", "red"), ("fixed", "fixed (failed in A, not in B)", "green")):
+        ids = comparison[key]
+        line = Text(f"{heading}: {len(ids)}", style=style if ids else "")
+        if ids:
+            line.append(": " + ", ".join(map(str, ids)))
+        console.print(line)
+    for side, other in (("a", "B"), ("b", "A")):
+        only = comparison["only_in"][side]
+        missing = comparison["scenarios"][f"only_{side}"]
+        for what, names in (("families", only["families"]), ("metrics", [label(m) for m in only["metrics"]]), ("ids", missing)):
+            if names:
+                console.print(Text(f"{what} only in {side.upper()} (not in {other}): {', '.join(map(str, names))}", style="yellow"))
+
+
+def _count(ok: int | None, total: int | None) -> str:
+    return "-" if ok is None else f"{ok}/{total}"
+
+
+def _delta_cell(cell: dict | None) -> Text:
+    """ "B (+Δ)", coloured by the sign of Δ rounded to the 3 decimals shown; a value in one run only is marked."""
+    if cell is None:
+        return Text("-")
+    if cell["delta"] is None:
+        return Text(f"{cell['b']:.3f} (only B)" if cell["b"] is not None else f"- (only A: {cell['a']:.3f})", style="dim")
+    delta = round(cell["delta"], 3) + 0.0  # + 0.0: no "-0.000"
+    style = "green" if delta > 0 else "red" if delta < 0 else ""
+    return Text(f"{cell['b']:.3f} ({delta:+.3f})", style=style)

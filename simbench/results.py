@@ -14,6 +14,23 @@ from pathlib import Path
 import numpy as np
 
 METRIC_ORDER = ("epdms", "pdms", "nc", "dac", "ddc", "tlc", "ep", "ttc", "c", "lk", "hc", "ec", "plan_pdms", "plan_epdms")
+MULTIPLIERS = ("nc", "dac", "ddc", "tlc")  # the sub-metrics that multiply the score: below 1 is a failure
+
+
+def sub_scores(record: dict) -> dict[str, float]:
+    """A record's sub-scores: a closed-loop run's ``scores``, or an eval scene's human-filtered ``filtered``."""
+    return record.get("scores") or record.get("filtered") or {}
+
+
+def failed_metrics(record: dict) -> list[str]:
+    """The multiplier sub-metrics of a successful record that fell below 1, in :data:`MULTIPLIERS` order."""
+    scores = sub_scores(record)
+    return [m for m in MULTIPLIERS if m in scores and scores[m] < 1.0]
+
+
+def is_failure(record: dict) -> bool:
+    """A failed scenario: it raised (status ``error``) or a multiplier sub-metric fell below 1."""
+    return record["status"] != "ok" or bool(failed_metrics(record))
 
 
 def append_record(path: Path, record: dict) -> None:

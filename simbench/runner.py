@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import platform
-import subprocess
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -24,6 +22,12 @@ class RunConfig:
     seed: int = 0  # passed to the policy's reset; scenarios keep their own seeds
     cache_dir: Path | None = None
     timeout: float = 900.0  # [s] per scenario
+    record: str = "failures"  # rerun replays: "failures", "all" or "none" (simbench.episode_media)
+
+    def __post_init__(self) -> None:
+        from simbench.episode_media import check_record_mode
+
+        check_record_mode(self.record)
 
 
 def reference_progress(scenario_id: str, cache_dir: Path) -> float:
@@ -43,10 +47,13 @@ def reference_progress(scenario_id: str, cache_dir: Path) -> float:
     return log.route_progress()
 
 
-def run_scenario(scenario_id: str, policy_name: str, cache_dir: str, policy_seed: int) -> dict:
-    """One scenario, end to end (worker side): build, reference run, the policy's episode, scores."""
+def run_scenario(scenario_id: str, policy_name: str, cache_dir: str, policy_seed: int, out_dir: str | None = None,
+                 record: str = "none") -> dict:
+    """One scenario, end to end (worker side): build, reference run, the policy's episode, scores, and the
+    replay and failure picture ``record`` asks for, written under ``out_dir``."""
     from simbench.episode import run_episode
-    from simbench.episode_scoring import score_episode
+    from simbench.episode_media import write_episode_media
+    from simbench.episode_scoring import episode_metrics, score_episode
     from simbench.policy import make_policy
     from simbench.suites import load_scenario
     from simbench.sumo_build import build
@@ -58,32 +65,21 @@ def run_scenario(scenario_id: str, policy_name: str, cache_dir: str, policy_seed
     reference = reference_progress(scenario_id, cache) if policy_name != spec.reference_policy else None
     policy = make_policy(policy_name)
     log = run_episode(built, policy, policy_seed=policy_seed)
-    result = score_episode(log, reference)
+    metrics = episode_metrics(log)
+    result = score_episode(log, reference, metrics)
+    media = write_episode_media(log, result, metrics, Path(out_dir), record) if out_dir is not None else {}
     return {
-        **result, "termination": log.termination, "duration_s": log.duration, "plans": len(log.plans),
+        **result, **media, "termination": log.termination, "duration_s": log.duration, "plans": len(log.plans),
         "sumo_collisions": len({(c["collider"], c["victim"]) for c in log.collisions}), "wall_s": time.perf_counter() - start,
     }
 
 
-def _git_revision() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent, timeout=5).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
 def run_config_record(config: RunConfig, policy_version: str) -> dict:
-    from importlib.metadata import version
+    from simbench.provenance import provenance
 
-    packages = {}
-    for name in ("simbench", "numpy", "scipy", "python-fcl", "numba", "libsumo"):
-        try:
-            packages[name] = version(name)
-        except Exception:
-            packages[name] = "not installed"
-    return {"policy": config.policy, "policy_version": policy_version, "suite": config.suite, "seed": config.seed,
-            "scenarios": len(config.scenario_ids), "git_revision": _git_revision(), "python": platform.python_version(),
-            "packages": packages, "config": {k: str(v) for k, v in asdict(config).items() if k != "scenario_ids"}}
+    return {"kind": "run", "policy": config.policy, "policy_version": policy_version, "suite": config.suite, "seed": config.seed,
+            "presets": ["navsim-v2.2 (EPDMS)", "navsim-v1.1 (PDMS)"], "scenarios": len(config.scenario_ids), "record": config.record,
+            **provenance(), "config": {k: str(v) for k, v in asdict(config).items() if k != "scenario_ids"}}
 
 
 def execute(config: RunConfig, on_result=None) -> tuple[list[dict], dict]:
@@ -103,7 +99,7 @@ def execute(config: RunConfig, on_result=None) -> tuple[list[dict], dict]:
     todo = [s for s in config.scenario_ids if s not in done]
     write_json_atomic(out / "config.json", run_config_record(config, getattr(cls, "version", "")))
     cache = str(config.cache_dir or default_cache_dir())
-    tasks = [(s, (s, config.policy, cache, config.seed)) for s in todo]
+    tasks = [(s, (s, config.policy, cache, config.seed, str(out), config.record)) for s in todo]
     pool = WorkerPool(run_scenario, config.workers, timeout=config.timeout)
     for scenario_id, status, value in pool.run(tasks):
         family, seed = parse_scenario_id(scenario_id)

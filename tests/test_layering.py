@@ -8,7 +8,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 # Each module may import only modules of its own layer or below.
 LAYERS = [
-    {"simbench.states", "simbench.geometry", "simbench.arrayfile", "simbench.jsonfile", "simbench.typed_yaml", "simbench.workers"},
+    {"simbench.states", "simbench.provenance", "simbench.geometry", "simbench.arrayfile", "simbench.jsonfile", "simbench.typed_yaml", "simbench.workers"},
     {"simbench.trajectory", "simbench.scene", "simbench.scene_checks", "simbench.tracking", "simbench.map_index", "simbench.collision",
      "simbench.scenario", "simbench.two_stage"},
     {"simbench.scene_builder", "simbench.scene_json", "simbench.scene_binary", "simbench.trajectory_io", "simbench.scene_index",
@@ -16,10 +16,13 @@ LAYERS = [
     {"simbench.ego_areas", "simbench.metrics", "simbench.sumo_map", "simbench.observation", "simbench.observation_json"},
     {"simbench.presets", "simbench.scoring", "simbench.sumo_world", "simbench.policy"},
     {"simbench.episode"},
-    {"simbench.episode_scoring", "simbench.results", "simbench.log_scenes"},
-    {"simbench.runner", "simbench.scene_cache"},
+    {"simbench.episode_scoring", "simbench.results", "simbench.log_scenes", "simbench.road_mesh", "simbench.top_view"},
+    {"simbench.episode_events"},
+    {"simbench.replay"},
+    {"simbench.episode_media", "simbench.replay_viewer"},
+    {"simbench.runner", "simbench.scene_cache", "simbench.scene_media"},
     {"simbench.evaluation"},
-    {"simbench.report_table", "simbench.cli", "simbench"},
+    {"simbench.report_table", "simbench.report", "simbench.run_compare", "simbench.cli", "simbench"},
 ]
 
 

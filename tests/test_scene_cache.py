@@ -345,3 +345,34 @@ def test_the_built_in_splits_never_share_a_scenario_seed():
     assert not seeds["train"] & seeds["test"], seeds["train"] & seeds["test"]
     assert not seeds["train"] & seeds["smoke"], seeds["train"] & seeds["smoke"]
     assert not seeds["test"] & seeds["smoke"], seeds["test"] & seeds["smoke"]
+
+
+# --- eval recordings ----------------------------------------------------------------------------
+
+
+def test_eval_records_exactly_the_failed_scenes_with_their_futures(cache_dir, tmp_path):
+    rr = pytest.importorskip("rerun")
+    from simbench.episode_media import file_stem
+    from simbench.results import is_failure
+
+    for mode in ("failures", "none"):
+        out = tmp_path / mode
+        records, _ = evaluate("constant_velocity", cache_dir, "navsim-v2.2", out, record=mode)
+        scenes = [r for r in records if "group" not in r]
+        failed = {r["scene_id"] for r in scenes if is_failure(r)}
+        assert failed and len(failed) < len(scenes), "constant velocity should fail some fixture scenes, not all"
+        pictures = {p.name for p in (out / "pictures").glob("*.png")}
+        assert pictures == {f"{file_stem(s)}.png" for s in failed}
+        replays = {p.name for p in (out / "replays").glob("*.rrd")} if (out / "replays").exists() else set()
+        assert replays == ({f"{file_stem(s)}.rrd" for s in failed} if mode == "failures" else set())
+        assert json.loads((out / "config.json").read_text())["kind"] == "eval"
+    one = next(r for r in records if is_failure(r) and r["filtered"]["nc"] == 0.0)
+    path = tmp_path / "failures" / "replays" / f"{file_stem(one['scene_id'])}.rrd"
+    found = {}
+    for chunk in rr.chunk.RrdReader(path).store().stream().to_chunks():
+        found.setdefault(chunk.entity_path, []).append(chunk)
+    assert {"/world/futures/human", "/world/futures/pdm_closed", "/world/plan", "/world/agents", "/events"} <= set(found)
+    texts = [t for c in found["/events"] for row in c.to_record_batch().column("TextLog:text").to_pylist() for t in row]
+    assert any("collision with" in t and "ego at fault" in t for t in texts), texts
+    ego_frames = sum(c.num_rows for c in found["/world/ego"])
+    assert ego_frames == 41  # the plan simulated for 4 s at 0.1 s

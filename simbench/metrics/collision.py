@@ -38,11 +38,9 @@ def agent_mask(index: SceneIndex, drop_initial_overlaps: bool) -> np.ndarray | N
     return ~index.initial_overlap if drop_initial_overlaps else None
 
 
-def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_overlaps: bool = False) -> MetricResult:
-    """NC per proposal, over all states of ``rollout`` (state t reads agent frame t)."""
-    g_count, t_count = rollout.states.shape[:2]
-    center, heading = rollout.center[..., :2], rollout.center[..., 2]
-    g, t, n = index.candidates(center, heading, np.arange(t_count), agent_mask(index, drop_initial_overlaps))
+def classify_contacts(rollout: EgoRollout, index: SceneIndex, g: np.ndarray, t: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For candidate contacts (proposal g, state t, agent n), each ``(K,)``: whether the ego is at
+    fault by the rules above, and NC's value for such a hit (0, or 0.5 for a static object)."""
     agents = index.scene.agents
     static = agents.kind[n] == AgentType.STATIC
     ego_stopped = rollout.speed[g, t] <= STOPPED_SPEED
@@ -54,8 +52,18 @@ def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_o
     lateral_at_fault = rollout.non_drivable[g, t].copy()
     lateral_at_fault[lateral] |= rollout.multiple_lanes_at(g[lateral], t[lateral])
     at_fault = ~ego_stopped & (track_stopped | (~behind & (front | lateral_at_fault)))
+    return at_fault, np.where(static, 0.5, 0.0)
+
+
+def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_overlaps: bool = False) -> MetricResult:
+    """NC per proposal, over all states of ``rollout`` (state t reads agent frame t)."""
+    g_count, t_count = rollout.states.shape[:2]
+    center, heading = rollout.center[..., :2], rollout.center[..., 2]
+    g, t, n = index.candidates(center, heading, np.arange(t_count), agent_mask(index, drop_initial_overlaps))
+    agents = index.scene.agents
+    at_fault, penalty = classify_contacts(rollout, index, g, t, n)
     value, first = sweep_contacts(
         index.boxes, g_count, g, t, n, center[g, t], heading[g, t], index.ego_size,
-        agents.center[t, n], agents.heading[t, n], index.agent_objects, at_fault, np.where(static, 0.5, 0.0),
+        agents.center[t, n], agents.heading[t, n], index.agent_objects, at_fault, penalty,
     )
     return MetricResult(value, first)

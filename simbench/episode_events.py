@@ -1,0 +1,96 @@
+"""What happened in an episode, as time-stamped events: contacts (with whom, at fault or not), leaving
+the drivable area, driving against traffic, red lights, and the step where each sub-metric dropped.
+
+The replay's text log and the failure picture read these; the scores themselves come from
+:func:`simbench.episode_scoring.score_episode`, and the events are derived from the same metric
+results, so an event's step is the step the metric reports.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from simbench.episode import EpisodeLog
+from simbench.episode_scoring import EpisodeMetrics
+from simbench.metrics.collision import classify_contacts
+from simbench.results import MULTIPLIERS
+from simbench.scene import AGENT_STEP, AgentType
+
+METRIC_NAMES = {
+    "nc": "no at-fault collision", "dac": "drivable area compliance", "ddc": "driving direction compliance",
+    "tlc": "traffic light compliance", "ttc": "time to collision", "lk": "lane keeping", "c": "comfort",
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    step: int  # episode step (0.1 s each)
+    level: str  # rerun's text-log level: "ERROR" for a multiplier dropping, "WARN" for a weighted one or a contact, "INFO"
+    kind: str  # "contact", "metric", "sumo_collision", "termination"
+    text: str
+    agent: str | None = None  # the other agent's id, for contacts
+
+    @property
+    def time(self) -> float:
+        """[s] since the episode's start"""
+        return self.step * AGENT_STEP
+
+
+def contact_events(log: EpisodeLog, metrics: EpisodeMetrics) -> list[Event]:
+    """The first overlap of the ego box with each agent (exact FCL test), classified as NC classifies it."""
+    index, rollout = metrics.index, metrics.rollout
+    center = rollout.center[..., :2]
+    g, t, n = index.overlaps(center, rollout.center[..., 2], np.arange(center.shape[1]))
+    if len(g) == 0:
+        return []
+    _, first = np.unique(n, return_index=True)  # overlaps are sorted by step, so this is each agent's first
+    g, t, n = g[first], t[first], n[first]
+    at_fault, _ = classify_contacts(rollout, index, g, t, n)
+    agents = index.scene.agents
+    events = []
+    for step, agent, fault in zip(t.tolist(), n.tolist(), at_fault.tolist()):
+        kind = AgentType(int(agents.kind[agent])).name.lower()
+        speed = float(np.hypot(*agents.velocity[step, agent]))
+        who = f"{agents.ids[agent]} ({kind}, {speed:.1f} m/s)"
+        text = f"collision with {who}: {'ego at fault' if fault else 'not at fault'}"
+        events.append(Event(step, "WARN", "contact", text, agents.ids[agent]))
+    return events
+
+
+def metric_events(metrics: EpisodeMetrics) -> list[Event]:
+    """Where each run-level sub-metric first dropped below 1, and to what."""
+    events = []
+    for name, result in metrics.results.items():
+        step = int(result.first_step[0])
+        if step < 0:
+            continue
+        value = float(result.value[0])
+        level = "ERROR" if name in MULTIPLIERS else "WARN"
+        events.append(Event(step, level, "metric", f"{name.upper()} dropped to {value:g} ({METRIC_NAMES.get(name, name)})"))
+    return events
+
+
+def episode_events(log: EpisodeLog, metrics: EpisodeMetrics) -> list[Event]:
+    """Every event of the episode in time order: contacts, metric drops, SUMO's collision reports, the end."""
+    events = contact_events(log, metrics) + metric_events(metrics)
+    seen = set()
+    for c in log.collisions:
+        pair = (c["collider"], c["victim"])
+        if pair not in seen:
+            seen.add(pair)
+            events.append(Event(int(c["step"]), "WARN", "sumo_collision", f"SUMO reports a {c['type']} collision: {pair[0]} hit {pair[1]}"))
+    last = len(log.ego_states) - 1
+    events.append(Event(last, "INFO", "termination", f"episode ended ({log.termination}) after {log.duration:.1f} s"))
+    return sorted(events, key=lambda e: (e.step, e.kind != "contact", e.text))
+
+
+def failure_step(metrics: EpisodeMetrics) -> int | None:
+    """The first step at which a multiplier (NC, DAC, DDC, TLC) dropped, or None."""
+    steps = [int(metrics.results[m].first_step[0]) for m in MULTIPLIERS if m in metrics.results]
+    steps = [s for s in steps if s >= 0]
+    return min(steps) if steps else None
+
+
+__all__ = ["Event", "contact_events", "episode_events", "failure_step", "metric_events"]

@@ -1,0 +1,97 @@
+"""Replays and failure pictures of open-loop (``simbench eval``) scenes: the policy's plan, simulated for 4 s
+in the scene's recorded traffic, shown the way a closed-loop episode is.
+
+A scored scene is recast as a short :class:`~simbench.episode.EpisodeLog` (the simulated ego states
+at 0.1 s, the scene's agents and lights, the one plan) and its preset's results as
+:class:`~simbench.episode_scoring.EpisodeMetrics`, so both kinds of run share one replay writer,
+one event log and one picture; the human and PDM-Closed futures are drawn beside the plan.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from simbench.ego_areas import EgoRollout
+from simbench.episode import EpisodeLog, PlanRecord
+from simbench.episode_media import check_record_mode, failure_caption, file_stem
+from simbench.episode_scoring import EpisodeMetrics
+from simbench.geometry import to_world
+from simbench.metrics import MetricResult
+from simbench.results import failed_metrics
+from simbench.scene import Scene
+from simbench.scene_index import SceneIndex
+from simbench.scoring import Scores
+from simbench.trajectory import Trajectory
+
+RUN_LEVEL = ("nc", "dac", "ddc", "tlc", "ttc", "lk", "c", "hc")
+
+
+def scene_log(scene: Scene, plan: Trajectory, scores: Scores, policy: str) -> EpisodeLog:
+    """The scored plan of ``scene`` as a 4 s episode (ego states from the scorer's simulation)."""
+    states = scores.states[0]
+    return EpisodeLog(
+        scenario_id=scene.meta.scene_id, family=scene.meta.scenario.rsplit("-", 1)[0] if scene.meta.scenario else "",
+        seed=scene.meta.seed, policy=policy, ego_states=states, agents=scene.agents, red_lights=scene.red_lights, map=scene.map,
+        plans=(PlanRecord(0, plan.poses[0], plan.interval, states),), collisions=(), termination="open loop, 4 s",
+        replan_steps=len(states), commands=np.full(len(states), int(scene.command), dtype=np.int8),
+    )
+
+
+def scene_metrics(scene: Scene, scores: Scores) -> EpisodeMetrics:
+    """The preset's (human-filtered) sub-scores with their first violation steps, as episode metrics."""
+    index = SceneIndex.build(scene)
+    rollout = EgoRollout.build(scores.states[:1], index)
+    results = {name: MetricResult(np.asarray(scores.filtered[name][:1], dtype=np.float64), np.asarray(scores.first_step[name][:1]))
+               for name in RUN_LEVEL if name in scores.filtered and name in scores.first_step}
+    return EpisodeMetrics(index, rollout, results)
+
+
+def reference_paths(scene: Scene) -> dict[str, np.ndarray]:
+    """World-frame rear-axle paths ``(K, 2)`` of the scene's human and PDM-Closed futures, where it has them."""
+    out = {}
+    for name, trajectory in (("human", scene.human), ("pdm_closed", scene.reference)):
+        if trajectory is not None:
+            out[name] = to_world(np.vstack([np.zeros(3), trajectory.poses[0]]), scene.ego.pose)[:, :2]
+    return out
+
+
+def write_scene_media(scene: Scene, plan: Trajectory, scores: Scores, policy: str, out_dir: Path, record: str) -> dict:
+    """Replay and failure picture of one scored scene, as ``record`` asks (see :mod:`simbench.episode_media`).
+
+    Returns ``{"replay": path or None, "picture": path or None}``, relative to ``out_dir``.
+    """
+    check_record_mode(record)
+    filtered = {k: float(v[0]) for k, v in scores.filtered.items()}
+    failed = failed_metrics({"filtered": filtered})
+    media = {"replay": None, "picture": None}
+    if not failed and record != "all":
+        return media
+    log = scene_log(scene, plan, scores, policy)
+    metrics = scene_metrics(scene, scores)
+    stem = file_stem(scene.meta.scene_id)
+    if record in ("all", "failures"):
+        from simbench.replay import write_replay
+
+        result = {"scores": {**filtered, _score_name(scores.preset): float(scores.score[0])}, "first_violation_s": {
+            k: float(v[0]) * 0.1 for k, v in scores.first_step.items() if v[0] >= 0}, "progress_m": float(scores.progress[0])}
+        write_replay(log, result, out_dir / "replays" / f"{stem}.rrd", metrics, reference_paths(scene))
+        media["replay"] = f"replays/{stem}.rrd"
+    if failed:
+        from simbench.episode_events import failure_step
+        from simbench.top_view import draw_top_view
+
+        step = failure_step(metrics)
+        step = step if step is not None else len(log.ego_states) - 1
+        title, agent = failure_caption(log, metrics, step)
+        draw_top_view(log, step, out_dir / "pictures" / f"{stem}.png", title, highlight=agent, paths=reference_paths(scene))
+        media["picture"] = f"pictures/{stem}.png"
+    return media
+
+
+def _score_name(preset: str) -> str:
+    return "epdms" if preset.endswith("2.2") else "pdms"
+
+
+__all__ = ["reference_paths", "scene_log", "scene_metrics", "write_scene_media"]

@@ -1,0 +1,108 @@
+"""A top-view picture (PNG) of an episode at one step: the road, the agents, the ego, its plan and the red lights.
+
+Drawn with Pillow (rerun-sdk's own dependency) so that the report needs neither a display nor a
+GPU: the rerun viewer cannot render headless without Vulkan (shared/reference/libraries.md 6.4).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+from simbench.episode import EpisodeLog
+from simbench.geometry import to_world
+from simbench.scene import AgentType
+from simbench.states import PACIFICA, rear_axle_to_center
+
+PIXELS_PER_METRE = 8.0
+SIZE = (800, 560)  # [px] 100 m x 70 m
+BACKGROUND, ROAD, CONNECTOR, LANE_EDGE = (30, 33, 38), (78, 82, 90), (92, 96, 104), (150, 150, 150)
+ROUTE, PATH, EGO, PLAN = (90, 160, 255), (255, 120, 120), (230, 40, 40), (255, 150, 0)
+AGENT_COLORS = {AgentType.VEHICLE: (70, 130, 230), AgentType.PEDESTRIAN: (240, 200, 40), AgentType.BICYCLE: (60, 200, 120),
+                AgentType.STATIC: (160, 160, 160)}
+RED_LIGHT = (230, 30, 30)
+FUTURE_COLORS = [(120, 230, 120), (0, 200, 230), (200, 200, 255)]  # same as the replay's
+
+
+def box_corners(center: np.ndarray, heading: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:
+    """Corners ``(K, 4, 2)`` of boxes with centres ``(K, 2)``, headings ``(K,)`` [rad] and sizes ``(K,)`` [m]."""
+    c, s = np.cos(heading), np.sin(heading)
+    along = np.stack([c, s], axis=-1) * (np.asarray(length) / 2)[:, None]
+    across = np.stack([-s, c], axis=-1) * (np.asarray(width) / 2)[:, None]
+    return np.stack([center + along + across, center - along + across, center - along - across, center + along - across], axis=1)
+
+
+def draw_top_view(log: EpisodeLog, step: int, path: Path, title: str = "", highlight: str | None = None,
+                  paths: dict[str, np.ndarray] | None = None) -> Path:
+    """Write the picture of ``log`` at ``step`` (centred on the ego) to ``path``; ``highlight`` outlines that agent id.
+
+    ``paths``: other futures to draw (name -> world-frame points ``(K, 2)``), labelled at their ends.
+    """
+    step = int(np.clip(step, 0, len(log.ego_states) - 1))
+    ego = log.ego_states[step]
+    ego_center = rear_axle_to_center(ego[None, :3], PACIFICA)[0]
+    image = Image.new("RGB", SIZE, BACKGROUND)
+    draw = ImageDraw.Draw(image)
+
+    def px(points: np.ndarray) -> list[tuple[float, float]]:
+        d = (np.asarray(points)[..., :2] - ego_center[:2]) * PIXELS_PER_METRE
+        return [(SIZE[0] / 2 + x, SIZE[1] / 2 - y) for x, y in d.reshape(-1, 2)]  # image y points down
+
+    areas = log.map.areas.polygons
+    for i in range(len(areas)):
+        if len(areas[i]) >= 3:
+            draw.polygon(px(areas[i]), fill=CONNECTOR)
+    lanes = log.map.lanes
+    for i in range(len(lanes.ids)):
+        ring = lanes.polygons[i]
+        if len(ring) >= 3:
+            draw.polygon(px(ring), fill=CONNECTOR if lanes.is_connector[i] else ROAD, outline=None if lanes.is_connector[i] else LANE_EDGE)
+    lights = log.red_lights
+    if len(lights.ids):
+        frame = min(step, lights.active.shape[0] - 1)
+        for r in np.flatnonzero(lights.active[frame]):
+            draw.polygon(px(lights.polygons[int(r)]), outline=RED_LIGHT, width=3)
+    draw.line(px(log.map.centerline), fill=ROUTE, width=2)
+    draw.line(px(log.ego_states[: step + 1, :2]), fill=PATH, width=2)
+    font = ImageFont.load_default(size=12)
+    for k, (name, points) in enumerate((paths or {}).items()):
+        color = FUTURE_COLORS[k % len(FUTURE_COLORS)]
+        draw.line(px(points), fill=color, width=2)
+        draw.text(px(points[-1])[0], name, fill=color, font=font)
+    plan = next((p for p in reversed(log.plans) if p.step <= step), None)
+    if plan is not None:
+        start = log.ego_states[plan.step, :3]
+        draw.line(px(to_world(np.vstack([np.zeros(3), plan.poses]), start)), fill=PLAN, width=3)
+    agents = log.agents
+    if agents.num_frames:
+        frame = min(step, agents.num_frames - 1)
+        valid = np.flatnonzero(agents.valid[frame])
+        corners = box_corners(agents.center[frame, valid], agents.heading[frame, valid], agents.length[valid], agents.width[valid])
+        for k, n in enumerate(valid.tolist()):
+            marked = agents.ids[n] == highlight
+            draw.polygon(px(corners[k]), fill=AGENT_COLORS[AgentType(int(agents.kind[n]))], outline=(255, 255, 255) if marked else None,
+                         width=3 if marked else 1)
+            x, y = px(agents.center[frame, n])[0]
+            if 0 <= x < SIZE[0] and 0 <= y < SIZE[1]:
+                speed = float(np.hypot(*agents.velocity[frame, n]))
+                draw.text((x + 6, y - 14), f"{agents.ids[n]} {speed:.1f} m/s", fill=(235, 235, 235), font=font)
+    ego_box = box_corners(ego_center[None, :2], ego_center[None, 2], np.array([PACIFICA.length]), np.array([PACIFICA.width]))[0]
+    draw.polygon(px(ego_box), fill=EGO, outline=(255, 255, 255))
+    speed = float(np.hypot(ego[3], ego[4]))
+    header = f"{log.scenario_id}  {log.policy}  t = {step * 0.1:.1f} s  ego {speed:.1f} m/s"
+    draw.rectangle([0, 0, SIZE[0], 40 if title else 22], fill=(0, 0, 0))
+    draw.text((8, 4), header, fill=(255, 255, 255), font=ImageFont.load_default(size=14))
+    if title:
+        draw.text((8, 22), title, fill=(255, 190, 90), font=font)
+    draw.line([(SIZE[0] - 18 - 10 * PIXELS_PER_METRE, SIZE[1] - 16), (SIZE[0] - 18, SIZE[1] - 16)], fill=(255, 255, 255), width=2)
+    draw.text((SIZE[0] - 18 - 10 * PIXELS_PER_METRE, SIZE[1] - 32), "10 m", fill=(255, 255, 255), font=font)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    image.save(tmp, format="PNG")
+    tmp.replace(path)
+    return path
+
+
+__all__ = ["box_corners", "draw_top_view"]

@@ -1,0 +1,184 @@
+"""Replays: the .rrd read back holds the episode; --record chooses which scenarios get one; the viewer command."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from simbench.cli import main
+from simbench.episode import run_episode
+from simbench.episode_events import episode_events
+from simbench.episode_scoring import episode_metrics, score_episode
+from simbench.policy import make_policy
+from simbench.replay import write_replay, yaw_quaternions
+from simbench.results import is_failure, read_records
+from simbench.runner import RunConfig, execute
+from simbench.suites import load_suite
+from simbench.top_view import draw_top_view
+from tests.conftest import built
+
+rr = pytest.importorskip("rerun")
+
+pytestmark = pytest.mark.usefixtures("fixture_scenarios")
+
+
+@pytest.fixture(scope="module")
+def collision(tmp_path_factory):
+    """constant_velocity driven into the parked car of ``parked_ahead-0001``, scored and recorded."""
+    mp = pytest.MonkeyPatch()
+    from tests.conftest import FIXTURES
+
+    mp.setenv("SIMBENCH_SCENARIOS", str(FIXTURES))
+    mp.setenv("SIMBENCH_CACHE", str(tmp_path_factory.getbasetemp() / "sumo-cache"))
+    log = run_episode(built("parked_ahead-0001"), make_policy("constant_velocity"))
+    metrics = episode_metrics(log)
+    result = score_episode(log, None, metrics)
+    path = write_replay(log, result, tmp_path_factory.mktemp("replay") / "parked_ahead-0001.rrd", metrics)
+    yield log, metrics, result, path
+    mp.undo()
+
+
+def chunks(path: Path) -> dict[str, list]:
+    out: dict[str, list] = {}
+    for chunk in rr.chunk.RrdReader(path).store().stream().to_chunks():
+        out.setdefault(chunk.entity_path, []).append(chunk)
+    return out
+
+
+def column(chunk_list: list, name: str) -> list:
+    return [v for c in chunk_list for v in c.to_record_batch().column(name).to_pylist()]
+
+
+def seconds(values: list) -> np.ndarray:
+    return np.array([v.total_seconds() for v in values])
+
+
+def test_replay_holds_the_episode_entities_and_a_timeline_of_its_length(collision):
+    log, _, _, path = collision
+    found = chunks(path)
+    for entity in ("/world/road", "/world/lanes", "/world/route", "/world/ego", "/world/ego/box", "/world/path", "/world/agents",
+                   "/world/plan", "/metrics/nc", "/metrics/dac", "/metrics/ttc", "/metrics/plan_pdms", "/ego/speed", "/events", "/summary"):
+        assert entity in found, f"{entity} missing from the recording"
+    assert all(c.is_static for c in found["/world/road"])
+    ego_times = seconds(column(found["/world/ego"], "sim_time"))
+    assert len(ego_times) == len(log.ego_states)
+    assert ego_times.max() == pytest.approx(log.duration)
+    frames = column(found["/world/ego"], "frame")
+    assert sorted(frames) == list(range(len(log.ego_states)))
+    # One plan entry per replan, at its replan time.
+    assert sorted(seconds(column(found["/world/plan"], "sim_time"))) == pytest.approx([p.step * 0.1 for p in log.plans])
+    reader = rr.chunk.RrdReader(path)
+    assert reader.blueprints(), "no default blueprint in the recording"
+
+
+def test_replay_boxes_are_the_logged_agents_in_the_local_frame(collision):
+    log, _, _, path = collision
+    found = chunks(path)
+    origin = np.round(log.ego_states[0, :2])
+    batch_frames = column(found["/world/agents"], "frame")
+    centers = column(found["/world/agents"], "Boxes3D:centers")
+    labels = column(found["/world/agents"], "Boxes3D:labels")
+    parked = log.agents.ids.index("parked")
+    k = batch_frames.index(10)
+    row = labels[k].index(next(l for l in labels[k] if l.startswith("parked ")))
+    assert np.allclose(centers[k][row][:2], log.agents.center[10, parked] - origin, atol=1e-4)
+    assert len(centers[k]) == int(log.agents.valid[10].sum())
+
+
+def test_replay_logs_the_collision_event_at_the_time_nc_dropped(collision):
+    log, metrics, result, path = collision
+    found = chunks(path)
+    texts = [t for row in column(found["/events"], "TextLog:text") for t in row]
+    times = seconds(column(found["/events"], "sim_time"))
+    hit = [i for i, t in enumerate(texts) if "collision with parked" in t]
+    assert hit, texts
+    assert "ego at fault" in texts[hit[0]]
+    assert times[hit[0]] == pytest.approx(result["first_violation_s"]["nc"])
+    drop = [i for i, t in enumerate(texts) if t.endswith("NC dropped to 0 (no at-fault collision)")]
+    assert drop and times[drop[0]] == pytest.approx(result["first_violation_s"]["nc"])
+    # The NC plot is 1 before the hit and 0 from it on.
+    nc = np.array([v[0] for v in column(found["/metrics/nc"], "Scalars:scalars")])
+    nc_times = seconds(column(found["/metrics/nc"], "sim_time"))
+    order = np.argsort(nc_times)
+    nc, nc_times = nc[order], nc_times[order]
+    assert np.all(nc[nc_times < result["first_violation_s"]["nc"] - 1e-9] == 1.0)
+    assert np.all(nc[nc_times >= result["first_violation_s"]["nc"] - 1e-9] == 0.0)
+
+
+def test_events_are_in_time_order_and_name_the_other_agent(collision):
+    log, metrics, _, _ = collision
+    events = episode_events(log, metrics)
+    assert [e.step for e in events] == sorted(e.step for e in events)
+    contacts = [e for e in events if e.kind == "contact"]
+    assert [e.agent for e in contacts] == ["parked"]
+    assert events[-1].kind == "termination"
+
+
+def test_yaw_quaternions_rotate_about_z():
+    q = yaw_quaternions(np.array([0.0, np.pi / 2, np.pi]))
+    assert np.allclose(q, [[0, 0, 0, 1], [0, 0, np.sqrt(0.5), np.sqrt(0.5)], [0, 0, 1, 0]], atol=1e-12)
+
+
+def test_failure_picture_shows_the_ego_and_the_highlighted_agent(collision, tmp_path):
+    log, metrics, result, _ = collision
+    step = int(round(result["first_violation_s"]["nc"] / 0.1))
+    path = draw_top_view(log, step, tmp_path / "p.png", "NC dropped", highlight="parked")
+    image = np.asarray(Image.open(path).convert("RGB"))
+    h, w, _ = image.shape
+    centre = image[h // 2 - 20 : h // 2 + 20, w // 2 - 40 : w // 2 + 40]
+    assert np.any(np.all(centre == (230, 40, 40), axis=-1)), "the ego box is not drawn at the centre"
+    assert np.any(np.all(image == (255, 255, 255), axis=-1))  # the highlighted outline and the header text
+    assert np.any(np.all(image == (70, 130, 230), axis=-1)), "the parked vehicle is not drawn"
+
+
+def test_record_modes_write_none_the_failures_or_all(tmp_path):
+    ids = load_suite("fixtures").scenario_ids
+    replays = {}
+    for mode in ("none", "failures", "all"):
+        records, _ = execute(RunConfig("constant_velocity", "fixtures", ids, tmp_path / mode, workers=2, record=mode))
+        folder = tmp_path / mode / "replays"
+        replays[mode] = {p.stem for p in folder.glob("*.rrd")} if folder.exists() else set()
+        failed = {r["scenario_id"] for r in records if is_failure(r)}
+        assert failed and failed != set(ids), "the fixture suite should have both failures and passes"
+        # Every failure has its picture in every mode; recorded files are named in the records.
+        assert {r["scenario_id"] for r in records if r.get("picture")} == failed
+        assert all((tmp_path / mode / r["picture"]).exists() for r in records if r.get("picture"))
+        assert {r["scenario_id"] for r in records if r.get("replay")} == replays[mode]
+        if mode == "failures":
+            assert replays[mode] == failed
+    assert replays["none"] == set()
+    assert replays["all"] == set(ids)
+    assert json.loads((tmp_path / "all" / "config.json").read_text())["record"] == "all"
+
+
+def test_an_unrecorded_run_never_imports_rerun(tmp_path, monkeypatch):
+    code = (
+        "import sys\n"
+        "from simbench.runner import run_scenario\n"
+        f"r = run_scenario('follow_stop-0001', 'constant_velocity', {str(tmp_path / 'cache')!r}, 0, {str(tmp_path / 'out')!r}, 'failures')\n"
+        "print('rerun' in sys.modules, r.get('replay'))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "None"]
+
+
+def test_replay_command_prints_the_viewer_command_without_a_display(tmp_path, monkeypatch, capsys):
+    records, _ = execute(RunConfig("constant_velocity", "fixtures", ("parked_ahead-0001",), tmp_path / "run", workers=1))
+    assert records[0]["replay"] == "replays/parked_ahead-0001.rrd"
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    assert main(["replay", str(tmp_path / "run")]) == 0
+    captured = capsys.readouterr()
+    assert "no display" in captured.err
+    command = captured.out.strip().split()
+    assert Path(command[0]).name == "rerun" and command[-1] == str(tmp_path / "run" / "replays" / "parked_ahead-0001.rrd")
+    assert main(["replay", str(tmp_path / "run"), "--scenario", "curve-0001"]) == 2
+    assert "recorded: parked_ahead-0001" in capsys.readouterr().err
+    assert read_records(tmp_path / "run" / "results.jsonl")[0]["scenario_id"] == "parked_ahead-0001"

@@ -96,7 +96,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
     try:
         files = find_replays(Path(args.run_dir), args.scenario)
-        command = viewer_command(files, web=args.web, port=args.port)
+        command = viewer_command(files, web=args.web, port=args.port, grpc_port=args.grpc_port)
     except (FileNotFoundError, ValueError) as e:
         print(f"simbench replay: {e}", file=sys.stderr)
         return 2
@@ -277,6 +277,7 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--scenario", help="just this scenario id (default: every recording, lowest score first)")
     replay.add_argument("--web", action="store_true", help="serve the web viewer on localhost instead of opening a window")
     replay.add_argument("--port", type=int, default=9090, help="web viewer port (default: 9090)")
+    replay.add_argument("--grpc-port", type=int, default=9876, help="port of the gRPC server that feeds the web viewer (default: 9876)")
     replay.add_argument("--print-command", action="store_true", help="print the rerun command instead of running it")
     replay.set_defaults(run=cmd_replay)
 

@@ -156,7 +156,7 @@ def _log_agents(rec, log: EpisodeLog, origin: np.ndarray) -> None:
     labels = [f"{a.ids[i]} {s:.1f} m/s" for i, s in zip(n.tolist(), speed.tolist())]
     counts = np.bincount(f, minlength=a.num_frames)
     columns = rr.Boxes3D.columns(centers=centers, half_sizes=half, quaternions=yaw_quaternions(a.heading[f, n]),
-                                 class_ids=kind.astype(np.uint16), labels=labels, show_labels=np.zeros(len(f), bool))
+                                 class_ids=kind.astype(np.uint16), labels=labels)  # rerun shows labels while few are in view
     rec.send_columns("world/agents", indexes=_times(rr, np.arange(a.num_frames)), columns=columns.partition(counts))
 
 

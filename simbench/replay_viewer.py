@@ -64,12 +64,13 @@ def rerun_binary() -> str:
     return found
 
 
-def viewer_command(files: list[Path], web: bool = False, port: int = WEB_VIEWER_PORT) -> ViewerCommand:
+def viewer_command(files: list[Path], web: bool = False, port: int = WEB_VIEWER_PORT, grpc_port: int = GRPC_PORT) -> ViewerCommand:
+    """The native viewer on ``files``, or (``web``) the web viewer on localhost:``port`` fed by a gRPC server on ``grpc_port``."""
     binary = rerun_binary()
     paths = [str(f) for f in files]
     if not web:
         return ViewerCommand((binary, *paths))
-    argv = (binary, "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(port), "--port", str(GRPC_PORT), *paths)
+    argv = (binary, "--serve-web", "--bind", "127.0.0.1", "--web-viewer-port", str(port), "--port", str(grpc_port), *paths)
     return ViewerCommand(argv, f"http://127.0.0.1:{port}")
 
 

@@ -1,6 +1,6 @@
 """``simbench compare RUN_A RUN_B``: B − A of every metric's mean, per family and overall, and the scenarios that changed.
 
-Both folders are read with :func:`simbench.report.load_run` (means from ``summarise`` / ``summarise_eval``).
+Both folders are read with :func:`simbench.run_folder.load_run` (means from ``summarise`` / ``summarise_eval``).
 Every metric is in [0, 1] and higher is better, so a positive delta is an improvement. Families and
 metrics present in only one run are reported with a ``None`` delta, not dropped. A failure is
 :func:`simbench.results.is_failure` (an error, or NC, DAC, DDC or TLC below 1).
@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from simbench.report import Group, RunFolder, columns, groups, load_run, ordered
 from simbench.results import is_failure
+from simbench.run_folder import Group, RunFolder, columns, groups, load_run, ordered
 
 
 def compare_runs(run_a: Path, run_b: Path) -> dict:

@@ -8,39 +8,16 @@ import re
 from pathlib import Path
 
 import pytest
+from report_fixtures import compared_runs, eval_run
 from rich.console import Console
 
 from simbench.report_table import compare_table
-from simbench.results import append_record
 from simbench.run_compare import compare_runs
-
-
-def ok(sid: str, epdms: float, nc: float = 1.0, ep: float = 1.0, ec: float | None = None) -> dict:
-    scores = {"nc": nc, "dac": 1.0, "ddc": 1.0, "tlc": 1.0, "ep": ep, "epdms": epdms, "pdms": epdms} | ({"ec": ec} if ec is not None else {})
-    return {"scenario_id": sid, "family": sid.rsplit("-", 1)[0], "seed": int(sid.rsplit("-", 1)[1]), "policy": "idm", "status": "ok",
-            "scores": scores}
-
-
-def error(sid: str) -> dict:
-    return {"scenario_id": sid, "family": sid.rsplit("-", 1)[0], "seed": int(sid.rsplit("-", 1)[1]), "policy": "idm", "status": "error",
-            "error": "RuntimeError: boom"}
-
-
-def make(folder: Path, records: list[dict], config: dict | None = None) -> Path:
-    folder.mkdir(parents=True)
-    (folder / "config.json").write_text(json.dumps(config or {"kind": "run", "policy": "idm", "suite": "smoke"}))
-    for r in records:
-        append_record(folder / "results.jsonl", r)
-    return folder
 
 
 @pytest.fixture
 def runs(tmp_path) -> tuple[Path, Path]:
-    # f1 in both, f2 only in A, f3 only in B; EC only in B; f1-1 starts failing (NC 0), f1-2 stops (error -> ok)
-    a = make(tmp_path / "a", [ok("f1-1", 0.9, ep=0.8), error("f1-2"), ok("f1-3", 0.5, ep=0.6), ok("f2-1", 0.4, ep=0.4)])
-    b = make(tmp_path / "b", [ok("f1-1", 0.0, nc=0.0, ep=0.7, ec=0.9), ok("f1-2", 0.8, ep=1.0, ec=0.5), ok("f1-3", 0.6, ep=0.6, ec=0.7),
-                              ok("f3-1", 0.96, ec=1.0)])
-    return a, b
+    return compared_runs(tmp_path)
 
 
 def test_deltas_per_family_and_overall(runs):
@@ -78,12 +55,6 @@ def test_new_failures_and_fixed(runs):
     reverse = compare_runs(runs[1], runs[0])
     assert reverse["new_failures"] == ["f1-2"] and reverse["fixed"] == ["f1-1"]
     assert reverse["families"]["f1"]["metrics"]["epdms"]["delta"] == pytest.approx(0.7 - 1.4 / 3)
-
-
-def eval_run(folder: Path, preset: str | None, score: float) -> Path:
-    record = {"scene_id": "f1-1000-t0020", "scenario_id": "f1-1000", "family": "f1", "split": "test", "status": "ok", "score": score,
-              "filtered": {"nc": 1.0, "ep": score}, "raw": {"nc": 1.0, "ep": score}}
-    return make(folder, [record], {"kind": "eval", "policy": "idm", "cache": "cache/test"} | ({"preset": preset} if preset else {}))
 
 
 def test_kinds_and_presets_must_match(runs, tmp_path):

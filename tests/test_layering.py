@@ -22,6 +22,8 @@ LAYERS = [
     {"simbench.episode_media", "simbench.replay_viewer"},
     {"simbench.runner", "simbench.scene_cache", "simbench.scene_media"},
     {"simbench.evaluation"},
+    {"simbench.run_folder"},
+    {"simbench.report_html", "simbench.report_markdown"},
     {"simbench.report_table", "simbench.report", "simbench.run_compare", "simbench.cli", "simbench"},
 ]
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -182,3 +183,41 @@ def test_replay_command_prints_the_viewer_command_without_a_display(tmp_path, mo
     assert main(["replay", str(tmp_path / "run"), "--scenario", "curve-0001"]) == 2
     assert "recorded: parked_ahead-0001" in capsys.readouterr().err
     assert read_records(tmp_path / "run" / "results.jsonl")[0]["scenario_id"] == "parked_ahead-0001"
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_replay_web_serves_the_viewer_on_localhost_and_ctrl_c_stops_it(tmp_path):
+    import signal
+    import time
+    import urllib.request
+
+    execute(RunConfig("constant_velocity", "fixtures", ("parked_ahead-0001",), tmp_path / "run", workers=1))
+    port, grpc = _free_port(), _free_port()
+    process = subprocess.Popen([sys.executable, "-m", "simbench.cli", "replay", str(tmp_path / "run"), "--web", "--port", str(port),
+                                "--grpc-port", str(grpc)], start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        body, deadline = None, time.monotonic() + 60
+        while body is None and time.monotonic() < deadline and process.poll() is None:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as response:
+                    assert response.status == 200
+                    body = response.read().decode(errors="replace")
+            except OSError:
+                time.sleep(0.5)
+        assert body is not None, f"the web viewer never answered: {process.stderr.read1().decode() if process.poll() is not None else ''}"
+        assert "rerun" in body.lower()
+        process.send_signal(signal.SIGINT)  # what Ctrl-C sends the foreground process
+        assert process.wait(timeout=20) == 130
+        time.sleep(0.5)
+        with pytest.raises(OSError):  # the viewer it started is gone too
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)

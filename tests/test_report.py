@@ -12,71 +12,12 @@ from urllib.parse import unquote, urlparse
 import numpy as np
 import pytest
 from PIL import Image
+from report_fixtures import CONFIG, ODD_ID, SUB, closed_loop_records, make_run, run_record, write_png
 
 from simbench import report
-from simbench.report import SUMMARY_HEADER_COLOUR, score_colour, write_report
+from simbench.report import write_report
+from simbench.report_html import SUMMARY_HEADER_COLOUR, score_colour
 from simbench.results import append_record
-
-SUB = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "c", "lk", "hc", "ec")
-ODD_ID = "odd lane#1 ?%&-9001"  # characters that must be URL-quoted in a link
-
-
-def run_record(sid: str, family: str, epdms: float, **scores) -> dict:
-    """An ok closed-loop record: every sub-score 1 unless given, EPDMS as given, PDMS a fixed function of it."""
-    values = {m: 1.0 for m in SUB} | scores | {"epdms": epdms, "pdms": round(epdms * 0.9, 6)}
-    return {"scenario_id": sid, "family": family, "seed": int(sid.rsplit("-", 1)[1]), "policy": "idm", "status": "ok",
-            "scores": values, "first_violation_s": {}, "plan_pdms": 0.5 + epdms / 4, "plan_epdms": 0.4 + epdms / 4,
-            "progress_m": 100.0, "reference_progress_m": 120.0, "termination": "duration", "duration_s": 15.0, "plans": 30,
-            "sumo_collisions": 0, "wall_s": 0.5}
-
-
-def error_record(sid: str, family: str, message: str) -> dict:
-    return {"scenario_id": sid, "family": family, "seed": int(sid.rsplit("-", 1)[1]), "policy": "idm", "status": "error", "error": message}
-
-
-CONFIG = {"kind": "run", "policy": "idm", "policy_version": "7b", "suite": "smoke", "seed": 3,
-          "presets": ["navsim-v2.2 (EPDMS)", "navsim-v1.1 (PDMS)"], "scenarios": 15, "record": "failures",
-          "git_revision": "ab19d7cfeedbeef", "python": "3.11.7", "packages": {"numpy": "2.4.6", "rerun-sdk": "0.99.1"},
-          "config": {"workers": "2", "timeout": "900.0"}}
-
-
-def closed_loop_records() -> list[dict]:
-    """Three families, 13 ok records (so the worst list cuts three), two errors, three failures (NC/DAC/TLC below 1)."""
-    recs = [
-        run_record("braking_lead-9000", "braking_lead", 0.0, nc=0.0, ep=0.6) | {"first_violation_s": {"nc": 4.2, "ttc": 3.9}},
-        run_record("braking_lead-9001", "braking_lead", 0.81, ttc=0.4),
-        run_record("braking_lead-9002", "braking_lead", 0.93, ep=0.7),
-        run_record("braking_lead-9003", "braking_lead", 0.97),
-        error_record("braking_lead-9004", "braking_lead", "RuntimeError: SUMO closed the connection\nTraceback (most recent call last):\n  x"),
-        run_record("free_lane-9000", "free_lane", 0.55, dac=0.0, lk=0.3) | {"first_violation_s": {"dac": 7.5}},
-        run_record("free_lane-9001", "free_lane", 0.62, ep=0.2),
-        run_record("free_lane-9002", "free_lane", 0.99),
-        run_record("free_lane-9003", "free_lane", 0.98),
-        run_record(ODD_ID, "odd lane#1 ?%&", 0.33, tlc=0.5) | {"first_violation_s": {"tlc": 2.0}},
-        run_record("odd lane#1 ?%&-9002", "odd lane#1 ?%&", 0.41, hc=0.1),
-        run_record("odd lane#1 ?%&-9003", "odd lane#1 ?%&", 0.77, ec=0.6),
-        run_record("odd lane#1 ?%&-9004", "odd lane#1 ?%&", 0.88),
-        run_record("odd lane#1 ?%&-9005", "odd lane#1 ?%&", 0.95),
-        error_record("odd lane#1 ?%&-9006", "odd lane#1 ?%&", "ValueError: bad <route> & lane\nmore"),
-    ]
-    recs[0] |= {"replay": "replays/braking_lead-9000.rrd", "picture": "pictures/braking_lead-9000.png"}
-    recs[5] |= {"replay": "replays/free_lane-9000.rrd", "picture": None}  # the replay is named but not on disk
-    recs[9] |= {"replay": f"replays/{ODD_ID}.rrd", "picture": f"pictures/{ODD_ID}.png"}
-    return recs
-
-
-def write_png(path: Path, colour=(40, 90, 160)) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    Image.new("RGB", (64, 36), colour).save(path)
-
-
-def make_run(folder: Path, records: list[dict], config: dict | None = CONFIG) -> Path:
-    folder.mkdir(parents=True, exist_ok=True)
-    if config is not None:
-        (folder / "config.json").write_text(json.dumps(config))
-    for r in records:
-        append_record(folder / "results.jsonl", r)
-    return folder
 
 
 @pytest.fixture
@@ -212,6 +153,17 @@ def test_failures_counted_and_errors_listed_with_their_first_line(run_dir):
     assert "5 of 15 failed (2 errors, multipliers below 1: NC 1, DAC 1, TLC 1)" in text
 
 
+def test_failed_table_lists_every_failed_record_lowest_first_with_its_files(run_dir):
+    from simbench.results import is_failure
+
+    rows = page_of(run_dir).rows("failed")
+    records = closed_loop_records()
+    failed = sorted((r for r in records if r["status"] == "ok" and is_failure(r)), key=lambda r: (r["scores"]["epdms"], r["scenario_id"]))
+    assert [r["id"] for r in rows] == [r["scenario_id"] for r in failed]
+    for row in rows:
+        assert all((run_dir / unquote(link)).is_file() for _, _, link in row["_links"])
+
+
 def test_configuration_shows_provenance(run_dir):
     page = page_of(run_dir)
     config = dict(r["cells"] for r in page.tables["config"])
@@ -244,7 +196,7 @@ def test_markdown_has_the_family_rows_and_relative_links(run_dir):
     assert sum(line.startswith("| **overall** |") for line in lines) == 1
     assert "idm on smoke" in lines[0] and "ab19d7cfeedbeef" in md and "rerun-sdk" in md and "0.99.1" in md
     links = [part.split(")")[0] for part in md.split("](")[1:]]
-    assert len(links) == 4 and all((run_dir / unquote(link)).is_file() for link in links)
+    assert len(set(links)) == 4 and all((run_dir / unquote(link)).is_file() for link in links)
     assert "█" in md and "[0.9, 1.0]" in md
 
 

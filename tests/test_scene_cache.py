@@ -376,3 +376,21 @@ def test_eval_records_exactly_the_failed_scenes_with_their_futures(cache_dir, tm
     assert any("collision with" in t and "ego at fault" in t for t in texts), texts
     ego_frames = sum(c.num_rows for c in found["/world/ego"])
     assert ego_frames == 41  # the plan simulated for 4 s at 0.1 s
+
+
+def test_the_report_of_an_eval_links_each_failed_scene_to_its_files(cache_dir, tmp_path):
+    import re
+    from urllib.parse import unquote
+
+    from simbench.report import write_report
+
+    out = tmp_path / "eval"
+    records, _ = evaluate("constant_velocity", cache_dir, "navsim-v2.2", out)
+    html, md = write_report(out)
+    page = html.read_text()
+    links = {unquote(v) for v in re.findall(r'(?:href|src)="([^"#]+)"', page)}
+    assert links and all((out / link).exists() for link in links)
+    assert {f"replays/{Path(p).name}" for p in (out / "replays").glob("*.rrd")} <= links
+    families = {r["family"] for r in records}
+    assert all(f'data-family="{f}"' in page for f in families)
+    assert "navsim-v2.2" in page and "navsim-v2.2" in md.read_text()

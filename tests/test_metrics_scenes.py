@@ -767,3 +767,26 @@ def test_batch_equals_single_plan_scoring(preset, with_previous):
     assert np.array_equal(rev.score, batch.score[order])
     for name in batch.raw:
         assert np.array_equal(rev.raw[name], batch.raw[name][order]) and np.array_equal(rev.filtered[name], batch.filtered[name][order])
+
+
+def test_comfort_first_step_is_where_a_smoothed_signal_leaves_its_bound():
+    from simbench.metrics.comfort import comfort, history_comfort
+    from simbench.scene import EgoHistory
+
+    states = np.zeros((2, 150, 11))
+    states[:, :, 0] = np.arange(150) * 1.0  # 10 m/s along x
+    states[:, :, 3] = 10.0
+    states[1, 80:, 5] = -8.0  # a hard brake from state 80: beyond the -4.05 m/s^2 bound
+    result = comfort(states, REAR_TO_CENTER, V2_2_WINDOWS)
+    assert result.value.tolist() == [1.0, 0.0]
+    assert result.first_step[0] == -1
+    assert 80 - 8 <= result.first_step[1] <= 80  # the 8-sample smoothing window can see it coming
+    # HC counts simulated states, not the 1.5 s of history before them.
+    past = np.zeros((16, 11))
+    past[:, 0] = np.arange(-16, 0) * 1.0
+    past[:, 3] = 10.0
+    hc = history_comfort(states[1:, :41], EgoHistory(np.arange(-15, 1) * 0.1, past), REAR_TO_CENTER)
+    assert hc.value[0] == 1.0 and hc.first_step[0] == -1
+    braking = states[1:, 40:81].copy()
+    hc = history_comfort(braking, EgoHistory(np.arange(-15, 1) * 0.1, past), REAR_TO_CENTER)
+    assert hc.value[0] == 0.0 and 40 - 8 <= hc.first_step[0] <= 40

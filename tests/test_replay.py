@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
+from urllib.parse import unquote
 
 import numpy as np
 import pytest
@@ -18,6 +20,7 @@ from simbench.episode_events import episode_events
 from simbench.episode_scoring import episode_metrics, score_episode
 from simbench.policy import make_policy
 from simbench.replay import write_replay, yaw_quaternions
+from simbench.report import write_report
 from simbench.results import is_failure, read_records
 from simbench.runner import RunConfig, execute
 from simbench.suites import load_suite
@@ -153,6 +156,12 @@ def test_record_modes_write_none_the_failures_or_all(tmp_path):
         assert {r["scenario_id"] for r in records if r.get("replay")} == replays[mode]
         if mode == "failures":
             assert replays[mode] == failed
+        # The run's report: one row per family, and every replay and picture linked from it.
+        page = (write_report(tmp_path / mode)[0]).read_text()
+        links = {unquote(v) for v in re.findall(r'(?:href|src)="([^"#]+)"', page)}
+        assert all((tmp_path / mode / link).is_file() for link in links)
+        assert {f"replays/{s}.rrd" for s in replays[mode]} | {f"pictures/{s}.png" for s in failed} <= links
+        assert sorted(re.findall(r'data-family="([^"]+)"', page)) == sorted({r["family"] for r in records})
     assert replays["none"] == set()
     assert replays["all"] == set(ids)
     assert json.loads((tmp_path / "all" / "config.json").read_text())["record"] == "all"

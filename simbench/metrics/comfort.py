@@ -72,8 +72,9 @@ def _longitudinal_acceleration(states: np.ndarray, center: bool, rear_to_center:
     return ax
 
 
-def comfort_checks(states: np.ndarray, windows: ComfortWindows, rear_to_center: float) -> np.ndarray:
-    """The six within-bound checks ``(G, 6)`` bool: lon accel, lat accel, jerk, lon jerk, yaw accel, yaw rate."""
+def comfort_bounds(states: np.ndarray, windows: ComfortWindows, rear_to_center: float) -> np.ndarray:
+    """Per state, whether each of the six smoothed signals is within its bound ``(G, 6, T)`` bool:
+    lon accel, lat accel, jerk, lon jerk, yaw accel, yaw rate."""
     ax = _longitudinal_acceleration(states, windows.center_acceleration, rear_to_center)
     ay = states[..., S.ACCELERATION_Y]
     magnitude = np.hypot(states[..., S.ACCELERATION_X], ay)
@@ -86,21 +87,27 @@ def comfort_checks(states: np.ndarray, windows: ComfortWindows, rear_to_center: 
     yaw_rate = _smooth(heading, windows.yaw, 2, deriv=1)
     return np.stack(
         [
-            np.all((lon > LON_ACCEL[0]) & (lon < LON_ACCEL[1]), axis=-1),
-            np.all(np.abs(lat) < MAX_LAT_ACCEL, axis=-1),
-            np.all(np.abs(jerk) < MAX_JERK, axis=-1),
-            np.all(np.abs(lon_jerk) < MAX_LON_JERK, axis=-1),
-            np.all(np.abs(yaw_accel) < MAX_YAW_ACCEL, axis=-1),
-            np.all(np.abs(yaw_rate) < MAX_YAW_RATE, axis=-1),
+            (lon > LON_ACCEL[0]) & (lon < LON_ACCEL[1]),
+            np.abs(lat) < MAX_LAT_ACCEL,
+            np.abs(jerk) < MAX_JERK,
+            np.abs(lon_jerk) < MAX_LON_JERK,
+            np.abs(yaw_accel) < MAX_YAW_ACCEL,
+            np.abs(yaw_rate) < MAX_YAW_RATE,
         ],
-        axis=-1,
+        axis=1,
     )
 
 
+def comfort_checks(states: np.ndarray, windows: ComfortWindows, rear_to_center: float) -> np.ndarray:
+    """The six within-bound checks ``(G, 6)`` bool: each signal within its bound at every state."""
+    return comfort_bounds(states, windows, rear_to_center).all(axis=-1)
+
+
 def comfort(states: np.ndarray, rear_to_center: float, windows: ComfortWindows = V1_1_WINDOWS) -> MetricResult:
-    """C (v1.1): 1 iff all six checks pass on the simulated states ``(G, T, 11)``."""
-    ok = comfort_checks(states, windows, rear_to_center).all(axis=-1)
-    return MetricResult(ok.astype(np.float64), np.where(ok, -1, 0).astype(np.int64))
+    """C (v1.1): 1 iff all six checks pass on the simulated states ``(G, T, 11)``; ``first_step`` is the
+    first state at which a smoothed signal is out of bounds (the checks themselves are over the whole run)."""
+    out_of_bounds = ~comfort_bounds(states, windows, rear_to_center).all(axis=1)  # (G, T)
+    return MetricResult.from_flags(out_of_bounds)
 
 
 def history_states(history: EgoHistory) -> np.ndarray:
@@ -123,7 +130,10 @@ def history_comfort(states: np.ndarray, history: EgoHistory, rear_to_center: flo
     if len(past) == 0:
         return MetricResult(np.ones(len(states)), np.full(len(states), -1, dtype=np.int64))
     padded = np.concatenate([np.broadcast_to(past, (len(states),) + past.shape), states], axis=1)
-    return comfort(padded, rear_to_center, V2_2_WINDOWS)
+    result = comfort(padded, rear_to_center, V2_2_WINDOWS)
+    # first_step counts the simulated states: a signal already out of bounds in the history reads as state 0.
+    first = np.where(result.first_step >= 0, np.maximum(result.first_step - len(past), 0), result.first_step)
+    return MetricResult(result.value, first)
 
 
 def comfort_features(states: np.ndarray) -> np.ndarray:

@@ -42,7 +42,8 @@ def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, pr
             scores = score_trajectories(scene, plan, preset, previous_states=previous[None] if consecutive else None)
             record.update(status="ok", score=float(scores.score[0]),
                           filtered={k: float(v[0]) for k, v in scores.filtered.items()},
-                          raw={k: float(v[0]) for k, v in scores.raw.items()})
+                          raw={k: float(v[0]) for k, v in scores.raw.items()},
+                          first_violation_s={k: float(v[0]) * 0.1 for k, v in scores.first_step.items() if v[0] >= 0})
             previous, previous_step = scores.states[0], entry.step
             plans[scene_id] = (scene, plan, scores)
             if out_dir is not None:

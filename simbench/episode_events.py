@@ -59,17 +59,39 @@ def contact_events(log: EpisodeLog, metrics: EpisodeMetrics) -> list[Event]:
     return events
 
 
+WHAT_DROPPED = {
+    "nc": "at-fault collision", "dac": "left the drivable area", "ddc": "drove against the traffic direction",
+    "tlc": "ran a red light", "ttc": "time to collision under 0.9 s", "lk": "more than 0.5 m off the centreline for 2 s",
+    "c": "comfort bounds exceeded", "hc": "comfort bounds exceeded",
+}
+
+
 def metric_events(metrics: EpisodeMetrics) -> list[Event]:
-    """Where each run-level sub-metric first dropped below 1, and to what."""
+    """Where each run-level sub-metric first dropped below 1, what that means, and to what it dropped."""
     events = []
     for name, result in metrics.results.items():
         step = int(result.first_step[0])
         if step < 0:
             continue
-        value = float(result.value[0])
+        what = WHAT_DROPPED.get(name, METRIC_NAMES.get(name, name))
+        if name == "tlc":
+            light = red_light_at(metrics, step)
+            what += f" ({light})" if light else ""
         level = "ERROR" if name in MULTIPLIERS else "WARN"
-        events.append(Event(step, level, "metric", f"{name.upper()} dropped to {value:g} ({METRIC_NAMES.get(name, name)})"))
+        events.append(Event(step, level, "metric", f"{name.upper()} dropped to {float(result.value[0]):g}: {what}"))
     return events
+
+
+def red_light_at(metrics: EpisodeMetrics, step: int) -> str | None:
+    """The id of the red-light connector the ego box touches at ``step`` (the first, if several)."""
+    index = metrics.index
+    lights = index.scene.red_lights
+    if len(lights.ids) == 0:
+        return None
+    center = metrics.rollout.center[0, step]
+    active = np.flatnonzero(lights.active[min(step, lights.active.shape[0] - 1)])
+    hit = index.red_lights.overlaps(np.repeat(center[None, :2], len(active), 0), np.repeat(center[2], len(active)), index.ego_size, active)
+    return lights.ids[int(active[np.argmax(hit)])] if hit.any() else None
 
 
 def episode_events(log: EpisodeLog, metrics: EpisodeMetrics) -> list[Event]:

@@ -55,7 +55,7 @@ def write_episode_media(log: EpisodeLog, result: dict, metrics: EpisodeMetrics, 
 
 def failure_caption(log: EpisodeLog, metrics: EpisodeMetrics, step: int) -> tuple[str, str | None]:
     """What went wrong at ``step``: the metric drops there, and the contact with an agent if there was one."""
-    drops = [e.text.split(" (")[0] for e in metric_events(metrics) if e.step == step and e.level == "ERROR"]
+    drops = [e.text for e in metric_events(metrics) if e.step == step and e.level == "ERROR"]
     contacts = [e for e in contact_events(log, metrics) if e.step == step]
     text = "; ".join(drops + [e.text for e in contacts[:1]])
     return text, (contacts[0].agent if contacts else None)

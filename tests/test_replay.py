@@ -104,7 +104,7 @@ def test_replay_logs_the_collision_event_at_the_time_nc_dropped(collision):
     assert hit, texts
     assert "ego at fault" in texts[hit[0]]
     assert times[hit[0]] == pytest.approx(result["first_violation_s"]["nc"])
-    drop = [i for i, t in enumerate(texts) if t.endswith("NC dropped to 0 (no at-fault collision)")]
+    drop = [i for i, t in enumerate(texts) if t.endswith("NC dropped to 0: at-fault collision")]
     assert drop and times[drop[0]] == pytest.approx(result["first_violation_s"]["nc"])
     # The NC plot is 1 before the hit and 0 from it on.
     nc = np.array([v[0] for v in column(found["/metrics/nc"], "Scalars:scalars")])
@@ -230,3 +230,16 @@ def test_replay_web_serves_the_viewer_on_localhost_and_ctrl_c_stops_it(tmp_path)
     finally:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
+
+
+def test_running_a_red_light_names_the_light_at_the_step_tlc_dropped():
+    log = run_episode(built("red_light-0001"), make_policy("constant_velocity"))
+    metrics = episode_metrics(log)
+    result = score_episode(log, None, metrics)
+    assert result["scores"]["tlc"] == 0.0
+    events = [e for e in episode_events(log, metrics) if e.text.startswith("TLC dropped to 0: ran a red light (")]
+    assert len(events) == 1
+    assert events[0].time == pytest.approx(result["first_violation_s"]["tlc"])
+    light = events[0].text.split("(")[1].rstrip(")")
+    assert light in log.red_lights.ids
+    assert log.red_lights.active[events[0].step, log.red_lights.ids.index(light)]

@@ -243,3 +243,25 @@ def test_running_a_red_light_names_the_light_at_the_step_tlc_dropped():
     light = events[0].text.split("(")[1].rstrip(")")
     assert light in log.red_lights.ids
     assert log.red_lights.active[events[0].step, log.red_lights.ids.index(light)]
+
+
+def test_the_rerun_viewer_renders_the_replay_headless(collision, tmp_path):
+    """The recording opens in the real viewer with its blueprint: the ego's red box in the top view on the left."""
+    import shutil
+
+    from simbench.replay_viewer import rerun_binary
+
+    if shutil.which("xvfb-run") is None:
+        pytest.skip("xvfb-run not installed: apt-get install xvfb mesa-vulkan-drivers (the .ci/run script installs them)")
+    _, _, _, path = collision
+    shot = tmp_path / "shot.png"
+    run = subprocess.run(["xvfb-run", "-a", rerun_binary(), "--renderer", "vulkan", "--window-size", "1280x720",
+                          "--screenshot-to", str(shot), str(path)], capture_output=True, text=True, timeout=120)
+    if run.returncode != 0 and "adapter" in (run.stderr + run.stdout).lower():
+        pytest.skip(f"no Vulkan adapter for the viewer (mesa-vulkan-drivers): {run.stderr[-300:]}")
+    assert run.returncode == 0, run.stderr[-2000:]
+    image = np.asarray(Image.open(shot).convert("RGB")).astype(int)
+    red = (image[..., 0] > 180) & (image[..., 1] < 90) & (image[..., 2] < 90)
+    top_view = red[:, : image.shape[1] * 3 // 5]
+    assert top_view.sum() > 200, "no ego box in the top view"
+    assert image.std() > 10, "a blank screenshot"

@@ -7,7 +7,9 @@ import json
 import os
 import sys
 
+from simbench.episode_media import RECORD_MODES
 from simbench.presets import PRESETS
+from simbench.replay_viewer import GRPC_PORT, WEB_VIEWER_PORT
 
 
 def _load_scene(path: str):
@@ -44,9 +46,7 @@ def cmd_score(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
+    from simbench.progress import Tally, progress_bar
     from simbench.report_table import summary_table
     from simbench.runner import RunConfig, default_out, execute
     from simbench.suites import load_suite
@@ -55,21 +55,19 @@ def cmd_run(args: argparse.Namespace) -> int:
         ids = (args.scenario,) if args.scenario else load_suite(args.suite).scenario_ids
         config = RunConfig(args.policy, args.suite, tuple(ids), Path(args.out) if args.out else default_out(args.policy, args.suite, args.resume),
                            args.workers, args.resume, args.seed, Path(args.cache_dir) if args.cache_dir else None, record=args.record)
-        console = Console(stderr=True)
-        stats = {"done": 0, "failed": 0, "sum": 0.0}
-        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
-                      TimeRemainingColumn(), console=console) as progress:
-            task = progress.add_task(f"{args.policy} on {args.suite}", total=len(ids), info="")
+        tally = Tally("EPDMS")
+        with progress_bar(f"{args.policy} on {args.suite}", len(ids)) as (progress, task):
+
+            def on_resume(records: list[dict]) -> None:
+                for record in records:
+                    tally.add(record)
+                progress.update(task, completed=len(records), info=tally.info())
 
             def on_result(record: dict) -> None:
-                stats["done"] += 1
-                stats["failed"] += record["status"] != "ok"
-                stats["sum"] += record.get("scores", {}).get("epdms", 0.0)
-                ok = stats["done"] - stats["failed"]
-                mean = f"EPDMS {stats['sum'] / ok:.3f}" if ok else ""
-                progress.update(task, advance=1, info=f"failed {stats['failed']}  {mean}")
+                tally.add(record)
+                progress.update(task, advance=1, info=tally.info())
 
-            records, summary = execute(config, on_result)
+            records, summary = execute(config, on_result, on_resume)
     except (ValueError, OSError, TypeError) as e:
         print(f"simbench run: {e}", file=sys.stderr)
         return 2
@@ -174,9 +172,9 @@ def cmd_cache(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
     from rich.table import Table
 
+    from simbench.progress import progress_bar
     from simbench.scene_cache import CacheOptions, SceneCache, build_cache
     from simbench.suites import load_suite
 
@@ -194,17 +192,22 @@ def cmd_cache(args: argparse.Namespace) -> int:
         out = Path(args.out or f"cache/{Path(args.suite).stem}")
         options = CacheOptions(native_10hz=args.native_10hz, two_stage_every=args.two_stage_every)
         stats = {"failed": 0, "scenes": 0}
-        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
-                      TimeRemainingColumn(), console=Console(stderr=True)) as progress:
-            task = progress.add_task(f"cache {suite.name}", total=len(suite.scenario_ids), info="")
+        with progress_bar(f"cache {suite.name}", len(suite.scenario_ids)) as (progress, task):
+
+            def info() -> str:
+                # No policy is under test while caching, so there is no score to average: count scenes instead.
+                return f"failed {stats['failed']}  scenes {stats['scenes']}"
+
+            def on_resume(scenarios_done: int, scenes_done: int) -> None:
+                stats["scenes"] = scenes_done
+                progress.update(task, completed=scenarios_done, info=info())
 
             def on_result(scenario_id, status, value):
-                # No policy is under test while caching, so there is no score to average: count scenes instead.
                 stats["failed"] += status != "ok"
                 stats["scenes"] += len(value) if status == "ok" else 0
-                progress.update(task, advance=1, info=f"failed {stats['failed']}  scenes {stats['scenes']}")
+                progress.update(task, advance=1, info=info())
 
-            counts = build_cache(suite.scenario_ids, suite.name, out, options, args.workers, args.resume, on_result)
+            counts = build_cache(suite.scenario_ids, suite.name, out, options, args.workers, args.resume, on_result, on_resume)
         print(f"{out}: {counts['scenes']} scenes from {counts['scenarios']} scenarios ({counts['errors']} failed)")
         return 0
     except (ValueError, OSError) as e:
@@ -215,10 +218,8 @@ def cmd_cache(args: argparse.Namespace) -> int:
 def cmd_eval(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
     from simbench.evaluation import evaluate
+    from simbench.progress import Tally, progress_bar
     from simbench.report_table import eval_table
     from simbench.scene_cache import SceneCache
 
@@ -226,18 +227,21 @@ def cmd_eval(args: argparse.Namespace) -> int:
         cache = SceneCache(args.cache)
         scenarios = len({e.scenario_id for e in cache.entries})
         out = Path(args.out or f"runs/eval-{args.policy.replace(':', '_')}-{Path(args.cache).name}-{args.preset}")
-        stats = {"scores": [], "failed": 0}
-        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
-                      TimeRemainingColumn(), console=Console(stderr=True)) as progress:
-            task = progress.add_task(f"eval {args.policy}", total=scenarios, info="")
+        tally = Tally("score")
+        with progress_bar(f"eval {args.policy}", scenarios) as (progress, task):
+
+            def on_resume(records: list[dict], scenarios_done: int) -> None:
+                for record in records:
+                    tally.add(record)
+                progress.update(task, completed=scenarios_done, info=tally.info())
 
             def on_result(scenario_id, rows):
-                stats["failed"] += sum(r["status"] != "ok" for r in rows)
-                stats["scores"] += [r["score"] for r in rows if r["status"] == "ok"]
-                mean = sum(stats["scores"]) / len(stats["scores"]) if stats["scores"] else float("nan")
-                progress.update(task, advance=1, info=f"failed scenes {stats['failed']}  mean {mean:.3f}")
+                for row in rows:
+                    tally.add(row)
+                progress.update(task, advance=1, info=tally.info())
 
-            records, summary = evaluate(args.policy, Path(args.cache), args.preset, out, args.workers, args.resume, on_result, args.record)
+            records, summary = evaluate(args.policy, Path(args.cache), args.preset, out, args.workers, args.resume, on_result, args.record,
+                                        on_resume)
     except (ValueError, OSError, TypeError) as e:
         print(f"simbench eval: {e}", file=sys.stderr)
         return 2
@@ -268,7 +272,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, default=0, help="seed handed to the policy (scenarios keep their own seeds)")
     run.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     run.add_argument("--cache-dir", help="where built scenarios and reference runs are cached (default: ~/.cache/simbench)")
-    run.add_argument("--record", default="failures", choices=("failures", "all", "none"),
+    run.add_argument("--record", default="failures", choices=RECORD_MODES,
                      help="write rerun replays (OUT/replays/ID.rrd) of the failed scenarios, of all, or of none (default: failures)")
     run.set_defaults(run=cmd_run)
 
@@ -276,8 +280,8 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("run_dir", help="a run folder (simbench run --out)")
     replay.add_argument("--scenario", help="just this scenario id (default: every recording, lowest score first)")
     replay.add_argument("--web", action="store_true", help="serve the web viewer on localhost instead of opening a window")
-    replay.add_argument("--port", type=int, default=9090, help="web viewer port (default: 9090)")
-    replay.add_argument("--grpc-port", type=int, default=9876, help="port of the gRPC server that feeds the web viewer (default: 9876)")
+    replay.add_argument("--port", type=int, default=WEB_VIEWER_PORT, help=f"web viewer port (default: {WEB_VIEWER_PORT})")
+    replay.add_argument("--grpc-port", type=int, default=GRPC_PORT, help=f"port of the gRPC server that feeds the web viewer (default: {GRPC_PORT})")
     replay.add_argument("--print-command", action="store_true", help="print the rerun command instead of running it")
     replay.set_defaults(run=cmd_replay)
 
@@ -321,7 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ev.add_argument("--out", help="output folder (default: runs/eval-POLICY-CACHE-PRESET)")
     ev.add_argument("--resume", action="store_true")
-    ev.add_argument("--record", default="failures", choices=("failures", "all", "none"),
+    ev.add_argument("--record", default="failures", choices=RECORD_MODES,
                     help="write rerun replays (OUT/replays/SCENE.rrd) of the failed scenes, of all, or of none (default: failures)")
     ev.set_defaults(run=cmd_eval)
     return parser

@@ -9,28 +9,31 @@ results, so an event's step is the step the metric reports.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from simbench.episode import EpisodeLog
 from simbench.episode_scoring import EpisodeMetrics
+from simbench.metrics.base import METRIC_NAMES
 from simbench.metrics.collision import classify_contacts
+from simbench.metrics.lane import LANE_KEEPING_LIMIT, LANE_KEEPING_STEPS
+from simbench.metrics.ttc import OFFSETS as TTC_OFFSETS
 from simbench.results import MULTIPLIERS
 from simbench.scene import AGENT_STEP, AgentType
 
-METRIC_NAMES = {
-    "nc": "no at-fault collision", "dac": "drivable area compliance", "ddc": "driving direction compliance",
-    "tlc": "traffic light compliance", "ttc": "time to collision", "lk": "lane keeping", "c": "comfort",
-}
+Level = Literal["ERROR", "WARN", "INFO"]  # rerun's text-log levels
+Kind = Literal["contact", "metric", "sumo_collision", "termination"]
 
 
 @dataclass(frozen=True, slots=True)
 class Event:
     step: int  # episode step (0.1 s each)
-    level: str  # rerun's text-log level: "ERROR" for a multiplier dropping, "WARN" for a weighted one or a contact, "INFO"
-    kind: str  # "contact", "metric", "sumo_collision", "termination"
+    level: Level  # "ERROR" for a multiplier dropping, "WARN" for a weighted one or a contact, "INFO"
+    kind: Kind
     text: str
     agent: str | None = None  # the other agent's id, for contacts
+    at_fault: bool = False  # for contacts: the ego is at fault, as NC classifies it
 
     @property
     def time(self) -> float:
@@ -42,7 +45,7 @@ def contact_events(log: EpisodeLog, metrics: EpisodeMetrics) -> list[Event]:
     """The first overlap of the ego box with each agent (exact FCL test), classified as NC classifies it."""
     index, rollout = metrics.index, metrics.rollout
     center = rollout.center[..., :2]
-    g, t, n = index.overlaps(center, rollout.center[..., 2], np.arange(center.shape[1]))
+    g, t, n = index.overlaps(center, rollout.center[..., 2], np.arange(center.shape[1]), metrics.agent_mask)
     if len(g) == 0:
         return []
     _, first = np.unique(n, return_index=True)  # overlaps are sorted by step, so this is each agent's first
@@ -55,13 +58,14 @@ def contact_events(log: EpisodeLog, metrics: EpisodeMetrics) -> list[Event]:
         speed = float(np.hypot(*agents.velocity[step, agent]))
         who = f"{agents.ids[agent]} ({kind}, {speed:.1f} m/s)"
         text = f"collision with {who}: {'ego at fault' if fault else 'not at fault'}"
-        events.append(Event(step, "WARN", "contact", text, agents.ids[agent]))
+        events.append(Event(step, "WARN", "contact", text, agents.ids[agent], bool(fault)))
     return events
 
 
 WHAT_DROPPED = {
     "nc": "at-fault collision", "dac": "left the drivable area", "ddc": "drove against the traffic direction",
-    "tlc": "ran a red light", "ttc": "time to collision under 0.9 s", "lk": "more than 0.5 m off the centreline for 2 s",
+    "tlc": "ran a red light", "ttc": f"time to collision under {TTC_OFFSETS.max() * AGENT_STEP:.1f} s",
+    "lk": f"more than {LANE_KEEPING_LIMIT:g} m off the centreline for {LANE_KEEPING_STEPS * AGENT_STEP:g} s",
     "c": "comfort bounds exceeded", "hc": "comfort bounds exceeded",
 }
 

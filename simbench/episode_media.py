@@ -7,10 +7,13 @@ scenario, ``none`` for none. A failed scenario (a multiplier below 1, see
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
+import numpy as np
+
 from simbench.episode import EpisodeLog
-from simbench.episode_events import contact_events, failure_step, metric_events
+from simbench.episode_events import Event, episode_events, failure_step
 from simbench.episode_scoring import EpisodeMetrics
 from simbench.results import failed_metrics
 
@@ -24,41 +27,59 @@ def check_record_mode(mode: str) -> str:
 
 
 def file_stem(scenario_id: str) -> str:
-    """A file name for a scenario id (ids are FAMILY-SEED; anything path-like is replaced)."""
-    return "".join(c if c.isalnum() or c in "-_.@" else "_" for c in scenario_id)
+    """A file name for a scenario or scene id: the id itself when it is file-safe, else a cleaned id and a short hash
+    (so that two ids that clean to the same name still get two files)."""
+    clean = "".join(c if c.isalnum() or c in "-_.@" else "_" for c in scenario_id)
+    if clean == scenario_id:
+        return clean
+    return f"{clean}-{hashlib.sha1(scenario_id.encode()).hexdigest()[:8]}"
 
 
-def write_episode_media(log: EpisodeLog, result: dict, metrics: EpisodeMetrics, out_dir: Path, record: str) -> dict:
+def write_media(log: EpisodeLog, result: dict, metrics: EpisodeMetrics, out_dir: Path, record: str,
+                paths: dict[str, np.ndarray] | None = None) -> dict:
     """Write the replay and the failure picture that ``record`` asks for under ``out_dir``.
 
+    ``result`` holds the scores (``scores``, or an eval scene's ``filtered``) that decide whether the
+    episode failed. ``paths``: other futures to draw (see :func:`simbench.replay.write_replay`).
     Returns ``{"replay": path or None, "picture": path or None}``, paths relative to ``out_dir``.
     """
     check_record_mode(record)
-    failed = failed_metrics({"scores": result["scores"]})
-    stem = file_stem(log.scenario_id)
+    failed = bool(failed_metrics(result))
     media = {"replay": None, "picture": None}
+    if not failed and record != "all":
+        return media
+    stem = file_stem(log.scenario_id)
+    events = episode_events(log, metrics)
     if record == "all" or (record == "failures" and failed):
         from simbench.replay import write_replay
 
-        write_replay(log, result, out_dir / "replays" / f"{stem}.rrd", metrics)
+        write_replay(log, result, out_dir / "replays" / f"{stem}.rrd", metrics, paths, events)
         media["replay"] = f"replays/{stem}.rrd"
     if failed:
         from simbench.top_view import draw_top_view
 
         step = failure_step(metrics)
         step = step if step is not None else len(log.ego_states) - 1
-        title, agent = failure_caption(log, metrics, step)
-        draw_top_view(log, step, out_dir / "pictures" / f"{stem}.png", title, highlight=agent)
+        caption, agent = failure_caption(events, step)
+        draw_top_view(log, step, out_dir / "pictures" / f"{stem}.png", caption, highlight=agent, paths=paths)
         media["picture"] = f"pictures/{stem}.png"
     return media
 
 
-def failure_caption(log: EpisodeLog, metrics: EpisodeMetrics, step: int) -> tuple[str, str | None]:
-    """What went wrong at ``step``: the metric drops there, and the contact with an agent if there was one."""
-    drops = [e.text for e in metric_events(metrics) if e.step == step and e.level == "ERROR"]
-    contacts = [e for e in contact_events(log, metrics) if e.step == step]
+def media_or_error(write, *args, **kwargs) -> dict:
+    """``write(*args, **kwargs)``, or, when drawing fails, a note on the record: a picture never costs a computed score."""
+    try:
+        return write(*args, **kwargs)
+    except Exception as e:  # noqa: BLE001 - any failure here must leave the scores intact
+        return {"replay": None, "picture": None, "media_error": f"{type(e).__name__}: {e}"}
+
+
+def failure_caption(events: list[Event], step: int) -> tuple[str, str | None]:
+    """What went wrong at ``step``: the multiplier drops there, and the contact (at fault first) if there was one."""
+    drops = [e.text for e in events if e.step == step and e.kind == "metric" and e.level == "ERROR"]
+    contacts = sorted((e for e in events if e.step == step and e.kind == "contact"), key=lambda e: not e.at_fault)
     text = "; ".join(drops + [e.text for e in contacts[:1]])
     return text, (contacts[0].agent if contacts else None)
 
 
-__all__ = ["RECORD_MODES", "check_record_mode", "failure_caption", "file_stem", "write_episode_media"]
+__all__ = ["RECORD_MODES", "check_record_mode", "failure_caption", "file_stem", "media_or_error", "write_media"]

@@ -28,6 +28,7 @@ from simbench.metrics import (
     time_to_collision,
     traffic_light_compliance,
 )
+from simbench.metrics.base import violation_times
 from simbench.metrics.comfort import V2_2_WINDOWS
 from simbench.scene import EgoHistory, EgoState, Scene, SceneMeta
 from simbench.scene_index import SceneIndex
@@ -51,6 +52,7 @@ class EpisodeMetrics:
     index: SceneIndex
     rollout: EgoRollout
     results: dict[str, MetricResult]  # "nc", "dac", "ddc", "tlc", "ttc", "lk", and "c" on runs longer than 1.5 s
+    agent_mask: np.ndarray | None = None  # (N,) the agents NC and TTC consider (v2.2 drops those overlapping the ego at t0)
 
 
 def episode_metrics(log: EpisodeLog) -> EpisodeMetrics:
@@ -79,7 +81,7 @@ def score_episode(log: EpisodeLog, reference_progress: float | None, metrics: Ep
     scores = {name: float(r.value[0]) for name, r in results.items()}
     scores.setdefault("c", 1.0)
     scores["hc"] = scores["c"]
-    first = {name: float(r.first_step[0]) * 0.1 for name, r in results.items() if r.first_step[0] >= 0}
+    first = violation_times({name: r.first_step[0] for name, r in results.items()})
     progress = log.route_progress()
     if reference_progress is None or reference_progress < PROGRESS_THRESHOLD:
         scores["ep"] = 1.0

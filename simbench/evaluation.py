@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from simbench.metrics.base import violation_times
 from simbench.provenance import provenance
 from simbench.results import append_record, drop_torn_tail, read_records, write_json_atomic
 from simbench.scene_cache import SceneCache
@@ -24,8 +25,11 @@ def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, pr
     """Worker side: every scene of one scenario in time order (so EC can see the previous plan);
     with ``two_stage``, then the scenario's two-stage groups (records with a ``group`` key).
     Replays and failure pictures (``record_mode``, see :mod:`simbench.scene_media`) go under ``out_dir``."""
+    from simbench.episode_media import media_or_error
     from simbench.observation import observation_from_scene
     from simbench.policy import make_policy
+    from simbench.scene_index import SceneIndex
+    from simbench.scene_media import write_scene_media
     from simbench.scoring import score_trajectories
 
     cache = SceneCache(cache_dir)
@@ -37,17 +41,18 @@ def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, pr
         record = {"scene_id": scene_id, "scenario_id": entry.scenario_id, "family": entry.family, "split": entry.split}
         try:
             scene = cache.load(scene_id)
+            index = SceneIndex.build(scene)  # once, for the scores and the scene's replay
             plan = policy.plan(observation_from_scene(scene))
             consecutive = previous is not None and entry.step - previous_step == round(cache.options.interval / 0.1)
-            scores = score_trajectories(scene, plan, preset, previous_states=previous[None] if consecutive else None)
+            scores = score_trajectories(index, plan, preset, previous_states=previous[None] if consecutive else None)
             record.update(status="ok", score=float(scores.score[0]),
                           filtered={k: float(v[0]) for k, v in scores.filtered.items()},
                           raw={k: float(v[0]) for k, v in scores.raw.items()},
-                          first_violation_s={k: float(v[0]) * 0.1 for k, v in scores.first_step.items() if v[0] >= 0})
+                          first_violation_s=violation_times({k: v[0] for k, v in scores.filtered_first_step().items()}))
             previous, previous_step = scores.states[0], entry.step
             plans[scene_id] = (scene, plan, scores)
             if out_dir is not None:
-                record.update(_scene_media(scene, plan, scores, policy_name, Path(out_dir), record_mode))
+                record.update(media_or_error(write_scene_media, index, plan, scores, policy_name, Path(out_dir), record_mode))
         except Exception as e:  # one scene's failure is its own error record
             record.update(status="error", error=f"{type(e).__name__}: {e}")
             previous = None
@@ -55,16 +60,6 @@ def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, pr
     if two_stage:
         records += _two_stage_groups(cache, scene_ids, plans, policy, preset)
     return records
-
-
-def _scene_media(scene, plan, scores, policy_name: str, out_dir: Path, record: str) -> dict:
-    """The scene's replay and picture; a failure to draw them is noted on the record, never costs the score."""
-    from simbench.scene_media import write_scene_media
-
-    try:
-        return write_scene_media(scene, plan, scores, policy_name, out_dir, record)
-    except Exception as e:
-        return {"replay": None, "picture": None, "media_error": f"{type(e).__name__}: {e}"}
 
 
 def _two_stage_groups(cache: SceneCache, scene_ids: list[str], plans: dict, policy, preset: str) -> list[dict]:
@@ -156,11 +151,12 @@ def summarise_eval(records: list[dict], preset: str) -> dict:
 
 
 def evaluate(policy_name: str, cache_dir: Path, preset: str, out: Path, workers: int = 1, resume: bool = False, on_result=None,
-             record: str = "failures"):
+             record: str = "failures", on_resume=None):
     """Evaluate (or resume evaluating) ``policy_name`` on every scene of the cache; records are written as they finish.
 
     ``record``: rerun replays of the failed scenes (``failures``), of all, or of none; failed scenes
-    always get their picture.
+    always get their picture. ``on_result(scenario_id, rows)`` is called as each scenario finishes;
+    ``on_resume(records, scenarios_done)`` once, first, with what a resumed evaluation already has.
     Under ``navsim-v2.2`` a cache with second-stage scenes is also evaluated two-stage (``summary["two_stage"]``).
     """
     from simbench.episode_media import check_record_mode
@@ -187,6 +183,8 @@ def evaluate(policy_name: str, cache_dir: Path, preset: str, out: Path, workers:
         if e.stage == 1:
             by_scenario.setdefault(e.scenario_id, []).append(e.scene_id)
     tasks = [(s, (str(cache_dir), ids, policy_name, preset, two_stage, str(out), record)) for s, ids in by_scenario.items() if not set(ids) <= done]
+    if on_resume:
+        on_resume(read_records(results, "scene_id"), len(by_scenario) - len(tasks))
     for scenario_id, status, value in WorkerPool(evaluate_scenario, workers).run(tasks):
         rows = value if status == "ok" else [
             {"scene_id": i, "scenario_id": scenario_id, "family": cache._by_id[i].family, "split": cache._by_id[i].split,

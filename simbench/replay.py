@@ -7,6 +7,7 @@ local frame keeps centimetres):
 - ``world/ego`` (a transform per frame: the rear axle) with ``world/ego/box``; ``world/path`` the executed path;
 - ``world/agents``: every valid agent's box per frame, labelled with its id and speed;
 - ``world/plan``: at each replan, the planned poses and the tracker's simulation of them;
+- ``world/futures/<name>``: for eval scenes, the human and PDM-Closed futures (static);
 - ``world/lights``: on-route signalised connectors, red or green per frame;
 - ``metrics/<name>``: each run-level sub-metric as the episode goes (1 until the step it dropped),
   ``metrics/ep`` the progress so far over the reference's, ``metrics/plan_pdms`` / ``plan_epdms`` per plan;
@@ -18,22 +19,24 @@ imported here only, so runs that record nothing never load it.
 
 from __future__ import annotations
 
+import uuid
 from pathlib import Path
 
 import numpy as np
 
+from simbench.atomic_files import atomic_path
 from simbench.episode import EpisodeLog
 from simbench.episode_events import Event, episode_events
-from simbench.episode_scoring import EpisodeMetrics, episode_metrics
+from simbench.episode_scoring import PROGRESS_THRESHOLD, EpisodeMetrics, episode_metrics
 from simbench.geometry import polyline_project, to_world
 from simbench.road_mesh import road_surface
 from simbench.scene import AGENT_STEP, AgentType
 from simbench.states import PACIFICA, StateIndex, rear_axle_to_center
-from simbench.top_view import FUTURE_COLORS
+from simbench.top_view import AGENT_COLORS, FUTURE_COLORS
+from simbench.top_view import EGO as EGO_COLOR
 
 APPLICATION_ID = "simbench"
-CLASSES = [(0, "vehicle", (70, 130, 230)), (1, "pedestrian", (240, 200, 40)), (2, "bicycle", (60, 200, 120)),
-           (3, "static", (150, 150, 150)), (10, "ego", (230, 40, 40))]
+CLASSES = [(int(kind), kind.name.lower(), color) for kind, color in AGENT_COLORS.items()] + [(10, "ego", EGO_COLOR)]
 BOX_HEIGHT = {AgentType.VEHICLE: 1.6, AgentType.PEDESTRIAN: 1.8, AgentType.BICYCLE: 1.6, AgentType.STATIC: 1.0}
 EGO_HEIGHT = 1.7  # [m]
 PLAN_COLOR, TRACKED_COLOR = (255, 140, 0), (255, 60, 200)
@@ -47,43 +50,47 @@ def yaw_quaternions(heading: np.ndarray) -> np.ndarray:
 
 
 def write_replay(log: EpisodeLog, result: dict, path: Path, metrics: EpisodeMetrics | None = None,
-                 paths: dict[str, np.ndarray] | None = None) -> Path:
+                 paths: dict[str, np.ndarray] | None = None, events: list[Event] | None = None) -> Path:
     """Write ``log`` (scored as ``result``, :func:`score_episode`'s dict) to ``path`` as an ``.rrd``; returns ``path``.
 
-    ``paths``: other futures to draw beside the plan (name -> world-frame points ``(K, 2)``), as
-    ``world/futures/<name>``: an eval scene's human and PDM-Closed plans.
+    ``metrics`` and ``events``: :func:`episode_metrics` and :func:`episode_events` of ``log`` when the
+    caller has them. ``paths``: other futures to draw beside the plan (name -> world-frame points
+    ``(K, 2)``), as ``world/futures/<name>``: an eval scene's human and PDM-Closed plans.
     """
     import rerun as rr
 
     metrics = metrics or episode_metrics(log)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"{log.scenario_id}-{log.policy}")
-    rec.save(tmp, default_blueprint=blueprint())
-    rec.set_log_time_enabled(False)
-    origin = np.round(log.ego_states[0, :2])
-    frames = np.arange(len(log.ego_states))
-    _log_map(rec, log, origin)
-    for k, (name, points) in enumerate((paths or {}).items()):
-        rec.log(f"world/futures/{name}", rr.LineStrips3D([_xyz(points, origin, 0.1)], colors=[FUTURE_COLORS[k % len(FUTURE_COLORS)]],
-                                                         radii=0.12, labels=[name]), static=True)
-    _log_ego(rec, log, origin, frames)
-    _log_agents(rec, log, origin)
-    _log_plans(rec, log, origin)
-    _log_lights(rec, log, origin)
-    _log_metrics(rec, log, result, metrics, frames)
-    _log_events(rec, episode_events(log, metrics))
-    rec.log("summary", rr.TextDocument(summary_markdown(log, result), media_type=rr.MediaType.MARKDOWN), static=True)
-    rec.disconnect()
-    tmp.replace(path)
+    events = episode_events(log, metrics) if events is None else events
+    # A fresh recording id per file: two runs' replays of one scenario opened together stay two recordings.
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"{log.scenario_id}-{log.policy}-{uuid.uuid4().hex[:8]}")
+    with atomic_path(path) as tmp:
+        rec.save(tmp, default_blueprint=blueprint())
+        try:
+            rec.set_log_time_enabled(False)
+            origin = np.round(log.ego_states[0, :2])
+            frames = np.arange(len(log.ego_states))
+            _log_map(rec, log, origin)
+            for k, (name, points) in enumerate((paths or {}).items()):
+                rec.log(f"world/futures/{name}", rr.LineStrips3D([_xyz(points, origin, 0.1)], colors=[FUTURE_COLORS[k % len(FUTURE_COLORS)]],
+                                                                 radii=0.12, labels=[name]), static=True)
+            _log_ego(rec, log, origin, frames)
+            _log_agents(rec, log, origin)
+            _log_plans(rec, log, origin)
+            _log_lights(rec, log, origin)
+            _log_metrics(rec, log, result, metrics, frames)
+            _log_events(rec, events)
+            rec.log("summary", rr.TextDocument(summary_markdown(log, result), media_type=rr.MediaType.MARKDOWN), static=True)
+        finally:
+            rec.disconnect()  # flushes and closes the file, also when logging failed
     return path
 
 
 def blueprint():
-    """Top view following the ego on the left; the metric plots, ego plots, event log and summary on the right."""
+    """Top view following the ego (north up) on the left; the metric plots, ego plots, event log and summary on the right."""
     import rerun.blueprint as rrb
 
-    eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=[-15.0, 0.0, 70.0], look_target=[0.0, 0.0, 0.0],
+    # Looking down from 80 m, a little south of the ego so that north is up (as in the failure pictures).
+    eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=[0.0, -12.0, 80.0], look_target=[0.0, 0.0, 0.0],
                             eye_up=[0.0, 0.0, 1.0], tracking_entity="/world/ego")
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -117,8 +124,8 @@ def _log_map(rec, log: EpisodeLog, origin: np.ndarray) -> None:
 
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     rec.log("world", rr.AnnotationContext(CLASSES), static=True)
-    mesh = road_surface(log.map, origin)
-    rec.log("world/road", rr.Mesh3D(vertex_positions=mesh.vertices.astype(np.float32) - [0, 0, 0.02], triangle_indices=mesh.faces,
+    mesh = road_surface(log.map)
+    rec.log("world/road", rr.Mesh3D(vertex_positions=_xyz(mesh.vertices, origin, -0.02), triangle_indices=mesh.faces,
                                     vertex_normals=mesh.vertex_normals, albedo_factor=[70, 72, 78]), static=True)
     lanes = log.map.lanes
     outlines = [_xyz(np.vstack([lanes.polygons[i], lanes.polygons[i][:1]]), origin) for i in range(len(lanes.ids)) if not lanes.is_connector[i]]
@@ -201,7 +208,9 @@ def _log_metrics(rec, log: EpisodeLog, result: dict, metrics: EpisodeMetrics, fr
             series[first:] = value
         rec.send_columns(f"metrics/{name}", indexes=_times(rr, frames), columns=rr.Scalars.columns(scalars=series))
     reference = result.get("reference_progress_m")
-    if reference:
+    if reference is not None and reference < PROGRESS_THRESHOLD:
+        rec.send_columns("metrics/ep", indexes=_times(rr, frames), columns=rr.Scalars.columns(scalars=np.ones(len(frames))))
+    elif reference:
         center = rear_axle_to_center(log.ego_states[:, :3], PACIFICA)
         arc, _ = polyline_project(center[:, :2], log.map.centerline)
         ep = np.clip((arc - arc[0]) / reference, 0.0, 1.0)

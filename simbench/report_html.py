@@ -143,7 +143,7 @@ def _attachment_html(a: Attachment, thumbnail: bool, text: str) -> str:
     if a.href is None:
         return f'<span class="muted">{_e(a.note)}</span>'
     if thumbnail:
-        return f'<a href="{_e(a.href)}"><img class="thumb" src="{_e(a.href)}" alt="{_e(text)}"></a>'
+        return f'<a href="{_e(a.href)}"><img class="thumb" loading="lazy" src="{_e(a.href)}" alt="{_e(text)}"></a>'
     return f'<a href="{_e(a.href)}">{_e(text)}</a>'
 
 
@@ -161,10 +161,10 @@ def _worst_html(run: RunFolder) -> str:
 
 
 def _failed_html(run: RunFolder) -> str:
-    """Every failed record with links to its files (text links: this list can be long)."""
+    """Every failed record with links to its replay and its picture (a thumbnail, loaded lazily: this list can be long)."""
     rows = [f'<tr><td><code>{_e(w.id)}</code></td><td>{_e(w.family)}</td>{_score_td(w.score)}<td>{_e(w.failed)}</td>'
             f'<td class="num">{"-" if w.at_s is None else f"{w.at_s:.1f}"}</td><td>{_attachment_html(w.replay, False, "replay")}</td>'
-            f'<td>{_attachment_html(w.picture, False, "picture")}</td></tr>' for w in failed_rows(run)]
+            f'<td>{_attachment_html(w.picture, True, "picture of " + w.id)}</td></tr>' for w in failed_rows(run)]
     if not rows:
         return ""
     head = "".join(f"<th>{h}</th>" for h in ("id", "family")) + f'<th class="num">{_e(label(run.score_key))}</th>' + "".join(

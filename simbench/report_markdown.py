@@ -41,6 +41,11 @@ def _text_bar(value: float, width: int = 20) -> str:
     return "█" * filled + "░" * (width - filled)
 
 
+def _md_picture(a: Attachment, scenario_id: str) -> str:
+    """The picture itself, linked to the full-size file."""
+    return f"[![{_md(scenario_id)}]({a.href})]({a.href})" if a.href else _md(a.note)
+
+
 def _md_attachment(a: Attachment, text: str) -> str:
     return f"[{text}]({a.href})" if a.href else _md(a.note)
 
@@ -81,7 +86,7 @@ def render_markdown(run: RunFolder) -> str:
                       {0, 3, 5}), ""]
     out += ["## Failures", "", failures_text(run), ""]
     failed = [[_md(w.id), _md(w.family), f"{w.score:.3f}", _md(w.failed), "-" if w.at_s is None else f"{w.at_s:.1f}",
-               _md_attachment(w.replay, "replay"), _md_attachment(w.picture, "picture")] for w in failed_rows(run)]
+               _md_attachment(w.replay, "replay"), _md_picture(w.picture, w.id)] for w in failed_rows(run)]
     if failed:
         out += [_md_table(["id", "family", label(run.score_key), "what failed", "at [s]", "replay", "picture"], failed, {2, 4}), ""]
     out += ["## Errors", ""]

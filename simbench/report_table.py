@@ -65,7 +65,7 @@ def eval_table(summary: dict, title: str, console: Console | None = None) -> Non
 def compare_table(comparison: dict, console: Console | None = None) -> None:
     """Print :func:`simbench.run_compare.compare_runs`: per family and overall, each metric as "B (+Δ)", Δ = B − A
     (every metric is higher-is-better: green where B is better, red where worse), then the new failures and the fixed."""
-    from simbench.report import label
+    from simbench.run_folder import label
 
     a, b = comparison["a"], comparison["b"]
     metrics = comparison["metrics"]

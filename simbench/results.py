@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from simbench.atomic_files import write_text_atomic
+
 METRIC_ORDER = ("epdms", "pdms", "nc", "dac", "ddc", "tlc", "ep", "ttc", "c", "lk", "hc", "ec", "plan_pdms", "plan_epdms")
 MULTIPLIERS = ("nc", "dac", "ddc", "tlc")  # the sub-metrics that multiply the score: below 1 is a failure
 
@@ -68,9 +70,7 @@ def read_records(path: Path, key: str = "scenario_id") -> list[dict]:
 
 
 def write_json_atomic(path: Path, data) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(data, indent=1, sort_keys=True))
 
 
 def _metric_values(record: dict) -> dict[str, float]:

@@ -14,19 +14,19 @@ _CACHE: dict[str, trimesh.Trimesh] = {}
 _CACHE_SIZE = 16
 
 
-def road_surface(geometry: MapGeometry, origin: np.ndarray) -> trimesh.Trimesh:
-    """Lane and area polygons as one mesh at z = 0, in metres relative to ``origin`` (2,) in the world frame.
+def road_surface(geometry: MapGeometry) -> trimesh.Trimesh:
+    """Lane and area polygons as one mesh at z = 0, world frame [m] (shift it before logging: rerun stores float32).
 
-    Built once per map and origin in a process (a suite's scenarios of one family often share a
-    map): keyed by a hash of the polygons.
+    Built once per map in a process (a suite's scenarios of one family often share a map): keyed by
+    a hash of the polygons.
     """
-    key = _map_key(geometry, origin)
+    key = _map_key(geometry)
     mesh = _CACHE.get(key)
     if mesh is None:
         parts = [triangulate(geometry.lanes.polygons)[0], triangulate(geometry.areas.polygons)[0]]
         triangles = np.concatenate([p for p in parts if len(p)]) if any(len(p) for p in parts) else np.zeros((0, 3, 2))
         vertices = np.zeros((len(triangles) * 3, 3))
-        vertices[:, :2] = triangles.reshape(-1, 2) - origin
+        vertices[:, :2] = triangles.reshape(-1, 2)
         mesh = trimesh.Trimesh(vertices, np.arange(len(vertices)).reshape(-1, 3), process=True)  # process merges shared corners
         if len(_CACHE) >= _CACHE_SIZE:
             _CACHE.pop(next(iter(_CACHE)))
@@ -34,10 +34,10 @@ def road_surface(geometry: MapGeometry, origin: np.ndarray) -> trimesh.Trimesh:
     return mesh
 
 
-def _map_key(geometry: MapGeometry, origin: np.ndarray) -> str:
+def _map_key(geometry: MapGeometry) -> str:
     h = hashlib.sha1()
     for array in (geometry.lanes.polygons.values, geometry.lanes.polygons.offsets, geometry.areas.polygons.values,
-                  geometry.areas.polygons.offsets, np.asarray(origin, dtype=np.float64)):
+                  geometry.areas.polygons.offsets):
         h.update(np.ascontiguousarray(array).tobytes())
     return h.hexdigest()
 

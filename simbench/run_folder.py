@@ -18,6 +18,7 @@ from urllib.parse import quote
 import numpy as np
 
 from simbench.evaluation import summarise_eval
+from simbench.metrics.base import METRIC_NAMES
 from simbench.results import METRIC_ORDER, MULTIPLIERS, failed_metrics, is_failure, read_records, sub_scores, summarise
 
 KINDS = {"run": "scenario_id", "eval": "scene_id"}  # a run folder's kind -> the id key of its records
@@ -25,9 +26,6 @@ NOT_RECORDED = "not recorded"
 WORST_COUNT = 10  # lowest-scoring successful records in the worst list (every error record is listed too)
 BINS = 10  # histogram bins over [0, 1]
 TOTALS = ("epdms", "pdms")  # a closed-loop record's combined scores, beside its sub-scores in ``scores``
-METRIC_NAMES = {"nc": "no at-fault collision", "dac": "drivable area compliance", "ddc": "driving direction compliance",
-                "tlc": "traffic light compliance", "ep": "ego progress", "ttc": "time to collision", "c": "comfort",
-                "lk": "lane keeping", "hc": "history comfort", "ec": "extended comfort"}
 _COLUMN_ORDER = ("score",) + METRIC_ORDER
 _LABELS = {"epdms": "EPDMS", "pdms": "PDMS", "plan_pdms": "plan PDMS", "plan_epdms": "plan EPDMS", "score": "score"}
 

@@ -52,7 +52,7 @@ def run_scenario(scenario_id: str, policy_name: str, cache_dir: str, policy_seed
     """One scenario, end to end (worker side): build, reference run, the policy's episode, scores, and the
     replay and failure picture ``record`` asks for, written under ``out_dir``."""
     from simbench.episode import run_episode
-    from simbench.episode_media import write_episode_media
+    from simbench.episode_media import media_or_error, write_media
     from simbench.episode_scoring import episode_metrics, score_episode
     from simbench.policy import make_policy
     from simbench.suites import load_scenario
@@ -67,7 +67,7 @@ def run_scenario(scenario_id: str, policy_name: str, cache_dir: str, policy_seed
     log = run_episode(built, policy, policy_seed=policy_seed)
     metrics = episode_metrics(log)
     result = score_episode(log, reference, metrics)
-    media = write_episode_media(log, result, metrics, Path(out_dir), record) if out_dir is not None else {}
+    media = media_or_error(write_media, log, result, metrics, Path(out_dir), record) if out_dir is not None else {}
     return {
         **result, **media, "termination": log.termination, "duration_s": log.duration, "plans": len(log.plans),
         "sumo_collisions": len({(c["collider"], c["victim"]) for c in log.collisions}), "wall_s": time.perf_counter() - start,
@@ -82,8 +82,12 @@ def run_config_record(config: RunConfig, policy_version: str) -> dict:
             **provenance(), "config": {k: str(v) for k, v in asdict(config).items() if k != "scenario_ids"}}
 
 
-def execute(config: RunConfig, on_result=None) -> tuple[list[dict], dict]:
-    """Run (or resume) ``config``; returns every record of the run and the summary. Records are on disk as they finish."""
+def execute(config: RunConfig, on_result=None, on_resume=None) -> tuple[list[dict], dict]:
+    """Run (or resume) ``config``; returns every record of the run and the summary. Records are on disk as they finish.
+
+    ``on_result(record)`` is called as each scenario finishes; ``on_resume(records)`` once, first, with the
+    records a resumed run already has.
+    """
     from simbench.policy import load_policy_class
     from simbench.suites import parse_scenario_id
     from simbench.workers import WorkerPool
@@ -95,8 +99,12 @@ def execute(config: RunConfig, on_result=None) -> tuple[list[dict], dict]:
     if results_path.exists() and not config.resume:
         raise FileExistsError(f"{results_path} exists; pass --resume to continue that run, or choose another --out")
     drop_torn_tail(results_path)
-    done = {r["scenario_id"] for r in read_records(results_path)}
+    wanted = set(config.scenario_ids)
+    finished = [r for r in read_records(results_path) if r["scenario_id"] in wanted]
+    done = {r["scenario_id"] for r in finished}
     todo = [s for s in config.scenario_ids if s not in done]
+    if on_resume:
+        on_resume(finished)
     write_json_atomic(out / "config.json", run_config_record(config, getattr(cls, "version", "")))
     cache = str(config.cache_dir or default_cache_dir())
     tasks = [(s, (s, config.policy, cache, config.seed, str(out), config.record)) for s in todo]
@@ -111,7 +119,6 @@ def execute(config: RunConfig, on_result=None) -> tuple[list[dict], dict]:
         append_record(results_path, record)
         if on_result:
             on_result(record)
-    wanted = set(config.scenario_ids)
     records = [r for r in read_records(results_path) if r["scenario_id"] in wanted]
     summary = summarise(records)
     write_json_atomic(out / "summary.json", summary)

@@ -172,13 +172,19 @@ def _second_stage(log, steps, opts: CacheOptions, reference, folder: Path, scena
 
 
 def build_cache(scenario_ids: tuple[str, ...], split: str, folder: Path, options: CacheOptions, workers: int = 1,
-                resume: bool = False, on_result=None) -> dict:
-    """Build (or resume building) a cache of ``scenario_ids``; returns the counts of finished scenarios and scenes."""
+                resume: bool = False, on_result=None, on_resume=None) -> dict:
+    """Build (or resume building) a cache of ``scenario_ids``; returns the counts of finished scenarios and scenes.
+
+    ``on_result(scenario_id, status, entries or error)`` as each scenario finishes; ``on_resume(scenarios_done,
+    scenes_done)`` once, first, with what a resumed build already has.
+    """
     from simbench.workers import WorkerPool
 
     init_cache(folder, options, resume)
     done = finished_scenarios(folder)
     todo = [s for s in scenario_ids if s not in done]
+    if on_resume:
+        on_resume(len(scenario_ids) - len(todo), len(read_index(folder / "index.jsonl")))
     pool = WorkerPool(build_scenario_scenes, workers)
     for scenario_id, status, value in pool.run([(s, (s, str(folder), asdict(options), split)) for s in todo]):
         if status == "ok":

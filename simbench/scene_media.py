@@ -15,10 +15,13 @@ import numpy as np
 
 from simbench.ego_areas import EgoRollout
 from simbench.episode import EpisodeLog, PlanRecord
-from simbench.episode_media import check_record_mode, failure_caption, file_stem
+from simbench.episode_media import write_media
 from simbench.episode_scoring import EpisodeMetrics
 from simbench.geometry import to_world
 from simbench.metrics import MetricResult
+from simbench.metrics.base import violation_times
+from simbench.metrics.collision import agent_mask
+from simbench.presets import preset as get_preset
 from simbench.results import failed_metrics
 from simbench.scene import Scene
 from simbench.scene_index import SceneIndex
@@ -39,13 +42,14 @@ def scene_log(scene: Scene, plan: Trajectory, scores: Scores, policy: str) -> Ep
     )
 
 
-def scene_metrics(scene: Scene, scores: Scores) -> EpisodeMetrics:
-    """The preset's (human-filtered) sub-scores with their first violation steps, as episode metrics."""
-    index = SceneIndex.build(scene)
+def scene_metrics(index: SceneIndex, scores: Scores) -> EpisodeMetrics:
+    """The preset's sub-scores after the human filter, with their first violation steps (none where the filter
+    reset a metric to 1), as episode metrics; contacts see the agents the preset's NC sees."""
     rollout = EgoRollout.build(scores.states[:1], index)
-    results = {name: MetricResult(np.asarray(scores.filtered[name][:1], dtype=np.float64), np.asarray(scores.first_step[name][:1]))
-               for name in RUN_LEVEL if name in scores.filtered and name in scores.first_step}
-    return EpisodeMetrics(index, rollout, results)
+    first = scores.filtered_first_step()
+    results = {name: MetricResult(np.asarray(scores.filtered[name][:1], dtype=np.float64), np.asarray(first[name][:1]))
+               for name in RUN_LEVEL if name in scores.filtered and name in first}
+    return EpisodeMetrics(index, rollout, results, agent_mask(index, get_preset(scores.preset).drop_initial_overlaps))
 
 
 def reference_paths(scene: Scene) -> dict[str, np.ndarray]:
@@ -57,37 +61,17 @@ def reference_paths(scene: Scene) -> dict[str, np.ndarray]:
     return out
 
 
-def write_scene_media(scene: Scene, plan: Trajectory, scores: Scores, policy: str, out_dir: Path, record: str) -> dict:
-    """Replay and failure picture of one scored scene, as ``record`` asks (see :mod:`simbench.episode_media`).
-
-    Returns ``{"replay": path or None, "picture": path or None}``, relative to ``out_dir``.
-    """
-    check_record_mode(record)
+def write_scene_media(index: SceneIndex, plan: Trajectory, scores: Scores, policy: str, out_dir: Path, record: str) -> dict:
+    """Replay and failure picture of one scored scene (``index.scene``), as ``record`` asks (see :func:`write_media`)."""
     filtered = {k: float(v[0]) for k, v in scores.filtered.items()}
-    failed = failed_metrics({"filtered": filtered})
-    media = {"replay": None, "picture": None}
-    if not failed and record != "all":
-        return media
-    log = scene_log(scene, plan, scores, policy)
-    metrics = scene_metrics(scene, scores)
-    stem = file_stem(scene.meta.scene_id)
-    if record in ("all", "failures"):
-        from simbench.replay import write_replay
-
-        result = {"scores": {**filtered, _score_name(scores.preset): float(scores.score[0])}, "first_violation_s": {
-            k: float(v[0]) * 0.1 for k, v in scores.first_step.items() if v[0] >= 0}, "progress_m": float(scores.progress[0])}
-        write_replay(log, result, out_dir / "replays" / f"{stem}.rrd", metrics, reference_paths(scene))
-        media["replay"] = f"replays/{stem}.rrd"
-    if failed:
-        from simbench.episode_events import failure_step
-        from simbench.top_view import draw_top_view
-
-        step = failure_step(metrics)
-        step = step if step is not None else len(log.ego_states) - 1
-        title, agent = failure_caption(log, metrics, step)
-        draw_top_view(log, step, out_dir / "pictures" / f"{stem}.png", title, highlight=agent, paths=reference_paths(scene))
-        media["picture"] = f"pictures/{stem}.png"
-    return media
+    result = {"scores": {**filtered, _score_name(scores.preset): float(scores.score[0])},
+              "first_violation_s": violation_times({k: v[0] for k, v in scores.filtered_first_step().items()}),
+              "progress_m": float(scores.progress[0])}
+    scene = index.scene
+    if not failed_metrics(result) and record != "all":
+        return {"replay": None, "picture": None}  # nothing to draw: skip building the rollout
+    return write_media(scene_log(scene, plan, scores, policy), result, scene_metrics(index, scores), out_dir, record,
+                       reference_paths(scene))
 
 
 def _score_name(preset: str) -> str:

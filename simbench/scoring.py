@@ -50,6 +50,10 @@ class Scores:
     def __len__(self) -> int:
         return len(self.score)
 
+    def filtered_first_step(self) -> dict[str, np.ndarray]:
+        """``first_step`` with the human filter applied: -1 (no violation) where the filtered value is 1."""
+        return {k: np.where(self.filtered[k] >= 1.0, -1, v) if k in self.filtered else v for k, v in self.first_step.items()}
+
     def rows(self) -> list[dict]:
         """One plain dict per plan: ``score``, every filtered sub-score, and ``raw_<name>`` where filtering changed it."""
         out = []

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+from simbench.atomic_files import atomic_path
 from simbench.episode import EpisodeLog
 from simbench.geometry import to_world
 from simbench.scene import AgentType
@@ -98,10 +99,8 @@ def draw_top_view(log: EpisodeLog, step: int, path: Path, title: str = "", highl
         draw.text((8, 22), title, fill=(255, 190, 90), font=font)
     draw.line([(SIZE[0] - 18 - 10 * PIXELS_PER_METRE, SIZE[1] - 16), (SIZE[0] - 18, SIZE[1] - 16)], fill=(255, 255, 255), width=2)
     draw.text((SIZE[0] - 18 - 10 * PIXELS_PER_METRE, SIZE[1] - 32), "10 m", fill=(255, 255, 255), font=font)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    image.save(tmp, format="PNG")
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        image.save(tmp, format="PNG")
     return path
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 # Each module may import only modules of its own layer or below.
 LAYERS = [
-    {"simbench.states", "simbench.provenance", "simbench.geometry", "simbench.arrayfile", "simbench.jsonfile", "simbench.typed_yaml", "simbench.workers"},
+    {"simbench.states", "simbench.provenance", "simbench.atomic_files", "simbench.geometry", "simbench.arrayfile", "simbench.jsonfile", "simbench.typed_yaml", "simbench.workers"},
     {"simbench.trajectory", "simbench.scene", "simbench.scene_checks", "simbench.tracking", "simbench.map_index", "simbench.collision",
      "simbench.scenario", "simbench.two_stage"},
     {"simbench.scene_builder", "simbench.scene_json", "simbench.scene_binary", "simbench.trajectory_io", "simbench.scene_index",

@@ -106,6 +106,11 @@ def test_replay_logs_the_collision_event_at_the_time_nc_dropped(collision):
     assert times[hit[0]] == pytest.approx(result["first_violation_s"]["nc"])
     drop = [i for i, t in enumerate(texts) if t.endswith("NC dropped to 0: at-fault collision")]
     assert drop and times[drop[0]] == pytest.approx(result["first_violation_s"]["nc"])
+    # Independently of the metric: the boxes overlap (FCL) at that frame and at no frame before it.
+    step = int(round(times[hit[0]] / 0.1))
+    center = metrics.rollout.center[..., :2]
+    _, frames, _ = metrics.index.overlaps(center, metrics.rollout.center[..., 2], np.arange(center.shape[1]))
+    assert frames.min() == step
     # The NC plot is 1 before the hit and 0 from it on.
     nc = np.array([v[0] for v in column(found["/metrics/nc"], "Scalars:scalars")])
     nc_times = seconds(column(found["/metrics/nc"], "sim_time"))
@@ -167,15 +172,17 @@ def test_record_modes_write_none_the_failures_or_all(tmp_path):
     assert json.loads((tmp_path / "all" / "config.json").read_text())["record"] == "all"
 
 
-def test_an_unrecorded_run_never_imports_rerun(tmp_path, monkeypatch):
+def test_a_run_that_records_nothing_never_imports_rerun(tmp_path, monkeypatch):
     code = (
         "import sys\n"
         "from simbench.runner import run_scenario\n"
-        f"r = run_scenario('follow_stop-0001', 'constant_velocity', {str(tmp_path / 'cache')!r}, 0, {str(tmp_path / 'out')!r}, 'failures')\n"
-        "print('rerun' in sys.modules, r.get('replay'))\n"
+        f"a = run_scenario('follow_stop-0001', 'constant_velocity', {str(tmp_path / 'cache')!r}, 0, {str(tmp_path / 'out')!r}, 'failures')\n"
+        f"b = run_scenario('parked_ahead-0001', 'constant_velocity', {str(tmp_path / 'cache')!r}, 0, {str(tmp_path / 'out')!r}, 'none')\n"
+        "print('rerun' in sys.modules, a.get('replay'), b.get('replay'), b['scores']['nc'], b.get('picture'))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert out == ["False", "None"]
+    # A passing scenario under 'failures' and a failing one under 'none': no replay, rerun never loaded; the failure's picture is drawn.
+    assert out == ["False", "None", "None", "0.0", "pictures/parked_ahead-0001.png"]
 
 
 def test_replay_command_prints_the_viewer_command_without_a_display(tmp_path, monkeypatch, capsys):
@@ -265,3 +272,42 @@ def test_the_rerun_viewer_renders_the_replay_headless(collision, tmp_path):
     top_view = red[:, : image.shape[1] * 3 // 5]
     assert top_view.sum() > 200, "no ego box in the top view"
     assert image.std() > 10, "a blank screenshot"
+
+
+def test_plans_start_at_the_ego_of_their_replan_step_and_lights_are_recorded(tmp_path):
+    log = run_episode(built("red_light-0001"), make_policy("constant_velocity"))
+    metrics = episode_metrics(log)
+    path = write_replay(log, score_episode(log, None, metrics), tmp_path / "r.rrd", metrics)
+    found = chunks(path)
+    origin = np.round(log.ego_states[0, :2])
+    plan_steps = column(found["/world/plan"], "frame")
+    strips = column(found["/world/plan"], "LineStrips3D:strips")
+    for step, (planned, _tracked) in zip(plan_steps, strips):
+        assert np.allclose(planned[0][:2], log.ego_states[step, :2] - origin, atol=1e-3)
+    light_frames = column(found["/world/lights"], "frame")
+    colors = column(found["/world/lights"], "LineStrips3D:colors")
+    assert sorted(light_frames) == list(range(log.red_lights.active.shape[0]))
+    red = np.array([c[0] for c in colors]) == 0xE61E1EFF  # rerun packs RGBA into one u32
+    assert red.all() == log.red_lights.active[:, 0].all() and red.any()
+
+
+def test_a_picture_that_cannot_be_drawn_costs_the_media_not_the_score(tmp_path, monkeypatch):
+    import simbench.top_view
+
+    def broken(*args, **kwargs):
+        raise OSError("No space left on device")
+
+    monkeypatch.setattr(simbench.top_view, "draw_top_view", broken)
+    from simbench.runner import run_scenario
+
+    record = run_scenario("parked_ahead-0001", "constant_velocity", str(tmp_path / "cache"), 0, str(tmp_path / "out"), "none")
+    assert record["scores"]["nc"] == 0.0 and record["picture"] is None
+    assert record["media_error"] == "OSError: No space left on device"
+    assert not list((tmp_path / "out").rglob("*.tmp"))
+
+
+def test_file_stems_keep_distinct_ids_distinct():
+    from simbench.episode_media import file_stem
+
+    assert file_stem("free_lane-1000@0035") == "free_lane-1000@0035"
+    assert file_stem("a b-1") != file_stem("a_b-1") and "/" not in file_stem("../x/y-1")

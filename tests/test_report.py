@@ -14,7 +14,7 @@ import pytest
 from PIL import Image
 from report_fixtures import CONFIG, ODD_ID, SUB, closed_loop_records, make_run, run_record, write_png
 
-from simbench import report
+from simbench import atomic_files
 from simbench.report import write_report
 from simbench.report_html import SUMMARY_HEADER_COLOUR, score_colour
 from simbench.results import append_record
@@ -209,7 +209,7 @@ def test_writes_are_atomic(run_dir, monkeypatch):
     def fail(src, dst):
         raise OSError("disk full")
 
-    monkeypatch.setattr(report.os, "replace", fail)
+    monkeypatch.setattr(atomic_files.os, "replace", fail)
     with pytest.raises(OSError, match="disk full"):
         write_report(run_dir)
     assert html_path.read_text() == before  # the old report stays whole

@@ -394,3 +394,20 @@ def test_the_report_of_an_eval_links_each_failed_scene_to_its_files(cache_dir, t
     families = {r["family"] for r in records}
     assert all(f'data-family="{f}"' in page for f in families)
     assert "navsim-v2.2" in page and "navsim-v2.2" in md.read_text()
+
+
+def test_scene_metrics_follow_the_human_filter(cache_dir):
+    from simbench.scene_index import SceneIndex
+    from simbench.scene_media import scene_metrics
+    from simbench.scoring import Scores, score_trajectories
+
+    cache = SceneCache(cache_dir)
+    scene = cache.load(cache.entries[0].scene_id)
+    index = SceneIndex.build(scene)
+    scores = score_trajectories(index, scene.human, "navsim-v2.2")
+    # As if the human filter had reset a DAC violation at state 12: no drop, no failure moment.
+    faked = Scores(scores.preset, {**scores.raw, "dac": np.zeros(1)}, {**scores.filtered, "dac": np.ones(1)},
+                   {**scores.first_step, "dac": np.array([12])}, scores.score, scores.progress, scores.states)
+    metrics = scene_metrics(index, faked)
+    assert metrics.results["dac"].value[0] == 1.0 and metrics.results["dac"].first_step[0] == -1
+    assert faked.filtered_first_step()["dac"][0] == -1

@@ -7,6 +7,15 @@ from dataclasses import dataclass
 import numpy as np
 
 NO_VIOLATION = -1
+STEP = 0.1  # [s] between simulated states
+METRIC_NAMES = {"nc": "no at-fault collision", "dac": "drivable area compliance", "ddc": "driving direction compliance",
+                "tlc": "traffic light compliance", "ep": "ego progress", "ttc": "time to collision", "c": "comfort",
+                "lk": "lane keeping", "hc": "history comfort", "ec": "extended comfort"}
+
+
+def violation_times(first_steps: dict[str, int]) -> dict[str, float]:
+    """First violation times [s] from first violation state indices (metrics that never dropped are left out)."""
+    return {name: round(int(step) * STEP, 1) for name, step in first_steps.items() if int(step) != NO_VIOLATION}
 
 
 @dataclass(frozen=True, slots=True)

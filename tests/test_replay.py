@@ -264,13 +264,17 @@ def test_the_rerun_viewer_renders_the_replay_headless(collision, tmp_path):
     shot = tmp_path / "shot.png"
     run = subprocess.run(["xvfb-run", "-a", rerun_binary(), "--renderer", "vulkan", "--window-size", "1280x720",
                           "--screenshot-to", str(shot), str(path)], capture_output=True, text=True, timeout=120)
-    if run.returncode != 0 and "adapter" in (run.stderr + run.stdout).lower():
+    if run.returncode != 0 and any(w in (run.stderr + run.stdout).lower() for w in ("adapter", "vulkan", "render context")):
         pytest.skip(f"no Vulkan adapter for the viewer (mesa-vulkan-drivers): {run.stderr[-300:]}")
     assert run.returncode == 0, run.stderr[-2000:]
     image = np.asarray(Image.open(shot).convert("RGB")).astype(int)
     red = (image[..., 0] > 180) & (image[..., 1] < 90) & (image[..., 2] < 90)
     top_view = red[:, : image.shape[1] * 3 // 5]
-    assert top_view.sum() > 200, "no ego box in the top view"
+    # The ego's solid box fills a 10 x 10 pixel square somewhere in the top view; the thin red path line cannot.
+    sums = np.pad(top_view.cumsum(0).cumsum(1), ((1, 0), (1, 0)))
+    k = 10
+    window = sums[k:, k:] - sums[:-k, k:] - sums[k:, :-k] + sums[:-k, :-k]
+    assert window.max() >= 0.9 * k * k, "no ego box in the top view"
     assert image.std() > 10, "a blank screenshot"
 
 

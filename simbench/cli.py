@@ -218,7 +218,7 @@ def cmd_cache(args: argparse.Namespace) -> int:
 def cmd_eval(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from simbench.evaluation import evaluate
+    from simbench.evaluation import evaluate, two_stage_sentence
     from simbench.progress import Tally, progress_bar
     from simbench.report_table import eval_table
     from simbench.scene_cache import SceneCache
@@ -248,8 +248,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     eval_table(summary, f"{args.policy} on {args.cache} ({args.preset}) -> {out}")
     _write_report(out)
     if "two_stage" in summary:
-        ts = summary["two_stage"]
-        print(f"two-stage EPDMS {ts['epdms']:.4f} over {ts['ok']}/{ts['groups']} groups (stage one {ts['stage_one']:.4f}, stage two {ts['stage_two']:.4f})")
+        print(two_stage_sentence(summary["two_stage"]))
     return 0
 
 

@@ -59,12 +59,6 @@ class EgoRollout:
         g, t = np.indices(self.states.shape[:2]).reshape(2, -1)
         return self.multiple_lanes_at(g, t).reshape(self.states.shape[:2])
 
-    @property
-    def rear_axle_in_intersection(self) -> np.ndarray:
-        """(G, T) bool for every state."""
-        g, t = np.indices(self.states.shape[:2]).reshape(2, -1)
-        return self.rear_axle_in_intersection_at(g, t).reshape(self.states.shape[:2])
-
     @staticmethod
     def build(states: np.ndarray, index: SceneIndex) -> "EgoRollout":
         vehicle: VehicleParameters = index.scene.ego.vehicle

@@ -35,6 +35,11 @@ def file_stem(scenario_id: str) -> str:
     return f"{clean}-{hashlib.sha1(scenario_id.encode()).hexdigest()[:8]}"
 
 
+def wants_media(result: dict, record: str) -> bool:
+    """Whether ``record`` asks for anything of a scored episode: a replay (``all``) or a failure's picture."""
+    return record == "all" or bool(failed_metrics(result))
+
+
 def write_media(log: EpisodeLog, result: dict, metrics: EpisodeMetrics, out_dir: Path, record: str,
                 paths: dict[str, np.ndarray] | None = None) -> dict:
     """Write the replay and the failure picture that ``record`` asks for under ``out_dir``.
@@ -44,13 +49,13 @@ def write_media(log: EpisodeLog, result: dict, metrics: EpisodeMetrics, out_dir:
     Returns ``{"replay": path or None, "picture": path or None}``, paths relative to ``out_dir``.
     """
     check_record_mode(record)
-    failed = bool(failed_metrics(result))
     media = {"replay": None, "picture": None}
-    if not failed and record != "all":
+    if not wants_media(result, record):
         return media
+    failed = bool(failed_metrics(result))
     stem = file_stem(log.scenario_id)
     events = episode_events(log, metrics)
-    if record == "all" or (record == "failures" and failed):
+    if record != "none":  # "all", or "failures" and this one failed
         from simbench.replay import write_replay
 
         write_replay(log, result, out_dir / "replays" / f"{stem}.rrd", metrics, paths, events)
@@ -82,4 +87,4 @@ def failure_caption(events: list[Event], step: int) -> tuple[str, str | None]:
     return text, (contacts[0].agent if contacts else None)
 
 
-__all__ = ["RECORD_MODES", "check_record_mode", "failure_caption", "file_stem", "media_or_error", "write_media"]
+__all__ = ["RECORD_MODES", "check_record_mode", "failure_caption", "file_stem", "media_or_error", "wants_media", "write_media"]

@@ -30,12 +30,14 @@ from simbench.metrics import (
 )
 from simbench.metrics.base import violation_times
 from simbench.metrics.comfort import V2_2_WINDOWS
+from simbench.presets import preset as get_preset
 from simbench.scene import EgoHistory, EgoState, Scene, SceneMeta
 from simbench.scene_index import SceneIndex
 from simbench.scoring import score_trajectories
 from simbench.states import PACIFICA
 from simbench.trajectory import Trajectory
 
+PLAN_PRESETS = ("navsim-v1.1", "navsim-v2.2")  # every plan is scored under both: plan_pdms, plan_epdms
 PROGRESS_THRESHOLD = 5.0  # [m] below it (for the reference) EP = 1, as NAVSIM's threshold
 
 
@@ -77,7 +79,8 @@ def score_episode(log: EpisodeLog, reference_progress: float | None, metrics: Ep
 
     ``metrics``: :func:`episode_metrics` of ``log`` when the caller already has them.
     """
-    results = (metrics or episode_metrics(log)).results
+    metrics = metrics or episode_metrics(log)
+    results = metrics.results
     scores = {name: float(r.value[0]) for name, r in results.items()}
     scores.setdefault("c", 1.0)
     scores["hc"] = scores["c"]
@@ -94,11 +97,11 @@ def score_episode(log: EpisodeLog, reference_progress: float | None, metrics: Ep
     weighted = [(scores["ep"], 5), (scores["ttc"], 5), (scores["lk"], 2), (scores["hc"], 2)] + ([(ec, 2)] if ec is not None else [])
     product = scores["nc"] * scores["dac"] * scores["ddc"] * scores["tlc"]
     scores["epdms"] = product * sum(v * w for v, w in weighted) / sum(w for _, w in weighted)
-    plan_scores = score_plans(log)
+    plan_scores = score_plans(log, same_map=metrics.index)
     means = {k: float(np.mean(v)) if len(v) else None for k, v in plan_scores.items()}
     return {
         "scores": scores, "first_violation_s": first, "progress_m": progress, "reference_progress_m": reference_progress,
-        "plan_pdms": means.get("navsim-v1.1"), "plan_epdms": means.get("navsim-v2.2"),
+        **{f"plan_{get_preset(name).score_name}": means.get(name) for name in PLAN_PRESETS},
         "plan_scores": {k: [float(x) for x in v] for k, v in plan_scores.items()},
     }
 
@@ -121,18 +124,23 @@ def scene_at(log: EpisodeLog, step: int) -> Scene:
     return scene_from_log(log, step, native_10hz=True)
 
 
-def score_plans(log: EpisodeLog) -> dict[str, np.ndarray]:
-    """NAVSIM score of every plan, in plan order (each against the traffic's actual next 4 s), per preset."""
-    totals = {"navsim-v1.1": [], "navsim-v2.2": []}
+def score_plans(log: EpisodeLog, same_map: SceneIndex | None = None) -> dict[str, np.ndarray]:
+    """NAVSIM score of every plan, in plan order (each against the traffic's actual next 4 s), per preset.
+
+    ``same_map``: an index of a scene of ``log`` (the episode's own) whose map polygon indexes every
+    plan's scene reuses: the map is the same for the whole episode.
+    """
+    totals = {name: [] for name in PLAN_PRESETS}
     if not log.plans:
         return {}
     previous = None
     for plan in log.plans:
-        scene = scene_at(log, plan.step)
-        index = SceneIndex.build(scene)
+        index = SceneIndex.build(scene_at(log, plan.step), same_map=same_map)
+        same_map = same_map or index
         trajectory = Trajectory(plan.poses, plan.interval)
         for preset in totals:
-            prev = previous[None] if (preset == "navsim-v2.2" and previous is not None) else None
-            totals[preset].append(float(score_trajectories(index, trajectory, preset, previous_states=prev).score[0]))
+            prev = previous[None] if previous is not None else None  # only presets weighting EC use it
+            scores = score_trajectories(index, trajectory, preset, previous_states=prev, previous_shift=log.replan_steps)
+            totals[preset].append(float(scores.score[0]))
         previous = plan.states
     return {k: np.array(v) for k, v in totals.items()}

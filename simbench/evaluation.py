@@ -17,14 +17,16 @@ import numpy as np
 from simbench.metrics.base import violation_times
 from simbench.provenance import provenance
 from simbench.results import append_record, drop_torn_tail, read_records, write_json_atomic
+from simbench.scene import AGENT_STEP
 from simbench.scene_cache import SceneCache
 
 
 def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, preset: str, two_stage: bool = False,
-                      out_dir: str | None = None, record_mode: str = "none") -> list[dict]:
+                      out_dir: str | None = None, record_mode: str = "none", already_done: tuple[str, ...] = ()) -> list[dict]:
     """Worker side: every scene of one scenario in time order (so EC can see the previous plan);
     with ``two_stage``, then the scenario's two-stage groups (records with a ``group`` key).
-    Replays and failure pictures (``record_mode``, see :mod:`simbench.scene_media`) go under ``out_dir``."""
+    Replays and failure pictures (``record_mode``, see :mod:`simbench.scene_media`) go under ``out_dir``, except for
+    ``already_done`` scenes (a resumed evaluation re-scores them only so that EC sees their plans)."""
     from simbench.episode_media import media_or_error
     from simbench.observation import observation_from_scene
     from simbench.policy import make_policy
@@ -36,6 +38,7 @@ def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, pr
     policy = make_policy(policy_name)
     records, previous, previous_step = [], None, None
     plans = {}
+    shift = round(cache.options.interval / AGENT_STEP)
     for scene_id in scene_ids:
         entry = cache._by_id[scene_id]
         record = {"scene_id": scene_id, "scenario_id": entry.scenario_id, "family": entry.family, "split": entry.split}
@@ -43,15 +46,15 @@ def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, pr
             scene = cache.load(scene_id)
             index = SceneIndex.build(scene)  # once, for the scores and the scene's replay
             plan = policy.plan(observation_from_scene(scene))
-            consecutive = previous is not None and entry.step - previous_step == round(cache.options.interval / 0.1)
-            scores = score_trajectories(index, plan, preset, previous_states=previous[None] if consecutive else None)
+            consecutive = previous is not None and entry.step - previous_step == shift
+            scores = score_trajectories(index, plan, preset, previous_states=previous[None] if consecutive else None, previous_shift=shift)
             record.update(status="ok", score=float(scores.score[0]),
                           filtered={k: float(v[0]) for k, v in scores.filtered.items()},
                           raw={k: float(v[0]) for k, v in scores.raw.items()},
                           first_violation_s=violation_times({k: v[0] for k, v in scores.filtered_first_step().items()}))
             previous, previous_step = scores.states[0], entry.step
             plans[scene_id] = (scene, plan, scores)
-            if out_dir is not None:
+            if out_dir is not None and scene_id not in already_done:
                 record.update(media_or_error(write_scene_media, index, plan, scores, policy_name, Path(out_dir), record_mode))
         except Exception as e:  # one scene's failure is its own error record
             record.update(status="error", error=f"{type(e).__name__}: {e}")
@@ -72,7 +75,7 @@ def _two_stage_groups(cache: SceneCache, scene_ids: list[str], plans: dict, poli
     from simbench.two_stage import group_score, weights
 
     p = get_preset(preset)
-    shift = int(round(cache.options.interval / 0.1))
+    shift = round(cache.options.interval / AGENT_STEP)
     second = {}
     for e in cache.entries:
         if e.stage == 2 and e.group in scene_ids:
@@ -150,6 +153,14 @@ def summarise_eval(records: list[dict], preset: str) -> dict:
     return out
 
 
+def two_stage_sentence(two_stage: dict) -> str:
+    """``summary["two_stage"]`` as one sentence, for the terminal and the report."""
+    if two_stage["epdms"] is None:
+        return f"two-stage EPDMS: no successful group ({two_stage['errors']} of {two_stage['groups']} failed)"
+    return (f"two-stage EPDMS {two_stage['epdms']:.3f} over {two_stage['ok']}/{two_stage['groups']} groups "
+            f"(stage one {two_stage['stage_one']:.3f}, stage two {two_stage['stage_two']:.3f})")
+
+
 def evaluate(policy_name: str, cache_dir: Path, preset: str, out: Path, workers: int = 1, resume: bool = False, on_result=None,
              record: str = "failures", on_resume=None):
     """Evaluate (or resume evaluating) ``policy_name`` on every scene of the cache; records are written as they finish.
@@ -173,7 +184,8 @@ def evaluate(policy_name: str, cache_dir: Path, preset: str, out: Path, workers:
     if results.exists() and not resume:
         raise FileExistsError(f"{results} exists; pass --resume to continue that evaluation, or choose another --out")
     drop_torn_tail(results)
-    done = {r["scene_id"] for r in read_records(results, "scene_id")}
+    finished = read_records(results, "scene_id")
+    done = {r["scene_id"] for r in finished}
     two_stage = preset == "navsim-v2.2" and any(e.stage == 2 for e in cache.entries)
     write_json_atomic(out / "config.json", {"kind": "eval", "policy": policy_name, "policy_version": getattr(cls, "version", ""),
                                              "preset": preset, "cache": str(cache_dir), "scenes": len(cache.entries),
@@ -182,22 +194,23 @@ def evaluate(policy_name: str, cache_dir: Path, preset: str, out: Path, workers:
     for e in sorted(cache.entries, key=lambda e: (e.scenario_id, e.step)):
         if e.stage == 1:
             by_scenario.setdefault(e.scenario_id, []).append(e.scene_id)
-    tasks = [(s, (str(cache_dir), ids, policy_name, preset, two_stage, str(out), record)) for s, ids in by_scenario.items() if not set(ids) <= done]
+    tasks = [(s, (str(cache_dir), ids, policy_name, preset, two_stage, str(out), record, tuple(i for i in ids if i in done)))
+             for s, ids in by_scenario.items() if not set(ids) <= done]
     if on_resume:
-        on_resume(read_records(results, "scene_id"), len(by_scenario) - len(tasks))
+        on_resume(finished, len(by_scenario) - len(tasks))
     for scenario_id, status, value in WorkerPool(evaluate_scenario, workers).run(tasks):
         rows = value if status == "ok" else [
             {"scene_id": i, "scenario_id": scenario_id, "family": cache._by_id[i].family, "split": cache._by_id[i].split,
              "status": "error", "error": value} for i in by_scenario[scenario_id]]
-        for row in rows:
-            if row["scene_id"] not in done:
-                append_record(results, row)
+        new = [row for row in rows if row["scene_id"] not in done]  # a partly done scenario is re-scored whole
+        for row in new:
+            append_record(results, row)
         if on_result:
-            on_result(scenario_id, rows)
+            on_result(scenario_id, new)
     records = read_records(results, "scene_id")
     summary = summarise_eval(records, preset)
     write_json_atomic(out / "summary.json", summary)
     return records, summary
 
 
-__all__ = ["evaluate", "evaluate_scenario", "read_records", "summarise_eval"]
+__all__ = ["evaluate", "evaluate_scenario", "summarise_eval", "two_stage_sentence"]

@@ -27,6 +27,7 @@ class Preset:
     human_filter: bool
     filterable: tuple[str, ...] = ()
     progress_threshold: float = 5.0  # [m] below it every proposal gets EP = 1 (v1.1: unless a multiplier is 0)
+    score_name: str = "score"  # what the combined score is called: "pdms" (v1.1), "epdms" (v2.2)
 
     def __post_init__(self) -> None:
         known = set(METRICS) | set(PAIRWISE_METRICS)
@@ -45,6 +46,7 @@ class Preset:
 
 NAVSIM_V1_1 = Preset(
     name="navsim-v1.1",
+    score_name="pdms",
     multipliers=("nc", "dac"),
     weights=(("ep", 5.0), ("ttc", 5.0), ("c", 2.0), ("ddc", 0.0)),
     ep_masked=True,
@@ -56,6 +58,7 @@ NAVSIM_V1_1 = Preset(
 
 NAVSIM_V2_2 = Preset(
     name="navsim-v2.2",
+    score_name="epdms",
     multipliers=("nc", "dac", "ddc", "tlc"),
     weights=(("ep", 5.0), ("ttc", 5.0), ("lk", 2.0), ("hc", 2.0), ("ec", 2.0)),
     ep_masked=False,

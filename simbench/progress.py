@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeRemainingColumn
 
-from simbench.results import is_failure
+from simbench.results import is_failure, record_score
 
 
 @dataclass
@@ -26,10 +26,9 @@ class Tally:
             return
         self.failures += is_failure(record)
         self.errors += record["status"] != "ok"
-        if record["status"] == "ok":
-            score = record["scores"]["epdms"] if "scores" in record else record.get("score")
-            if score is not None:
-                self.scores.append(float(score))
+        score = record_score(record)
+        if score is not None:
+            self.scores.append(score)
 
     def info(self) -> str:
         mean = f"  mean {self.score_name} {sum(self.scores) / len(self.scores):.3f}" if self.scores else ""

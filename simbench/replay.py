@@ -27,20 +27,19 @@ import numpy as np
 from simbench.atomic_files import atomic_path
 from simbench.episode import EpisodeLog
 from simbench.episode_events import Event, episode_events
-from simbench.episode_scoring import PROGRESS_THRESHOLD, EpisodeMetrics, episode_metrics
+from simbench.episode_scoring import PLAN_PRESETS, PROGRESS_THRESHOLD, EpisodeMetrics, episode_metrics
 from simbench.geometry import polyline_project, to_world
+from simbench.palette import AGENT_COLORS, EGO, FUTURE_COLORS, GREEN_LIGHT, LANE_EDGE, PATH, PLAN, RED_LIGHT, ROUTE, TRACKED
+from simbench.presets import preset as get_preset
+from simbench.results import METRIC_ORDER
 from simbench.road_mesh import road_surface
 from simbench.scene import AGENT_STEP, AgentType
 from simbench.states import PACIFICA, StateIndex, rear_axle_to_center
-from simbench.top_view import AGENT_COLORS, FUTURE_COLORS
-from simbench.top_view import EGO as EGO_COLOR
 
 APPLICATION_ID = "simbench"
-CLASSES = [(int(kind), kind.name.lower(), color) for kind, color in AGENT_COLORS.items()] + [(10, "ego", EGO_COLOR)]
+CLASSES = [(int(kind), kind.name.lower(), color) for kind, color in AGENT_COLORS.items()] + [(10, "ego", EGO)]
 BOX_HEIGHT = {AgentType.VEHICLE: 1.6, AgentType.PEDESTRIAN: 1.8, AgentType.BICYCLE: 1.6, AgentType.STATIC: 1.0}
 EGO_HEIGHT = 1.7  # [m]
-PLAN_COLOR, TRACKED_COLOR = (255, 140, 0), (255, 60, 200)
-RED, GREEN = (230, 30, 30), (40, 200, 60)
 
 
 def yaw_quaternions(heading: np.ndarray) -> np.ndarray:
@@ -129,8 +128,8 @@ def _log_map(rec, log: EpisodeLog, origin: np.ndarray) -> None:
                                     vertex_normals=mesh.vertex_normals, albedo_factor=[70, 72, 78]), static=True)
     lanes = log.map.lanes
     outlines = [_xyz(np.vstack([lanes.polygons[i], lanes.polygons[i][:1]]), origin) for i in range(len(lanes.ids)) if not lanes.is_connector[i]]
-    rec.log("world/lanes", rr.LineStrips3D(outlines, colors=[200, 200, 200], radii=0.05), static=True)
-    rec.log("world/route", rr.LineStrips3D([_xyz(log.map.centerline, origin, 0.01)], colors=[90, 160, 255], radii=0.08), static=True)
+    rec.log("world/lanes", rr.LineStrips3D(outlines, colors=[LANE_EDGE], radii=0.05), static=True)
+    rec.log("world/route", rr.LineStrips3D([_xyz(log.map.centerline, origin, 0.01)], colors=[ROUTE], radii=0.08), static=True)
 
 
 def _log_ego(rec, log: EpisodeLog, origin: np.ndarray, frames: np.ndarray) -> None:
@@ -142,7 +141,7 @@ def _log_ego(rec, log: EpisodeLog, origin: np.ndarray, frames: np.ndarray) -> No
     v = PACIFICA
     rec.log("world/ego/box", rr.Boxes3D(centers=[[v.rear_axle_to_center, 0.0, EGO_HEIGHT / 2]], half_sizes=[[v.length / 2, v.width / 2, EGO_HEIGHT / 2]],
                                          class_ids=[10], labels=[f"ego ({log.policy})"], fill_mode="solid"), static=True)
-    rec.log("world/path", rr.LineStrips3D([_xyz(states, origin, 0.05)], colors=[230, 40, 40], radii=0.1), static=True)
+    rec.log("world/path", rr.LineStrips3D([_xyz(states, origin, 0.05)], colors=[PATH], radii=0.1), static=True)
     speed = np.hypot(states[:, StateIndex.VELOCITY_X], states[:, StateIndex.VELOCITY_Y])
     rec.send_columns("ego/speed", indexes=_times(rr, frames), columns=rr.Scalars.columns(scalars=speed))
     rec.send_columns("ego/acceleration", indexes=_times(rr, frames), columns=rr.Scalars.columns(scalars=states[:, StateIndex.ACCELERATION_X]))
@@ -177,7 +176,7 @@ def _log_plans(rec, log: EpisodeLog, origin: np.ndarray) -> None:
         start = log.ego_states[min(plan.step, len(log.ego_states) - 1), :3]
         planned = to_world(np.vstack([np.zeros(3), plan.poses]), start)
         strips += [_xyz(planned, origin, 0.15), _xyz(plan.states, origin, 0.12)]
-        colors += [PLAN_COLOR, TRACKED_COLOR]
+        colors += [PLAN, TRACKED]
     steps = np.array([p.step for p in log.plans])
     columns = rr.LineStrips3D.columns(strips=strips, colors=colors, radii=np.tile([0.15, 0.08], len(log.plans)))
     rec.send_columns("world/plan", indexes=_times(rr, steps), columns=columns.partition(np.full(len(steps), 2)))
@@ -192,7 +191,7 @@ def _log_lights(rec, log: EpisodeLog, origin: np.ndarray) -> None:
         return
     rings = [_xyz(np.vstack([lights.polygons[i], lights.polygons[i][:1]]), origin, 0.03) for i in range(count)]
     frames = lights.active.shape[0]
-    colors = np.where(lights.active.reshape(-1, 1), np.array(RED), np.array(GREEN)).astype(np.uint8)
+    colors = np.where(lights.active.reshape(-1, 1), np.array(RED_LIGHT), np.array(GREEN_LIGHT)).astype(np.uint8)
     columns = rr.LineStrips3D.columns(strips=rings * frames, colors=colors, radii=np.full(frames * count, 0.25),
                                       labels=list(lights.ids) * frames)
     rec.send_columns("world/lights", indexes=_times(rr, np.arange(frames)), columns=columns.partition(np.full(frames, count)))
@@ -216,7 +215,8 @@ def _log_metrics(rec, log: EpisodeLog, result: dict, metrics: EpisodeMetrics, fr
         ep = np.clip((arc - arc[0]) / reference, 0.0, 1.0)
         rec.send_columns("metrics/ep", indexes=_times(rr, frames), columns=rr.Scalars.columns(scalars=ep))
     steps = np.array([p.step for p in log.plans], dtype=np.int64)
-    for preset, name in (("navsim-v1.1", "plan_pdms"), ("navsim-v2.2", "plan_epdms")):
+    for preset in PLAN_PRESETS:
+        name = f"plan_{get_preset(preset).score_name}"
         values = result.get("plan_scores", {}).get(preset)
         if values:
             rec.send_columns(f"metrics/{name}", indexes=_times(rr, steps[: len(values)]), columns=rr.Scalars.columns(scalars=np.asarray(values)))
@@ -239,7 +239,7 @@ def summary_markdown(log: EpisodeLog, result: dict) -> str:
              f"{totals}; ended by {log.termination} after {log.duration:.1f} s, {result.get('progress_m', 0.0):.1f} m along the route.", "",
              "| metric | value | first drop [s] |", "|---|---|---|"]
     first = result.get("first_violation_s", {})
-    for name in ("nc", "dac", "ddc", "tlc", "ep", "ttc", "c", "lk", "hc", "ec"):
+    for name in METRIC_ORDER[2:12]:  # the sub-metrics, after the two totals
         if name in scores:
             lines.append(f"| {name.upper()} | {scores[name]:.3f} | {first[name]:.1f} |" if name in first else f"| {name.upper()} | {scores[name]:.3f} | |")
     return "\n".join(lines) + "\n"

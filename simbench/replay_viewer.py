@@ -11,8 +11,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from simbench.episode_media import file_stem
-from simbench.results import read_records, sub_scores
+from simbench.run_folder import load_run
 
 WEB_VIEWER_PORT = 9090
 GRPC_PORT = 9876
@@ -28,24 +27,20 @@ class ViewerCommand:
 
 
 def find_replays(run_dir: Path, scenario: str | None = None) -> list[Path]:
-    """The run's ``.rrd`` files: the one of ``scenario``, or all of them, lowest score first."""
-    run_dir = Path(run_dir)
-    folder = run_dir / "replays"
-    if not run_dir.is_dir():
-        raise FileNotFoundError(f"{run_dir}: no such run folder")
+    """The run's ``.rrd`` files, as its records name them: the one of ``scenario``, or all of them, lowest score first."""
+    run = load_run(Path(run_dir))
+    recorded = [r for r in run.scenes if r.get("replay") and (run.path / r["replay"]).is_file()]
     if scenario is not None:
-        path = folder / f"{file_stem(scenario)}.rrd"
-        if not path.exists():
-            recorded = sorted(p.stem for p in folder.glob("*.rrd"))
-            hint = f"recorded: {', '.join(recorded)}" if recorded else "the run recorded none (simbench run --record all records every scenario)"
-            raise FileNotFoundError(f"{path}: no replay of {scenario!r} in {run_dir}; {hint}")
-        return [path]
-    files = sorted(folder.glob("*.rrd"))
-    if not files:
-        raise FileNotFoundError(f"{folder}: no replays (the run's --record was none, or nothing failed; rerun with --record all)")
-    key = "scene_id" if any("scene_id" in r for r in read_records(run_dir / "results.jsonl")) else "scenario_id"
-    score = {file_stem(r[key]): sub_scores(r).get("epdms", r.get("score", 1.0)) for r in read_records(run_dir / "results.jsonl", key)}
-    return sorted(files, key=lambda p: (score.get(p.stem, 1.0), p.name))
+        found = [r for r in recorded if r[run.key] == scenario]
+        if not found:
+            names = sorted(str(r[run.key]) for r in recorded)
+            hint = f"recorded: {', '.join(names)}" if names else "the run recorded none (simbench run --record all records every scenario)"
+            raise FileNotFoundError(f"{run.path}: no replay of {scenario!r}; {hint}")
+        return [run.path / found[0]["replay"]]
+    if not recorded:
+        raise FileNotFoundError(f"{run.path}: no replays (the run's --record was none, or nothing failed; rerun with --record all)")
+    recorded.sort(key=lambda r: (run.score(r) if run.score(r) is not None else -1.0, str(r[run.key])))
+    return [run.path / r["replay"] for r in recorded]
 
 
 def rerun_binary() -> str:

@@ -24,6 +24,14 @@ def sub_scores(record: dict) -> dict[str, float]:
     return record.get("scores") or record.get("filtered") or {}
 
 
+def record_score(record: dict) -> float | None:
+    """A record's score: a closed-loop run's EPDMS (``scores["epdms"]``) or an eval scene's ``score``; None for an error."""
+    if record["status"] != "ok":
+        return None
+    value = record["scores"].get("epdms") if "scores" in record else record.get("score")
+    return None if value is None else float(value)
+
+
 def failed_metrics(record: dict) -> list[str]:
     """The multiplier sub-metrics of a successful record that fell below 1, in :data:`MULTIPLIERS` order."""
     scores = sub_scores(record)

@@ -17,9 +17,18 @@ from urllib.parse import quote
 
 import numpy as np
 
-from simbench.evaluation import summarise_eval
+from simbench.evaluation import summarise_eval, two_stage_sentence
 from simbench.metrics.base import METRIC_NAMES
-from simbench.results import METRIC_ORDER, MULTIPLIERS, failed_metrics, is_failure, read_records, sub_scores, summarise
+from simbench.results import (
+    METRIC_ORDER,
+    MULTIPLIERS,
+    failed_metrics,
+    is_failure,
+    read_records,
+    record_score,
+    sub_scores,
+    summarise,
+)
 
 KINDS = {"run": "scenario_id", "eval": "scene_id"}  # a run folder's kind -> the id key of its records
 NOT_RECORDED = "not recorded"
@@ -69,10 +78,7 @@ class RunFolder:
 
     def score(self, record: dict) -> float | None:
         """A record's score: ``scores["epdms"]`` (closed loop) or ``score`` (eval); None for an error record."""
-        if record["status"] != "ok":
-            return None
-        value = record.get("scores", {}).get("epdms") if self.kind == "run" else record.get("score")
-        return None if value is None else float(value)
+        return record_score(record)
 
 
 @dataclass(frozen=True, slots=True)
@@ -331,12 +337,7 @@ def config_rows(run: RunFolder) -> list[tuple[str, str]]:
 def two_stage_line(run: RunFolder) -> str | None:
     """The two-stage EPDMS sentence of an eval with two-stage groups, else None."""
     ts = run.summary.get("two_stage")
-    if not ts:
-        return None
-    if ts["epdms"] is None:
-        return f"two-stage EPDMS: no successful group ({ts['errors']} of {ts['groups']} failed)"
-    return (f"two-stage EPDMS {ts['epdms']:.3f} over {ts['ok']}/{ts['groups']} groups "
-            f"(stage one {ts['stage_one']:.3f}, stage two {ts['stage_two']:.3f})")
+    return two_stage_sentence(ts) if ts else None
 
 
 def headline(run: RunFolder) -> list[tuple[str, str, float | None]]:

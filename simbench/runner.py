@@ -7,6 +7,8 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from simbench.episode_scoring import PLAN_PRESETS
+from simbench.presets import preset as get_preset
 from simbench.results import append_record, drop_torn_tail, read_records, summarise, write_json_atomic
 from simbench.sumo_build import default_cache_dir
 
@@ -78,7 +80,7 @@ def run_config_record(config: RunConfig, policy_version: str) -> dict:
     from simbench.provenance import provenance
 
     return {"kind": "run", "policy": config.policy, "policy_version": policy_version, "suite": config.suite, "seed": config.seed,
-            "presets": ["navsim-v2.2 (EPDMS)", "navsim-v1.1 (PDMS)"], "scenarios": len(config.scenario_ids), "record": config.record,
+            "presets": [f"{name} ({get_preset(name).score_name.upper()})" for name in reversed(PLAN_PRESETS)], "scenarios": len(config.scenario_ids), "record": config.record,
             **provenance(), "config": {k: str(v) for k, v in asdict(config).items() if k != "scenario_ids"}}
 
 

@@ -20,6 +20,13 @@ import numpy as np
 from simbench.typed_yaml import SpecError, parse, read_yaml_mapping
 
 
+def _require_exactly_one(record, fields: tuple[str, ...]) -> None:
+    """Refuse a record that sets none or several of ``fields`` (alternatives such as a network's plain/grid/file)."""
+    given = [k for k in fields if getattr(record, k) is not None]
+    if len(given) != 1:
+        raise ValueError(f"expected exactly one of {', '.join(fields)}; got {given or 'none'}")
+
+
 @dataclass(frozen=True, slots=True)
 class Node:
     id: str
@@ -78,9 +85,7 @@ class NetworkSpec:
     file: str | None = None
 
     def __post_init__(self) -> None:
-        given = [k for k in ("plain", "grid", "file") if getattr(self, k) is not None]
-        if len(given) != 1:
-            raise ValueError(f"expected exactly one of plain, grid, file; got {given or 'none'}")
+        _require_exactly_one(self, ("plain", "grid", "file"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -150,9 +155,7 @@ class Trigger:
     ttc: float | None = None
 
     def __post_init__(self) -> None:
-        given = [k for k in ("time", "distance", "ttc") if getattr(self, k) is not None]
-        if len(given) != 1:
-            raise ValueError(f"expected exactly one of time, distance, ttc; got {given or 'none'}")
+        _require_exactly_one(self, ("time", "distance", "ttc"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -206,8 +209,7 @@ class Parameter:
     choice: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
-        if (self.uniform is None) == (self.choice is None):
-            raise ValueError("expected exactly one of uniform, choice")
+        _require_exactly_one(self, ("uniform", "choice"))
 
 
 @dataclass(frozen=True, slots=True)

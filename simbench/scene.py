@@ -89,10 +89,6 @@ class EgoState:
     steering_angle: float = 0.0  # [rad]
     vehicle: VehicleParameters = PACIFICA
 
-    @property
-    def speed(self) -> float:
-        return float(np.hypot(*self.velocity))
-
     @staticmethod
     def from_state(state: np.ndarray, vehicle: VehicleParameters = PACIFICA) -> "EgoState":
         """The EgoState of a state vector ``(11,)`` (``simbench.states.StateIndex`` layout)."""
@@ -136,13 +132,6 @@ class AgentTracks:
     @property
     def num_agents(self) -> int:
         return len(self.ids)
-
-    @staticmethod
-    def empty(num_frames: int = NUM_AGENT_FRAMES) -> "AgentTracks":
-        return AgentTracks(
-            (), np.zeros(0, np.int8), np.zeros(0), np.zeros(0), np.zeros((num_frames, 0, 2)),
-            np.zeros((num_frames, 0)), np.zeros((num_frames, 0, 2)), np.zeros((num_frames, 0), bool),
-        )
 
 
 @dataclass(frozen=True, slots=True)

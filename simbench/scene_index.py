@@ -28,9 +28,19 @@ class SceneIndex:
     initial_overlap: np.ndarray  # (N,) bool: box overlaps the ego box at frame 0
 
     @staticmethod
-    def build(scene: Scene, cell: float = 2.0) -> "SceneIndex":
+    def build(scene: Scene, cell: float = 2.0, same_map: "SceneIndex | None" = None) -> "SceneIndex":
+        """Index ``scene``. ``same_map``: the index of a scene with the very same lane and area records (the
+        scenes cut from one episode), whose map polygon indexes are reused instead of triangulated again."""
         lanes, areas = scene.map.lanes, scene.map.areas
-        drivable = np.isin(areas.kind, [AreaKind.ROADBLOCK, AreaKind.INTERSECTION, AreaKind.CARPARK])
+        if same_map is not None:
+            if same_map.scene.map.lanes is not lanes or same_map.scene.map.areas is not areas:
+                raise ValueError("SceneIndex.build: same_map indexes another map (its lanes or areas are other records)")
+            lane_index, drivable_index, intersection_index = same_map.lanes, same_map.drivable, same_map.intersections
+        else:
+            drivable = np.isin(areas.kind, [AreaKind.ROADBLOCK, AreaKind.INTERSECTION, AreaKind.CARPARK])
+            lane_index = PolygonIndex.build(lanes.polygons, cell)
+            drivable_index = PolygonIndex.build(_subset(areas.polygons, drivable), cell)
+            intersection_index = PolygonIndex.build(_subset(areas.polygons, areas.kind == AreaKind.INTERSECTION), cell)
         red = PolygonIndex.build(scene.red_lights.polygons, cell)
         boxes = BoxCollider()
         agents = scene.agents
@@ -38,9 +48,9 @@ class SceneIndex:
         speed = np.hypot(*agents.velocity[first, np.arange(agents.num_agents)].T) if agents.num_agents else np.zeros(0)
         index = SceneIndex(
             scene=scene,
-            lanes=PolygonIndex.build(lanes.polygons, cell),
-            drivable=PolygonIndex.build(_subset(areas.polygons, drivable), cell),
-            intersections=PolygonIndex.build(_subset(areas.polygons, areas.kind == AreaKind.INTERSECTION), cell),
+            lanes=lane_index,
+            drivable=drivable_index,
+            intersections=intersection_index,
             red_lights=PolygonCollider(red.triangles, red.polygon, len(scene.red_lights.ids)),
             boxes=boxes,
             agent_half=np.column_stack([agents.length, agents.width]) / 2.0,

@@ -15,14 +15,13 @@ import numpy as np
 
 from simbench.ego_areas import EgoRollout
 from simbench.episode import EpisodeLog, PlanRecord
-from simbench.episode_media import write_media
+from simbench.episode_media import wants_media, write_media
 from simbench.episode_scoring import EpisodeMetrics
 from simbench.geometry import to_world
 from simbench.metrics import MetricResult
 from simbench.metrics.base import violation_times
 from simbench.metrics.collision import agent_mask
 from simbench.presets import preset as get_preset
-from simbench.results import failed_metrics
 from simbench.scene import Scene
 from simbench.scene_index import SceneIndex
 from simbench.scoring import Scores
@@ -64,18 +63,14 @@ def reference_paths(scene: Scene) -> dict[str, np.ndarray]:
 def write_scene_media(index: SceneIndex, plan: Trajectory, scores: Scores, policy: str, out_dir: Path, record: str) -> dict:
     """Replay and failure picture of one scored scene (``index.scene``), as ``record`` asks (see :func:`write_media`)."""
     filtered = {k: float(v[0]) for k, v in scores.filtered.items()}
-    result = {"scores": {**filtered, _score_name(scores.preset): float(scores.score[0])},
+    result = {"scores": {**filtered, get_preset(scores.preset).score_name: float(scores.score[0])},
               "first_violation_s": violation_times({k: v[0] for k, v in scores.filtered_first_step().items()}),
               "progress_m": float(scores.progress[0])}
     scene = index.scene
-    if not failed_metrics(result) and record != "all":
+    if not wants_media(result, record):
         return {"replay": None, "picture": None}  # nothing to draw: skip building the rollout
     return write_media(scene_log(scene, plan, scores, policy), result, scene_metrics(index, scores), out_dir, record,
                        reference_paths(scene))
-
-
-def _score_name(preset: str) -> str:
-    return "epdms" if preset.endswith("2.2") else "pdms"
 
 
 __all__ = ["reference_paths", "scene_log", "scene_metrics", "write_scene_media"]

@@ -26,7 +26,7 @@ from simbench.scene_index import SceneIndex
 from simbench.tracking import Tracker, initial_state
 from simbench.trajectory import NUM_STATES, Trajectory, resample_plan
 
-EC_SHIFT = 5  # steps between consecutive plans (0.5 s)
+EC_SHIFT = 5  # steps between consecutive plans (0.5 s), NAVSIM's and the default
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,13 +72,14 @@ def score_trajectories(
     preset: Preset | str = "navsim-v1.1",
     *,
     previous_states: np.ndarray | None = None,
+    previous_shift: int = EC_SHIFT,
     tracker: Tracker | None = None,
     ep_normalisation: str = "reference",
 ) -> Scores:
     """Score plans ``(G, K, 3)`` (rear axle, ego frame at t0) in ``scene`` under ``preset``.
 
     ``previous_states`` ``(G, 41, 11)`` or ``(1, 41, 11)``: the simulated states of the plans made
-    0.5 s earlier (``Scores.states`` of that call), for EC. ``ep_normalisation``: ``"reference"``
+    ``previous_shift`` steps (0.1 s each; NAVSIM: 5) earlier (``Scores.states`` of that call), for EC. ``ep_normalisation``: ``"reference"``
     (each plan against the reference alone: the value it would get scored alone) or ``"batch"``
     (NAVSIM's scorer on a set of proposals: against the best of all plans and the reference, as
     PDM-Closed selects among its proposals).
@@ -108,7 +109,7 @@ def score_trajectories(
     ref = g if s.reference is not None else None
     raw["ep"] = _normalised_progress(progress, multiplier, ref, g, p, batch=ep_normalisation == "batch")
     if previous_states is not None and "ec" in dict(p.weights):
-        ec = extended_comfort(states[:g], np.broadcast_to(previous_states, states[:g].shape), EC_SHIFT)
+        ec = extended_comfort(states[:g], np.broadcast_to(previous_states, states[:g].shape), previous_shift)
         raw["ec"], first["ec"] = ec.value, ec.first_step
     agent = {n: v[:g] for n, v in raw.items()}
     first = {n: v[:g] for n, v in first.items()}

@@ -1,6 +1,6 @@
 """Ego state arrays and the vehicle footprint.
 
-An ego state is a float64 vector of ``StateIndex.size()`` fields, with the rear axle as the reference
+An ego state is a float64 vector of ``STATE_SIZE`` fields, with the rear axle as the reference
 point, world frame, metres, radians and seconds. Batches carry leading axes: ``(G, T, 11)`` for G
 proposals over T steps. The layout is NAVSIM's, so that formulas read the same.
 """
@@ -27,10 +27,6 @@ class StateIndex(IntEnum):
     STEERING_RATE = 8  # [rad/s]
     ANGULAR_VELOCITY = 9  # [rad/s] yaw rate
     ANGULAR_ACCELERATION = 10  # [rad/s^2]
-
-    @classmethod
-    def size(cls) -> int:
-        return len(cls)
 
 
 STATE_SIZE = len(StateIndex)
@@ -77,12 +73,3 @@ def rear_axle_to_center(poses: np.ndarray, vehicle: VehicleParameters) -> np.nda
     out[..., 1] += d * np.sin(poses[..., 2])
     return out
 
-
-def center_to_rear_axle(poses: np.ndarray, vehicle: VehicleParameters) -> np.ndarray:
-    """Rear-axle poses ``(..., 3)`` from box-centre poses ``(..., 3)``."""
-    poses = np.asarray(poses, dtype=np.float64)
-    out = poses.copy()
-    d = vehicle.rear_axle_to_center
-    out[..., 0] -= d * np.cos(poses[..., 2])
-    out[..., 1] -= d * np.sin(poses[..., 2])
-    return out

@@ -13,26 +13,25 @@ from PIL import Image, ImageDraw, ImageFont
 
 from simbench.atomic_files import atomic_path
 from simbench.episode import EpisodeLog
-from simbench.geometry import to_world
+from simbench.geometry import box_corners, to_world
+from simbench.palette import (
+    AGENT_COLORS,
+    BACKGROUND,
+    CONNECTOR,
+    EGO,
+    FUTURE_COLORS,
+    LANE_EDGE,
+    PATH,
+    PLAN,
+    RED_LIGHT,
+    ROAD,
+    ROUTE,
+)
 from simbench.scene import AgentType
 from simbench.states import PACIFICA, rear_axle_to_center
 
 PIXELS_PER_METRE = 8.0
 SIZE = (800, 560)  # [px] 100 m x 70 m
-BACKGROUND, ROAD, CONNECTOR, LANE_EDGE = (30, 33, 38), (78, 82, 90), (92, 96, 104), (150, 150, 150)
-ROUTE, PATH, EGO, PLAN = (90, 160, 255), (255, 120, 120), (230, 40, 40), (255, 150, 0)
-AGENT_COLORS = {AgentType.VEHICLE: (70, 130, 230), AgentType.PEDESTRIAN: (240, 200, 40), AgentType.BICYCLE: (60, 200, 120),
-                AgentType.STATIC: (160, 160, 160)}
-RED_LIGHT = (230, 30, 30)
-FUTURE_COLORS = [(120, 230, 120), (0, 200, 230), (200, 200, 255)]  # same as the replay's
-
-
-def box_corners(center: np.ndarray, heading: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:
-    """Corners ``(K, 4, 2)`` of boxes with centres ``(K, 2)``, headings ``(K,)`` [rad] and sizes ``(K,)`` [m]."""
-    c, s = np.cos(heading), np.sin(heading)
-    along = np.stack([c, s], axis=-1) * (np.asarray(length) / 2)[:, None]
-    across = np.stack([-s, c], axis=-1) * (np.asarray(width) / 2)[:, None]
-    return np.stack([center + along + across, center - along + across, center - along - across, center + along - across], axis=1)
 
 
 def draw_top_view(log: EpisodeLog, step: int, path: Path, title: str = "", highlight: str | None = None,
@@ -89,7 +88,7 @@ def draw_top_view(log: EpisodeLog, step: int, path: Path, title: str = "", highl
             if 0 <= x < SIZE[0] and 0 <= y < SIZE[1]:
                 speed = float(np.hypot(*agents.velocity[frame, n]))
                 draw.text((x + 6, y - 14), f"{agents.ids[n]} {speed:.1f} m/s", fill=(235, 235, 235), font=font)
-    ego_box = box_corners(ego_center[None, :2], ego_center[None, 2], np.array([PACIFICA.length]), np.array([PACIFICA.width]))[0]
+    ego_box = box_corners(ego_center[:2], ego_center[2], PACIFICA.length, PACIFICA.width)
     draw.polygon(px(ego_box), fill=EGO, outline=(255, 255, 255))
     speed = float(np.hypot(ego[3], ego[4]))
     header = f"{log.scenario_id}  {log.policy}  t = {step * 0.1:.1f} s  ego {speed:.1f} m/s"
@@ -104,4 +103,4 @@ def draw_top_view(log: EpisodeLog, step: int, path: Path, title: str = "", highl
     return path
 
 
-__all__ = ["box_corners", "draw_top_view"]
+__all__ = ["draw_top_view"]

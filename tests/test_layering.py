@@ -9,7 +9,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # Each module may import only modules of its own layer or below.
 LAYERS = [
     {"simbench.states", "simbench.provenance", "simbench.atomic_files", "simbench.geometry", "simbench.arrayfile", "simbench.jsonfile", "simbench.typed_yaml", "simbench.workers"},
-    {"simbench.trajectory", "simbench.scene", "simbench.scene_checks", "simbench.tracking", "simbench.map_index", "simbench.collision",
+    {"simbench.trajectory", "simbench.scene", "simbench.palette", "simbench.scene_checks", "simbench.tracking", "simbench.map_index", "simbench.collision",
      "simbench.scenario", "simbench.two_stage"},
     {"simbench.scene_builder", "simbench.scene_json", "simbench.scene_binary", "simbench.trajectory_io", "simbench.scene_index",
      "simbench.sumo_build", "simbench.suites"},
@@ -19,7 +19,7 @@ LAYERS = [
     {"simbench.episode_scoring", "simbench.results", "simbench.log_scenes", "simbench.road_mesh", "simbench.top_view"},
     {"simbench.episode_events"},
     {"simbench.replay"},
-    {"simbench.episode_media", "simbench.replay_viewer"},
+    {"simbench.episode_media"},
     {"simbench.runner", "simbench.scene_cache", "simbench.scene_media"},
     {"simbench.evaluation"},
     {"simbench.run_folder"},

@@ -18,13 +18,16 @@ from simbench.cli import main
 from simbench.episode import run_episode
 from simbench.episode_events import episode_events
 from simbench.episode_scoring import episode_metrics, score_episode
+from simbench.palette import AGENT_COLORS, EGO
 from simbench.policy import make_policy
 from simbench.replay import write_replay, yaw_quaternions
 from simbench.report import write_report
 from simbench.results import is_failure, read_records
 from simbench.runner import RunConfig, execute
+from simbench.scene import AgentType
+from simbench.states import PACIFICA, rear_axle_to_center
 from simbench.suites import load_suite
-from simbench.top_view import draw_top_view
+from simbench.top_view import PIXELS_PER_METRE, draw_top_view
 from tests.conftest import built
 
 rr = pytest.importorskip("rerun")
@@ -139,11 +142,20 @@ def test_failure_picture_shows_the_ego_and_the_highlighted_agent(collision, tmp_
     step = int(round(result["first_violation_s"]["nc"] / 0.1))
     path = draw_top_view(log, step, tmp_path / "p.png", "NC dropped", highlight="parked")
     image = np.asarray(Image.open(path).convert("RGB"))
+    plain = np.asarray(Image.open(draw_top_view(log, step, tmp_path / "q.png", "NC dropped")).convert("RGB"))
     h, w, _ = image.shape
     centre = image[h // 2 - 20 : h // 2 + 20, w // 2 - 40 : w // 2 + 40]
-    assert np.any(np.all(centre == (230, 40, 40), axis=-1)), "the ego box is not drawn at the centre"
-    assert np.any(np.all(image == (255, 255, 255), axis=-1))  # the highlighted outline and the header text
-    assert np.any(np.all(image == (70, 130, 230), axis=-1)), "the parked vehicle is not drawn"
+    assert np.any(np.all(centre == EGO, axis=-1)), "the ego box is not drawn at the centre"
+    assert np.any(np.all(image == AGENT_COLORS[AgentType.VEHICLE], axis=-1)), "the parked vehicle is not drawn"
+    # The highlight: a white outline around the parked car (PIXELS_PER_METRE px per metre from the ego's box centre), absent without it.
+    ego_center = rear_axle_to_center(log.ego_states[step, :3], PACIFICA)
+    parked = log.agents.center[step, log.agents.ids.index("parked")]
+    x, y = (np.array([w / 2, h / 2]) + (parked - ego_center[:2]) * [PIXELS_PER_METRE, -PIXELS_PER_METRE]).astype(int)
+
+    def white_near_parked(picture):
+        return int(np.all(picture[y - 25 : y + 25, x - 25 : x + 25] == (255, 255, 255), axis=-1).sum())
+
+    assert white_near_parked(image) > white_near_parked(plain) + 20
 
 
 def test_record_modes_write_none_the_failures_or_all(tmp_path):
@@ -291,8 +303,8 @@ def test_plans_start_at_the_ego_of_their_replan_step_and_lights_are_recorded(tmp
     light_frames = column(found["/world/lights"], "frame")
     colors = column(found["/world/lights"], "LineStrips3D:colors")
     assert sorted(light_frames) == list(range(log.red_lights.active.shape[0]))
-    red = np.array([c[0] for c in colors]) == 0xE61E1EFF  # rerun packs RGBA into one u32
-    assert red.all() == log.red_lights.active[:, 0].all() and red.any()
+    red = np.array([c[0] for c in colors]) == 0xE61E1EFF  # rerun packs RGBA into one u32 (palette.RED_LIGHT)
+    assert np.array_equal(red[np.argsort(light_frames)], log.red_lights.active[:, 0])
 
 
 def test_a_picture_that_cannot_be_drawn_costs_the_media_not_the_score(tmp_path, monkeypatch):

@@ -390,7 +390,10 @@ def test_the_report_of_an_eval_links_each_failed_scene_to_its_files(cache_dir, t
     page = html.read_text()
     links = {unquote(v) for v in re.findall(r'(?:href|src)="([^"#]+)"', page)}
     assert links and all((out / link).exists() for link in links)
-    assert {f"replays/{Path(p).name}" for p in (out / "replays").glob("*.rrd")} <= links
+    from simbench.results import is_failure
+
+    failed = [r for r in records if "group" not in r and is_failure(r)]
+    assert failed and all(r["picture"] in links and r["replay"] in links for r in failed)
     families = {r["family"] for r in records}
     assert all(f'data-family="{f}"' in page for f in families)
     assert "navsim-v2.2" in page and "navsim-v2.2" in md.read_text()

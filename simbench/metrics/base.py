@@ -33,9 +33,3 @@ class MetricResult:
         first = np.where(any_hit, np.argmax(violated, axis=1), NO_VIOLATION)
         return MetricResult(np.where(any_hit, fail_value, 1.0), first.astype(np.int64))
 
-
-def first_index_per_pair(pair_key: np.ndarray, order_key: np.ndarray, num_pairs: int) -> np.ndarray:
-    """For each pair id in ``0 .. num_pairs-1``, the smallest ``order_key`` among its entries (max int64 if none)."""
-    out = np.full(num_pairs, np.iinfo(np.int64).max, dtype=np.int64)
-    np.minimum.at(out, pair_key, order_key)
-    return out

@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from simbench.geometry import polyline_project, to_local, unwrap_angles
+from simbench.geometry import polyline_poses, polyline_project, to_local
 from simbench.observation import Observation
 from simbench.policy import ScenarioInfo
-from simbench.states import PACIFICA
+from simbench.states import PACIFICA, rear_axle_to_center
 from simbench.trajectory import Trajectory
 
 
@@ -23,18 +23,6 @@ def idm_acceleration(speed, target, gap, leader_speed, accel=1.5, decel=3.0, min
     desired = min_gap + speed * headway + speed * (speed - leader_speed) / (2.0 * np.sqrt(accel * decel))
     interaction = (np.maximum(desired, min_gap) / np.maximum(gap, 0.1)) ** 2
     return accel * (free - np.where(np.isfinite(gap), interaction, 0.0))
-
-
-def sample_path(line: np.ndarray, arc: np.ndarray) -> np.ndarray:
-    """Poses ``(K, 3)`` at arc lengths ``arc`` along polyline ``line`` (heading from the segment direction)."""
-    seg = np.diff(line, axis=0)
-    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(seg, axis=1))])
-    heading = unwrap_angles(np.arctan2(seg[:, 1], seg[:, 0]))
-    arc = np.clip(arc, 0.0, cum[-1])
-    x = np.interp(arc, cum, line[:, 0])
-    y = np.interp(arc, cum, line[:, 1])
-    k = np.clip(np.searchsorted(cum, arc, side="right") - 1, 0, len(seg) - 1)
-    return np.stack([x, y, heading[k]], axis=-1)
 
 
 class IDMPolicy:
@@ -50,8 +38,7 @@ class IDMPolicy:
     def plan(self, observation: Observation) -> Trajectory:
         line = observation.route_centerline
         ego = observation.ego
-        center = ego.pose[:2] + PACIFICA.rear_axle_to_center * np.array([np.cos(ego.pose[2]), np.sin(ego.pose[2])])
-        s0, _ = polyline_project(center, line)
+        s0, _ = polyline_project(rear_axle_to_center(ego.pose, ego.vehicle)[:2], line)
         gap, leader_speed = self._leader(observation, line, float(s0))
         target = observation.speed_limit if np.isfinite(observation.speed_limit) else self.fallback_speed
         dt, s, v = 0.1, float(s0), float(max(ego.velocity[0], 0.0))
@@ -66,7 +53,7 @@ class IDMPolicy:
             v = v_next
             if (k + 1) % steps_per_pose == 0:
                 arcs.append(s)
-        world = sample_path(line, np.array(arcs) - PACIFICA.rear_axle_to_center)  # centre path -> rear axle, approximately
+        world = polyline_poses(line, np.array(arcs) - PACIFICA.rear_axle_to_center)  # centre path -> rear axle, approximately
         return Trajectory(to_local(world, ego.pose), self.interval)
 
     def _leader(self, obs: Observation, line: np.ndarray, s0: float) -> tuple[float, float]:

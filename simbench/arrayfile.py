@@ -11,10 +11,11 @@ import json
 import mmap
 import os
 import struct
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from simbench.atomic_files import atomic_path
 
 MAGIC = b"SIMBARR1"
 ALIGN = 64
@@ -36,21 +37,14 @@ def write_arrays(path: str | os.PathLike, arrays: dict[str, np.ndarray], meta: d
         offset = _aligned(offset + a.nbytes)
     header = json.dumps({"meta": meta, "arrays": table}, separators=(",", ":")).encode()
     data_start = _aligned(16 + len(header))
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(MAGIC + struct.pack("<Q", len(header)) + header)
-            f.write(b"\0" * (data_start - 16 - len(header)))
-            for name, a in arrays.items():
-                f.seek(data_start + table[name]["offset"])
-                f.write(a.tobytes())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(Path(path)) as tmp, open(tmp, "wb") as f:
+        f.write(MAGIC + struct.pack("<Q", len(header)) + header)
+        f.write(b"\0" * (data_start - 16 - len(header)))
+        for name, a in arrays.items():
+            f.seek(data_start + table[name]["offset"])
+            f.write(a.tobytes())
+        f.flush()
+        os.fsync(f.fileno())
 
 
 def read_arrays(path: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:

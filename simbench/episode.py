@@ -10,10 +10,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simbench.geometry import polyline_project, segment_distance
-from simbench.observation import HISTORY_FRAMES, RADIUS, Observation, crop_areas, crop_lanes
+from simbench.geometry import polyline_project
+from simbench.observation import RADIUS, Observation, crop_areas, crop_lanes, highest_speed_limit
 from simbench.policy import Policy, ScenarioInfo, drives_in_sumo
-from simbench.scene import AGENT_STEP, AgentTracks, EgoHistory, EgoState, MapGeometry, RedLights
+from simbench.scene import AGENT_STEP, HISTORY_FRAMES, AgentTracks, EgoHistory, EgoState, MapGeometry, RedLights
 from simbench.states import PACIFICA, rear_axle_to_center
 from simbench.sumo_build import BuiltScenario
 from simbench.sumo_world import SumoWorld
@@ -124,11 +124,7 @@ def _goal_progress(world: SumoWorld) -> float:
 
 
 def _off_map(world: SumoWorld) -> bool:
-    lines = world.map.geometry.lanes.centerlines
-    row = lines.row_index()
-    same = row[:-1] == row[1:]
-    distance = segment_distance(world.ego_state[:2], lines.values[:-1][same], lines.values[1:][same])
-    return bool(distance[0] > OFF_MAP_DISTANCE)
+    return bool(world.map.geometry.lanes.centerlines.distances(world.ego_state[:2]).min() > OFF_MAP_DISTANCE)
 
 
 def observe(world: SumoWorld, ego_states: list[np.ndarray]) -> Observation:
@@ -140,7 +136,6 @@ def observe(world: SumoWorld, ego_states: list[np.ndarray]) -> Observation:
     past = np.stack(ego_states[-HISTORY_FRAMES:])
     lanes, _ = crop_lanes(world.map.geometry.lanes, ego[:2], RADIUS)
     red = world.recorder.red_lights(world.red_light_ids, world.red_light_polygons, k - 1, k)
-    limits = lanes.speed_limit[np.isfinite(lanes.speed_limit)]
     return Observation(
         scenario_id=world.spec.scenario_id,
         time=world.time,
@@ -152,7 +147,7 @@ def observe(world: SumoWorld, ego_states: list[np.ndarray]) -> Observation:
         areas=crop_areas(world.map.geometry.areas, ego[:2], RADIUS),
         route_centerline=world.map.geometry.centerline,
         red_lights=red,
-        speed_limit=float(limits.max()) if len(limits) else float("nan"),
+        speed_limit=highest_speed_limit(lanes),
     )
 
 

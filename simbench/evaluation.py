@@ -28,7 +28,6 @@ def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, pr
     Replays and failure pictures (``record_mode``, see :mod:`simbench.scene_media`) go under ``out_dir``, except for
     ``already_done`` scenes (a resumed evaluation re-scores them only so that EC sees their plans)."""
     from simbench.episode_media import media_or_error
-    from simbench.observation import observation_from_scene
     from simbench.policy import make_policy
     from simbench.scene_index import SceneIndex
     from simbench.scene_media import write_scene_media
@@ -39,13 +38,15 @@ def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, pr
     records, previous, previous_step = [], None, None
     plans = {}
     shift = round(cache.options.interval / AGENT_STEP)
+    planned = _plan_scenes(cache, scene_ids, policy)
     for scene_id in scene_ids:
         entry = cache._by_id[scene_id]
         record = {"scene_id": scene_id, "scenario_id": entry.scenario_id, "family": entry.family, "split": entry.split}
         try:
-            scene = cache.load(scene_id)
+            if isinstance(planned[scene_id], Exception):
+                raise planned[scene_id]
+            scene, plan = planned[scene_id]
             index = SceneIndex.build(scene)  # once, for the scores and the scene's replay
-            plan = policy.plan(observation_from_scene(scene))
             consecutive = previous is not None and entry.step - previous_step == shift
             scores = score_trajectories(index, plan, preset, previous_states=previous[None] if consecutive else None, previous_shift=shift)
             record.update(status="ok", score=float(scores.score[0]),
@@ -63,6 +64,40 @@ def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, pr
     if two_stage:
         records += _two_stage_groups(cache, scene_ids, plans, policy, preset)
     return records
+
+
+def _plan_scenes(cache: SceneCache, scene_ids: list[str], policy) -> dict:
+    """Each scene's ``(scene, plan)``, or the exception that loading or planning it raised.
+
+    Every observation of a scenario is known up front, so they go to the policy in one
+    :func:`~simbench.policy.plan_batch` call (a learned planner batches them on its device); if that
+    call fails, each scene is planned alone so that a failure costs only its own scene.
+    """
+    from simbench.observation import observation_from_scene
+    from simbench.policy import plan_batch
+
+    out: dict = {}
+    for scene_id in scene_ids:
+        try:
+            scene = cache.load(scene_id)
+            out[scene_id] = (scene, observation_from_scene(scene))
+        except Exception as e:  # noqa: BLE001 - recorded as that scene's error
+            out[scene_id] = e
+    ready = [s for s in scene_ids if not isinstance(out[s], Exception)]
+    try:
+        plans = plan_batch(policy, [out[s][1] for s in ready])
+        if len(plans) != len(ready):
+            raise ValueError(f"plan_batch returned {len(plans)} plans for {len(ready)} observations")
+    except Exception:  # noqa: BLE001 - planned one by one below, each failure its own
+        plans = []
+        for s in ready:
+            try:
+                plans.append(policy.plan(out[s][1]))
+            except Exception as e:  # noqa: BLE001
+                plans.append(e)
+    for s, plan in zip(ready, plans):
+        out[s] = plan if isinstance(plan, Exception) else (out[s][0], plan)
+    return out
 
 
 def _two_stage_groups(cache: SceneCache, scene_ids: list[str], plans: dict, policy, preset: str) -> list[dict]:

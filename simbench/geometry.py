@@ -130,13 +130,12 @@ def polyline_project(points: np.ndarray, polyline: np.ndarray) -> tuple[np.ndarr
     return arc, dist
 
 
-def segment_distance(points: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
-    """Distance [m] from each point ``(P, 2)`` to the nearest of the segments ``start -> end`` ``(S, 2)``: ``(P,)``."""
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    seg = end - start
-    length2 = np.einsum("sk,sk->s", seg, seg)
-    rel = points[:, None, :] - start[None]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.clip(np.where(length2 > 0, np.einsum("psk,sk->ps", rel, seg) / length2, 0.0), 0.0, 1.0)
-    nearest = start[None] + u[..., None] * seg[None]
-    return np.sqrt(np.min(np.sum((points[:, None, :] - nearest) ** 2, axis=-1), axis=1))
+def polyline_poses(line: np.ndarray, arc: np.ndarray) -> np.ndarray:
+    """Poses ``(..., 3)`` at arc lengths ``arc`` [m] along polyline ``line`` ``(P, 2)`` (clipped to its length);
+    the heading is that of the segment the pose lies on, unwrapped along the line."""
+    seg = np.diff(line, axis=0)
+    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(seg, axis=1))])
+    heading = unwrap_angles(np.arctan2(seg[:, 1], seg[:, 0]))
+    a = np.clip(arc, 0.0, cum[-1])
+    k = np.clip(np.searchsorted(cum, a, side="right") - 1, 0, len(seg) - 1)
+    return np.stack([np.interp(a, cum, line[:, 0]), np.interp(a, cum, line[:, 1]), heading[k]], axis=-1)

@@ -15,9 +15,10 @@ import dataclasses
 import numpy as np
 
 from simbench.episode import EpisodeLog
-from simbench.geometry import polyline_project, to_local, unwrap_angles
+from simbench.geometry import polyline_poses, polyline_project, to_local, unwrap_angles, wrap_angle
 from simbench.scene import (
     AGENT_STEP,
+    HISTORY_FRAMES,
     NUM_AGENT_FRAMES,
     AgentTracks,
     EgoHistory,
@@ -33,7 +34,7 @@ from simbench.trajectory import Trajectory
 
 HUMAN_POSES = 8
 HUMAN_INTERVAL = 0.5  # [s]
-HISTORY_STEPS = 15  # 1.5 s
+HISTORY_STEPS = HISTORY_FRAMES - 1  # steps back to t0 - 1.5 s
 SUBSAMPLE = 5  # 10 Hz -> 2 Hz
 
 
@@ -66,7 +67,7 @@ def interpolate_2hz(agents: AgentTracks) -> AgentTracks:
         h = unwrap_angles(agents.heading[seen, n])
         center[span, n, 0] = np.interp(t[span], seen, agents.center[seen, n, 0])
         center[span, n, 1] = np.interp(t[span], seen, agents.center[seen, n, 1])
-        heading[span, n] = (np.interp(t[span], seen, h) + np.pi) % (2 * np.pi) - np.pi
+        heading[span, n] = wrap_angle(np.interp(t[span], seen, h))
         velocity[span, n, 0] = np.interp(t[span], seen, agents.velocity[seen, n, 0])
         velocity[span, n, 1] = np.interp(t[span], seen, agents.velocity[seen, n, 1])
         valid[span, n] = True
@@ -135,9 +136,7 @@ def route_from_current_lane(map_: MapGeometry, pose: np.ndarray) -> MapGeometry:
             continue
         line = lanes.centerlines[i]
         arc, d = polyline_project(pose[:2], line)
-        seg = np.diff(line, axis=0)
-        k = min(int(np.searchsorted(np.concatenate([[0.0], np.cumsum(np.linalg.norm(seg, axis=1))]), arc) - 1), len(seg) - 1)
-        aligned = np.cos(np.arctan2(seg[max(k, 0), 1], seg[max(k, 0), 0]) - pose[2]) > 0
+        aligned = np.cos(polyline_poses(line, arc)[2] - pose[2]) > 0
         if aligned and d < best_d:
             best, best_d = i, float(d)
     if best is None or best in route:
@@ -150,10 +149,7 @@ def route_from_current_lane(map_: MapGeometry, pose: np.ndarray) -> MapGeometry:
             chain += route[step:]
             break
         chain.append(successors[0])
-    centerline = np.concatenate([lanes.centerlines[i] if n == 0 else lanes.centerlines[i][1:] for n, i in enumerate(chain)])
-    keep = np.ones(len(centerline), bool)
-    keep[1:] = np.linalg.norm(np.diff(centerline, axis=0), axis=1) > 1e-6
-    return dataclasses.replace(map_, route=np.array(chain, dtype=np.int64), centerline=centerline[keep])
+    return dataclasses.replace(map_, route=np.array(chain, dtype=np.int64), centerline=lanes.chain_centerline(chain))
 
 
 def with_reference(scene: Scene, policy) -> Scene:

@@ -1,7 +1,7 @@
 """What a sensor-less planner sees at t0: the Observation, and its bird's-eye raster.
 
 World frame, metres, radians, as the Scene; the planner answers with a Trajectory in the ego frame
-at t0 (rear axle). ``agents`` holds the last :data:`HISTORY_FRAMES` frames (1.5 s at 0.1 s), the
+at t0 (rear axle). ``agents`` holds the last :data:`simbench.scene.HISTORY_FRAMES` frames (1.5 s at 0.1 s), the
 last one being t0. Lanes are those within :data:`RADIUS` of the ego.
 """
 
@@ -11,11 +11,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simbench.geometry import polyline_project, to_local
+from simbench.geometry import to_local
 from simbench.map_index import PolygonIndex
-from simbench.scene import AgentTracks, Areas, EgoHistory, EgoState, Lanes, NavigationCommand, Ragged, RedLights, Scene
+from simbench.scene import (
+    AgentTracks,
+    Areas,
+    EgoHistory,
+    EgoState,
+    Lanes,
+    NavigationCommand,
+    Ragged,
+    RedLights,
+    Scene,
+)
 
-HISTORY_FRAMES = 16  # t0 - 1.5 s ... t0
 RADIUS = 100.0  # [m]
 RASTER_CHANNELS = ("drivable", "lanes", "route", "agents", "red_lights")
 
@@ -34,7 +43,7 @@ class Observation:
     areas: Areas  # drivable areas (roadblocks, intersections, car parks) near the ego
     route_centerline: np.ndarray  # (C, 2)
     red_lights: RedLights
-    speed_limit: float  # [m/s] of the ego's current lane (NaN if unknown)
+    speed_limit: float  # [m/s] the highest limit among ``lanes`` (those within RADIUS; NaN if none is known)
 
     def raster(self, size: int = 200, resolution: float = 0.5) -> np.ndarray:
         """Ego-centred bird's-eye view ``(5, size, size)`` float32 in {0, 1}, ego frame, x forward = up.
@@ -80,22 +89,17 @@ def _rasterise_lines(lines: list[np.ndarray], pose: np.ndarray, size: int, resol
     return grid
 
 
-def _near(points: np.ndarray, center: np.ndarray, radius: float) -> bool:
-    _, d = polyline_project(center, np.asarray(points)) if len(points) > 1 else (0, np.linalg.norm(points[0] - center))
-    return bool(d <= radius)
-
-
 def crop_lanes(lanes: Lanes, center: np.ndarray, radius: float) -> tuple[Lanes, np.ndarray]:
     """Lanes with a centreline point or segment within ``radius`` of ``center``; successors re-indexed."""
-    keep = np.array([_near(lanes.centerlines[i], center, radius) for i in range(len(lanes.ids))], dtype=bool)
+    keep = lanes.centerlines.distances(center) <= radius
     new_index = np.full(len(lanes.ids), -1)
     new_index[keep] = np.arange(keep.sum())
     kept = np.flatnonzero(keep)
     successors = [[int(new_index[s]) for s in lanes.successors[i] if new_index[s] >= 0] for i in kept]
     return Lanes(
         ids=tuple(lanes.ids[i] for i in kept),
-        centerlines=Ragged.from_rows([lanes.centerlines[i] for i in kept]),
-        polygons=Ragged.from_rows([lanes.polygons[i] for i in kept]),
+        centerlines=lanes.centerlines.take(kept),
+        polygons=lanes.polygons.take(kept),
         width=lanes.width[keep], successors=Ragged.from_rows(successors, width=None, dtype=np.int64),
         on_route=lanes.on_route[keep], is_connector=lanes.is_connector[keep], speed_limit=lanes.speed_limit[keep],
     ), keep
@@ -104,8 +108,14 @@ def crop_lanes(lanes: Lanes, center: np.ndarray, radius: float) -> tuple[Lanes, 
 
 def crop_areas(areas: Areas, center: np.ndarray, radius: float) -> Areas:
     """Areas with an outline point or edge within ``radius`` of ``center``."""
-    near = [i for i in range(len(areas.ids)) if _near(np.vstack([areas.polygons[i], areas.polygons[i][:1]]), center, radius)]
-    return Areas(tuple(areas.ids[i] for i in near), areas.kind[near], Ragged.from_rows([areas.polygons[i] for i in near]))
+    near = np.flatnonzero(areas.polygons.distances(center, closed=True) <= radius)
+    return Areas(tuple(areas.ids[i] for i in near), areas.kind[near], areas.polygons.take(near))
+
+
+def highest_speed_limit(lanes: Lanes) -> float:
+    """The highest known speed limit [m/s] of ``lanes`` (an observation's cropped lanes), NaN if none is known."""
+    limits = lanes.speed_limit[np.isfinite(lanes.speed_limit)]
+    return float(limits.max()) if len(limits) else float("nan")
 
 
 def observation_from_scene(scene: Scene) -> Observation:
@@ -117,10 +127,9 @@ def observation_from_scene(scene: Scene) -> Observation:
         past = AgentTracks(a.ids, a.kind, a.length, a.width, a.center[:1], a.heading[:1], a.velocity[:1], a.valid[:1])
     lanes, _ = crop_lanes(scene.map.lanes, pose[:2], RADIUS)
     red = scene.red_lights
-    limits = lanes.speed_limit[np.isfinite(lanes.speed_limit)]
     return Observation(
         scenario_id=scene.meta.scenario or scene.meta.scene_id, time=scene.meta.t0, ego=scene.ego, history=scene.history,
         command=scene.command, agents=past, lanes=lanes, areas=crop_areas(scene.map.areas, pose[:2], RADIUS),
         route_centerline=scene.map.centerline, red_lights=RedLights(red.ids, red.polygons, red.active[:1]),
-        speed_limit=float(limits.max()) if len(limits) else float("nan"),
+        speed_limit=highest_speed_limit(lanes),
     )

@@ -16,6 +16,7 @@ from simbench.states import PACIFICA, STATE_SIZE, VehicleParameters
 from simbench.trajectory import Trajectory
 
 AGENT_STEP = 0.1  # [s] agent frames
+HISTORY_FRAMES = 16  # frames of the 1.5 s history, t0 - 1.5 s ... t0
 #: Frames an agent table needs for both presets: v1.1's TTC reads frame 40 + 9 = 49; NAVSIM v1.1 caches 51.
 NUM_AGENT_FRAMES = 51
 
@@ -70,6 +71,37 @@ class Ragged:
     def row_index(self) -> np.ndarray:
         """Row of each value ``(len(values),)``."""
         return np.repeat(np.arange(len(self)), self.lengths())
+
+    def take(self, rows: np.ndarray) -> "Ragged":
+        """The rows ``rows`` (indices, in that order) as a new Ragged."""
+        rows = np.asarray(rows, dtype=np.int64)
+        lengths = self.lengths()[rows]
+        offsets = np.zeros(len(rows) + 1, dtype=np.int64)
+        offsets[1:] = np.cumsum(lengths)
+        picks = np.repeat(self.offsets[rows] - offsets[:-1], lengths) + np.arange(offsets[-1])
+        return Ragged(self.values[picks], offsets)
+
+    def distances(self, point: np.ndarray, closed: bool = False) -> np.ndarray:
+        """Distance [m] from ``point`` (2,) to each row read as a polyline of (x, y) points (``closed``: a ring): ``(rows,)``.
+
+        A row of one point is that point; an empty row is infinitely far.
+        """
+        point = np.asarray(point, dtype=np.float64)
+        values, row = self.values, self.row_index()
+        start = np.arange(len(values))
+        end = start + 1
+        last = self.offsets[1:] - 1  # each row's last value
+        has = self.lengths() > 0
+        end[last[has]] = self.offsets[:-1][has] if closed else last[has]  # close the ring, or a zero-length tail segment
+        a, b = values[start], values[end]
+        seg = b - a
+        length2 = np.einsum("sk,sk->s", seg, seg)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.clip(np.where(length2 > 0, np.einsum("sk,sk->s", point - a, seg) / length2, 0.0), 0.0, 1.0)
+        d = np.hypot(*(a + u[:, None] * seg - point).T)
+        out = np.full(len(self), np.inf)
+        np.minimum.at(out, row, d)
+        return out
 
     def validate(self, name: str, min_length: int = 0) -> None:
         if self.offsets.ndim != 1 or len(self.offsets) < 1 or self.offsets[0] != 0:
@@ -146,6 +178,14 @@ class Lanes:
     on_route: np.ndarray  # (L,) bool
     is_connector: np.ndarray  # (L,) bool
     speed_limit: np.ndarray  # (L,) [m/s], NaN where unknown
+
+    def chain_centerline(self, chain) -> np.ndarray:
+        """The centrelines of the lanes ``chain`` (indices, in driving order) joined into one polyline ``(C, 2)``,
+        without repeated points: a route's centreline, the EP and LK reference."""
+        points = np.concatenate([self.centerlines[i] if n == 0 else self.centerlines[i][1:] for n, i in enumerate(chain)])
+        keep = np.ones(len(points), bool)
+        keep[1:] = np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-6
+        return points[keep]
 
 
 @dataclass(frozen=True, slots=True)

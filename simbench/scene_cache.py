@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from simbench.results import append_record, drop_torn_tail, read_records, write_json_atomic
-from simbench.scene import Scene
+from simbench.scene import AGENT_STEP, Scene
 from simbench.scene_binary import load_scene, save_scene
 
 FORMAT = "simbench-scene-cache"
@@ -152,8 +152,8 @@ def _second_stage(log, steps, opts: CacheOptions, reference, folder: Path, scena
     from simbench.log_scenes import scene_from_log, with_reference
     from simbench.two_stage import PERTURBATIONS, SECOND_STAGE_DELAY, perturbed_scene
 
-    every = max(int(round(opts.two_stage_every / 0.1)), 1)
-    gap = int(round(opts.interval / 0.1))
+    every = max(int(round(opts.two_stage_every / AGENT_STEP)), 1)
+    gap = int(round(opts.interval / AGENT_STEP))
     last = len(log.ego_states) - 1
     entries = []
     for k in steps:

@@ -14,8 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
+from simbench.atomic_files import write_text_atomic
 from simbench.jsonfile import read_json
 from simbench.scene import (
+    AGENT_STEP,
     NUM_AGENT_FRAMES,
     AgentTracks,
     AgentType,
@@ -203,7 +205,7 @@ def _agents(r: _Reader, frames: int) -> AgentTracks:
             end = tr.get("end_frame", frames).integer(minimum=start + 1)
             c0 = cv.get("center").array((2,), "[x, y] of the box centre at start_frame")
             v0 = cv.get("velocity", [0.0, 0.0]).array((2,), "[vx, vy] in m/s, world frame")
-            steps = np.arange(end - start)[:, None] * 0.1
+            steps = np.arange(end - start)[:, None] * AGENT_STEP
             rows = slice(start, min(end, frames))
             count = rows.stop - rows.start
             center[rows, k], heading[rows, k] = (c0 + steps * v0)[:count], cv.get("heading").number()
@@ -404,7 +406,4 @@ def load_scene_json(path: str | os.PathLike) -> Scene:
 
 def save_scene_json(scene: Scene, path: str | os.PathLike) -> None:
     """Write the JSON form of ``scene`` atomically."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(scene_to_json(scene), indent=1))
-    os.replace(tmp, path)
+    write_text_atomic(Path(path), json.dumps(scene_to_json(scene), indent=1))

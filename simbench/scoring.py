@@ -13,6 +13,7 @@ The pipeline, whose order the data dependencies fix:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,7 +74,6 @@ def score_trajectories(
     *,
     previous_states: np.ndarray | None = None,
     previous_shift: int = EC_SHIFT,
-    tracker: Tracker | None = None,
     ep_normalisation: str = "reference",
 ) -> Scores:
     """Score plans ``(G, K, 3)`` (rear axle, ego frame at t0) in ``scene`` under ``preset``.
@@ -88,9 +88,9 @@ def score_trajectories(
         raise ValueError(f"ep_normalisation: expected 'reference' or 'batch', got {ep_normalisation!r}")
     p = get_preset(preset)
     index = scene if isinstance(scene, SceneIndex) else SceneIndex.build(scene)
-    tracker = tracker or Tracker()
     g = trajectories.num_trajectories
     s = index.scene
+    tracker = _tracker_for(s.ego.vehicle.wheel_base)
     use_human = p.human_filter and s.human is not None
     start = initial_state(s.ego.pose, s.ego.velocity[0], s.ego.acceleration[0], s.ego.velocity[1], s.ego.acceleration[1])
     plans = [resample_plan(trajectories, s.ego.pose, NUM_STATES, tracker.step)]
@@ -115,6 +115,12 @@ def score_trajectories(
     first = {n: v[:g] for n, v in first.items()}
     filtered = _human_filter(agent, raw, p, human_row=len(states) - 1 if use_human else None)
     return Scores(p.name, agent, filtered, first, combine(filtered, p), progress[:g], states[:g])
+
+
+@functools.lru_cache(maxsize=8)
+def _tracker_for(wheel_base: float) -> Tracker:
+    """The scorer's tracker for the scene's vehicle (one per wheel base: its filters are built once)."""
+    return Tracker(wheel_base=wheel_base)
 
 
 def _normalised_progress(

@@ -17,6 +17,7 @@ from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 from simbench.scenario import DEFAULT_TYPES, ScenarioSpec, VehicleType
+from simbench.scene import AGENT_STEP
 from simbench.states import PACIFICA
 
 BUILD_VERSION = 4  # bump when the generated files change
@@ -24,7 +25,7 @@ EGO_ID = "ego"
 EGO_TYPE = "simbench_ego"
 #: Options shared by libsumo runs and the generated .sumocfg (see reference: sumo.md section 1).
 SUMO_OPTIONS = {
-    "step-length": "0.1",
+    "step-length": str(AGENT_STEP),  # SUMO steps at the agent frame rate
     "collision.action": "warn",
     "collision.check-junctions": "true",
     "collision.mingap-factor": "0",

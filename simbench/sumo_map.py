@@ -66,15 +66,8 @@ def extract_map(net, route_edges: tuple[str, ...], start_lane: int) -> SumoMap:
         is_connector=np.array([ln.getEdge().getFunction() == "internal" for ln in lanes]),
         speed_limit=np.array([ln.getSpeed() for ln in lanes], dtype=np.float64),
     )
-    centerline = np.concatenate([centerlines[i] if j == 0 else centerlines[i][1:] for j, i in enumerate(chain)])
-    geometry = MapGeometry(table, _areas(net), np.array(chain, dtype=np.int64), _dedupe(centerline))
+    geometry = MapGeometry(table, _areas(net), np.array(chain, dtype=np.int64), table.chain_centerline(chain))
     return SumoMap(geometry, index, turn_at)
-
-
-def _dedupe(points: np.ndarray) -> np.ndarray:
-    keep = np.ones(len(points), bool)
-    keep[1:] = np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-6
-    return points[keep]
 
 
 def _route_chain(net, route_edges, start_lane: int, index: dict[str, int]) -> tuple[list[int], dict[str, str]]:

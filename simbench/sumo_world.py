@@ -22,9 +22,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from simbench.geometry import wrap_angle
 from simbench.scenario import ScenarioSpec
 from simbench.scene import AGENT_STEP, AgentTracks, AgentType, NavigationCommand, Ragged, RedLights
-from simbench.states import PACIFICA, STATE_SIZE
+from simbench.states import PACIFICA, STATE_SIZE, rear_axle_to_center
 from simbench.states import StateIndex as S
 from simbench.sumo_build import EGO_ID, SUMO_OPTIONS, BuiltScenario, route_files
 from simbench.sumo_map import SumoMap, extract_map, load_net
@@ -179,7 +180,7 @@ class SumoWorld:
         state[S.VELOCITY_X] = v.getSpeed(EGO_ID)
         state[S.ACCELERATION_X] = v.getAcceleration(EGO_ID)
         if previous is not None:
-            dh = (heading - previous[S.HEADING] + math.pi) % (2 * math.pi) - math.pi
+            dh = float(wrap_angle(heading - previous[S.HEADING]))
             state[S.ANGULAR_VELOCITY] = dh / AGENT_STEP
             state[S.ANGULAR_ACCELERATION] = (state[S.ANGULAR_VELOCITY] - previous[S.ANGULAR_VELOCITY]) / AGENT_STEP
             speed = max(state[S.VELOCITY_X], 1e-3)
@@ -190,7 +191,7 @@ class SumoWorld:
         """Keep a shadow on the second lane the ego's box covers, or remove it (see the module docstring)."""
         v = self.sumo.vehicle
         lane_ids = self.map.geometry.lanes.ids
-        center = ego_next[:2] + PACIFICA.rear_axle_to_center * np.array([math.cos(ego_next[S.HEADING]), math.sin(ego_next[S.HEADING])])
+        center = rear_axle_to_center(ego_next[:3], PACIFICA)
         own, _, _ = self._lane_of(center[0], center[1])
         other = None
         c, s = math.cos(ego_next[S.HEADING]), math.sin(ego_next[S.HEADING])
@@ -253,7 +254,7 @@ class SumoWorld:
             return self.time >= when.time - 1e-9
         ax, ay = self.sumo.vehicle.getPosition(actor_id)
         ego = self._ego
-        center = ego[:2] + PACIFICA.rear_axle_to_center * np.array([math.cos(ego[S.HEADING]), math.sin(ego[S.HEADING])])
+        center = rear_axle_to_center(ego[:3], PACIFICA)
         distance = math.hypot(ax - center[0], ay - center[1])
         if when.distance is not None:
             return distance <= when.distance
@@ -353,6 +354,6 @@ class SumoWorld:
         from simbench.geometry import polyline_project
 
         ego = self._ego
-        center = ego[:2] + PACIFICA.rear_axle_to_center * np.array([math.cos(ego[S.HEADING]), math.sin(ego[S.HEADING])])
-        arc, _ = polyline_project(center, self.map.geometry.centerline)
+        center = rear_axle_to_center(ego[:3], PACIFICA)
+        arc, _ = polyline_project(center[:2], self.map.geometry.centerline)
         return float(arc)

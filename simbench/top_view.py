@@ -27,7 +27,7 @@ from simbench.palette import (
     ROAD,
     ROUTE,
 )
-from simbench.scene import AgentType
+from simbench.scene import AGENT_STEP, AgentType
 from simbench.states import PACIFICA, rear_axle_to_center
 
 PIXELS_PER_METRE = 8.0
@@ -91,7 +91,7 @@ def draw_top_view(log: EpisodeLog, step: int, path: Path, title: str = "", highl
     ego_box = box_corners(ego_center[:2], ego_center[2], PACIFICA.length, PACIFICA.width)
     draw.polygon(px(ego_box), fill=EGO, outline=(255, 255, 255))
     speed = float(np.hypot(ego[3], ego[4]))
-    header = f"{log.scenario_id}  {log.policy}  t = {step * 0.1:.1f} s  ego {speed:.1f} m/s"
+    header = f"{log.scenario_id}  {log.policy}  t = {step * AGENT_STEP:.1f} s  ego {speed:.1f} m/s"
     draw.rectangle([0, 0, SIZE[0], 40 if title else 22], fill=(0, 0, 0))
     draw.text((8, 4), header, fill=(255, 255, 255), font=ImageFont.load_default(size=14))
     if title:

@@ -586,3 +586,17 @@ def test_polyline_project_examples():
     np.testing.assert_allclose(dist, [3.0, 2.0, 5.0, np.hypot(10, 10)])
     arc, dist = polyline_project(np.array([[3.0, 4.0]]), np.array([[0.0, 0.0]]))
     assert arc[0] == 0.0 and dist[0] == pytest.approx(5.0)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), closed=st.booleans())
+def test_ragged_row_distances_equal_the_nearest_segment_per_row(seed, closed):
+    """``Ragged.distances`` (all rows at once) against brute force per row, rows of 1 to 6 points, open or closed."""
+    rng = np.random.default_rng(seed)
+    rows = [rng.uniform(-20, 20, size=(int(rng.integers(1, 7)), 2)) for _ in range(int(rng.integers(1, 8)))]
+    point = rng.uniform(-25, 25, size=2)
+    got = Ragged.from_rows(rows).distances(point, closed=closed)
+    want = [brute_segment_distance(point[None], np.vstack([r, r[:1]]) if closed and len(r) > 1 else r)[0] for r in rows]
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-9)
+    picked = Ragged.from_rows(rows).take(np.array([len(rows) - 1, 0]))
+    assert np.array_equal(picked[0], rows[-1]) and np.array_equal(picked[1], rows[0])

@@ -67,9 +67,15 @@ def test_parameter_draws_do_not_depend_on_the_process():
     # Fixed values: a change in how seeds map to draws would silently change every scenario.
     from simbench.scenario import Parameter
 
-    draws = sample_parameters({"gap": Parameter(uniform=(20.0, 40.0))}, "braking_lead", 3)
-    assert draws == {"gap": draws["gap"]} and 20.0 <= draws["gap"] <= 40.0
-    assert sample_parameters({"gap": Parameter(uniform=(20.0, 40.0))}, "braking_lead", 3) == draws
+    import subprocess
+    import sys
+
+    draws = sample_parameters({"gap": Parameter(uniform=(20.0, 40.0)), "k": Parameter(choice=(1.0, 2.0, 3.0))}, "braking_lead", 3)
+    assert draws == {"gap": 29.821, "k": 2.0}  # pinned: every scenario of every suite is built from such draws
+    code = ("from simbench.scenario import Parameter, sample_parameters\n"
+            "print(sample_parameters({'gap': Parameter(uniform=(20.0, 40.0)), 'k': Parameter(choice=(1.0, 2.0, 3.0))}, 'braking_lead', 3))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env={"PYTHONHASHSEED": "123", "PATH": ""}).stdout
+    assert out.strip() == str(draws)  # another process, another hash seed: the same draws
 
 
 def test_suites_list_valid_ids_and_never_share_seeds():

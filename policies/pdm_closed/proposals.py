@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from simbench.geometry import box_corners, polyline_project, to_local, unwrap_angles
+from simbench.geometry import box_corners, polyline_poses, polyline_project, to_local
 from simbench.scene import Scene
 from simbench.states import PACIFICA
 
@@ -27,16 +27,6 @@ def offset_path(line: np.ndarray, offset: float) -> np.ndarray:
     tangent = np.gradient(line, axis=0)
     tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-9)
     return line + offset * np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
-
-
-def path_poses(line: np.ndarray, arc: np.ndarray) -> np.ndarray:
-    """Poses ``(..., 3)`` at arc lengths ``arc`` along ``line``; heading of the segment, unwrapped."""
-    seg = np.diff(line, axis=0)
-    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(seg, axis=1))])
-    heading = unwrap_angles(np.arctan2(seg[:, 1], seg[:, 0]))
-    a = np.clip(arc, 0.0, cum[-1])
-    k = np.clip(np.searchsorted(cum, a, side="right") - 1, 0, len(seg) - 1)
-    return np.stack([np.interp(a, cum, line[:, 0]), np.interp(a, cum, line[:, 1]), heading[k]], axis=-1)
 
 
 def idm_acceleration(speed, target, gap, leader_speed):
@@ -98,7 +88,7 @@ def leaders(scene: Scene, paths: list[np.ndarray], ego_arc: np.ndarray, frame: i
             closer = nearest - front < gap[p]
             if not closer.any():
                 continue
-            heading = path_poses(line, np.array([float(nearest[closer].min())]))[0, 2]
+            heading = polyline_poses(line, np.array([float(nearest[closer].min())]))[0, 2]
             along = float(speeds[m] @ np.array([np.cos(heading), np.sin(heading)]))
             gap[p] = np.where(closer, np.maximum(nearest - front, 0.0), gap[p])
             speed[p] = np.where(closer, along, speed[p])
@@ -129,7 +119,7 @@ def proposals(scene: Scene, speed_limit: float, num_poses: int = 40) -> tuple[np
         v = v + a * STEP
         arc = arc + advance
         out[:, :, k] = arc
-    poses = np.stack([path_poses(paths[p], out[p]) for p in range(n_paths)])  # (3, 5, K, 3)
+    poses = np.stack([polyline_poses(paths[p], out[p]) for p in range(n_paths)])  # (3, 5, K, 3)
     return to_local(poses.reshape(-1, num_poses, 3), ego.pose), paths
 
 

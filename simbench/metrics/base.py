@@ -6,8 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from simbench.trajectory import STEP
+
 NO_VIOLATION = -1
-STEP = 0.1  # [s] between simulated states
 METRIC_NAMES = {"nc": "no at-fault collision", "dac": "drivable area compliance", "ddc": "driving direction compliance",
                 "tlc": "traffic light compliance", "ep": "ego progress", "ttc": "time to collision", "c": "comfort",
                 "lk": "lane keeping", "hc": "history comfort", "ec": "extended comfort"}

@@ -16,14 +16,14 @@ from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from simbench import episode as episode_module  # noqa: E402
-from simbench.episode import run_episode  # noqa: E402
-from simbench.episode_scoring import score_episode  # noqa: E402
 from simbench.policy import make_policy  # noqa: E402
-from simbench.scenario import Background, Ego, GridNetwork, NetworkSpec, RandomTrips, ScenarioSpec  # noqa: E402
-from simbench.suites import load_scenario, load_suite  # noqa: E402
-from simbench.sumo_build import build  # noqa: E402
-from simbench.sumo_world import SumoWorld  # noqa: E402
+from simbench.sim import episode as episode_module  # noqa: E402
+from simbench.sim.episode import run_episode  # noqa: E402
+from simbench.sim.episode_scoring import score_episode  # noqa: E402
+from simbench.sim.scenario import Background, Ego, GridNetwork, NetworkSpec, RandomTrips, ScenarioSpec  # noqa: E402
+from simbench.sim.suites import load_scenario, load_suite  # noqa: E402
+from simbench.sim.sumo_build import build  # noqa: E402
+from simbench.sim.sumo_world import SumoWorld  # noqa: E402
 
 
 class Timers:
@@ -106,8 +106,10 @@ def main() -> None:
     timers.total["sumo step (moveToXY, step, setPreviousSpeed)"] -= record  # step() includes the recording
     total = wall_episodes + wall_scoring
     print(f"\nconstant_velocity on {len(ids)} test scenarios ({sum(vehicles) / len(vehicles):.0f} agents on average):")
-    print(f"  simulated {simulated:.0f} s in {wall_episodes:.1f} s of episodes: real-time factor {simulated / wall_episodes:.0f}x "
-          f"({simulated / total:.0f}x including scoring)")
+    print(
+        f"  simulated {simulated:.0f} s in {wall_episodes:.1f} s of episodes: real-time factor {simulated / wall_episodes:.0f}x "
+        f"({simulated / total:.0f}x including scoring)"
+    )
     print("  share of wall time:")
     timers.total["scoring (episode and every plan)"] = wall_scoring
     timers.total["snapshot (recording agents, lights)"] = record
@@ -115,8 +117,10 @@ def main() -> None:
         print(f"    {label:48} {seconds:7.2f} s  {seconds / total:6.1%}")
     sumo = timers.total["sumo step (moveToXY, step, setPreviousSpeed)"]
     steps = simulated / 0.1
-    print(f"  per step: SUMO {sumo / steps * 1e3:.3f} ms, snapshot {record / steps * 1e3:.3f} ms, "
-          f"scoring {wall_scoring / steps * 1e3:.3f} ms; (snapshot + scoring) / SUMO = {(record + wall_scoring) / sumo:.2f}")
+    print(
+        f"  per step: SUMO {sumo / steps * 1e3:.3f} ms, snapshot {record / steps * 1e3:.3f} ms, "
+        f"scoring {wall_scoring / steps * 1e3:.3f} ms; (snapshot + scoring) / SUMO = {(record + wall_scoring) / sumo:.2f}"
+    )
 
 
 if __name__ == "__main__":

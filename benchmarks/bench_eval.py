@@ -16,13 +16,14 @@ from pathlib import Path
 sys.path.insert(0, os.path.dirname(__file__))
 from common import best_of, machine_unit  # noqa: E402
 
-from simbench.evaluation import evaluate  # noqa: E402
-from simbench.observation import observation_from_scene  # noqa: E402
+from simbench.eval.cache_build import build_cache  # noqa: E402
+from simbench.eval.open_loop import evaluate  # noqa: E402
 from simbench.policy import make_policy  # noqa: E402
-from simbench.scene_binary import load_scene  # noqa: E402
-from simbench.scene_cache import CacheOptions, SceneCache, build_cache  # noqa: E402
+from simbench.scene.binary_form import load_scene_binary  # noqa: E402
+from simbench.scene.cache import CacheOptions, SceneCache  # noqa: E402
+from simbench.scene.observation import observation_from_scene  # noqa: E402
 from simbench.scoring import score_trajectories  # noqa: E402
-from simbench.suites import load_suite  # noqa: E402
+from simbench.sim.suites import load_suite  # noqa: E402
 from simbench.trajectory import Trajectory  # noqa: E402
 
 
@@ -41,7 +42,7 @@ def main() -> None:
           f"{build / max(counts['scenes'], 1) * 1e3:.1f} ms per scene ({build / max(counts['scenes'], 1) / unit:.1f} units)")
     cache = SceneCache(folder)
     entry = cache.entries[len(cache.entries) // 2]
-    load = best_of(lambda: load_scene(folder / entry.file), repeat=7, number=50)
+    load = best_of(lambda: load_scene_binary(folder / entry.file), repeat=7, number=50)
     print(f"scene load (mmap + validation): {load * 1e3:.3f} ms ({load / unit:.3f} units)")
     for policy in ("constant_velocity", "pdm_closed"):
         out = folder.parent / f"eval-{policy}"
@@ -62,9 +63,14 @@ def main() -> None:
     t_forecast = best_of(lambda: forecast_scene(obs), repeat=5)
     t_proposals = best_of(lambda: proposals(forecast, current_speed_limit(obs)), repeat=5)
     poses, _ = proposals(forecast, current_speed_limit(obs))
-    t_scoring = best_of(lambda: score_trajectories(forecast, Trajectory(poses, 0.1), "navsim-v1.1", ep_normalisation="batch"), repeat=5)
-    print(f"PDM-Closed plan: {plan_time * 1e3:.1f} ms per call = forecast {t_forecast * 1e3:.1f} + IDM proposals {t_proposals * 1e3:.1f} "
-          f"+ simulation and scoring of the 15 {t_scoring * 1e3:.1f} ms ({plan_time / unit:.1f} units)")
+    t_scoring = best_of(
+        lambda: score_trajectories(forecast, Trajectory(poses, 0.1), "navsim-v1.1", ep_normalisation="batch"), repeat=5
+    )
+    print(
+        f"PDM-Closed plan: {plan_time * 1e3:.1f} ms per call = forecast {t_forecast * 1e3:.1f} "
+        f"+ IDM proposals {t_proposals * 1e3:.1f} "
+        f"+ simulation and scoring of the 15 {t_scoring * 1e3:.1f} ms ({plan_time / unit:.1f} units)"
+    )
 
 
 if __name__ == "__main__":

@@ -14,13 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from simbench.episode import run_episode
-from simbench.episode_events import failure_step
-from simbench.episode_scoring import episode_metrics, score_episode
+from simbench.eval.closed_loop import reference_progress
+from simbench.media.events import failure_step
 from simbench.policy import make_policy
-from simbench.runner import reference_progress
-from simbench.suites import load_scenario, load_suite
-from simbench.sumo_build import build, default_cache_dir
+from simbench.sim.episode import run_episode
+from simbench.sim.episode_scoring import episode_metrics, score_episode
+from simbench.sim.suites import load_scenario, load_suite
+from simbench.sim.sumo_build import build, default_cache_dir
 
 
 def main() -> None:
@@ -45,8 +45,8 @@ def main() -> None:
             result = score_episode(log, ref, metrics)
             episode_s = time.perf_counter() - t0
 
-            from simbench.replay import write_replay
-            from simbench.top_view import draw_top_view
+            from simbench.media.replay import write_replay
+            from simbench.media.top_view import draw_top_view
 
             t0 = time.perf_counter()
             path = write_replay(log, result, Path(tmp) / f"{sid}.rrd", metrics)
@@ -56,9 +56,15 @@ def main() -> None:
             picture_s = time.perf_counter() - t0
             rows.append((sid, len(log.ego_states), log.agents.num_agents, episode_s, replay_s, picture_s, path.stat().st_size))
     print(f"rerun import: {import_s * 1e3:.0f} ms (once per worker that records)")
-    print(f"{'scenario':28} {'frames':>6} {'agents':>6} {'episode+score':>14} {'replay':>8} {'picture':>8} {'replay/episode':>15} {'.rrd KiB':>9}")
+    print(
+        f"{'scenario':28} {'frames':>6} {'agents':>6} {'episode+score':>14} {'replay':>8} {'picture':>8} "
+        f"{'replay/episode':>15} {'.rrd KiB':>9}"
+    )
     for sid, frames, agents, ep, rp, pic, size in rows:
-        print(f"{sid:28} {frames:6d} {agents:6d} {ep * 1e3:11.0f} ms {rp * 1e3:5.0f} ms {pic * 1e3:5.0f} ms {rp / ep:15.2f} {size / 1024:9.0f}")
+        print(
+            f"{sid:28} {frames:6d} {agents:6d} {ep * 1e3:11.0f} ms {rp * 1e3:5.0f} ms {pic * 1e3:5.0f} ms "
+            f"{rp / ep:15.2f} {size / 1024:9.0f}"
+        )
     ep = np.array([r[3] for r in rows])
     rp = np.array([r[4] for r in rows])
     pic = np.array([r[5] for r in rows])

@@ -16,12 +16,12 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(__file__))
 from common import best_of, grid_scene, machine_unit, random_plans  # noqa: E402
 
-from simbench.ego_areas import EgoRollout  # noqa: E402
 from simbench.metrics import METRICS, raw_progress  # noqa: E402
+from simbench.metrics.rollout import EgoRollout  # noqa: E402
 from simbench.presets import NAVSIM_V1_1, NAVSIM_V2_2  # noqa: E402
-from simbench.scene_binary import load_scene, save_scene  # noqa: E402
-from simbench.scene_index import SceneIndex  # noqa: E402
-from simbench.scene_json import load_scene_json, save_scene_json  # noqa: E402
+from simbench.scene.binary_form import load_scene_binary, save_scene_binary  # noqa: E402
+from simbench.scene.index import SceneIndex  # noqa: E402
+from simbench.scene.json_form import load_scene_json, save_scene_json  # noqa: E402
 from simbench.scoring import score_trajectories  # noqa: E402
 from simbench.tracking import Tracker, initial_state  # noqa: E402
 from simbench.trajectory import resample_plan  # noqa: E402
@@ -70,10 +70,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         jpath, bpath = os.path.join(d, "s.json"), os.path.join(d, "s.bin")
         save_scene_json(scene, jpath)
-        save_scene(scene, bpath)
+        save_scene_binary(scene, bpath)
         tj = best_of(lambda: load_scene_json(jpath), repeat=5)
-        tb = best_of(lambda: load_scene(bpath), repeat=7, number=20)
-        tbn = best_of(lambda: load_scene(bpath, validate=False), repeat=7, number=20)
+        tb = best_of(lambda: load_scene_binary(bpath), repeat=7, number=20)
+        tbn = best_of(lambda: load_scene_binary(bpath, validate=False), repeat=7, number=20)
         print(f"scene load: JSON {tj * 1e3:.2f} ms ({os.path.getsize(jpath) / 1e6:.2f} MB), binary {tb * 1e3:.3f} ms "
               f"({os.path.getsize(bpath) / 1e6:.2f} MB; {tbn * 1e3:.3f} ms without validation); JSON/binary = {tj / tb:.0f}x")
 

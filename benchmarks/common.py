@@ -6,8 +6,8 @@ import time
 
 import numpy as np
 
-from simbench.scene import (
-    AGENT_STEP,
+from simbench.scene.builder import lane_polygon, make_scene
+from simbench.scene.record import (
     NUM_AGENT_FRAMES,
     AgentTracks,
     AreaKind,
@@ -16,7 +16,7 @@ from simbench.scene import (
     MapGeometry,
     Ragged,
 )
-from simbench.scene_builder import lane_polygon, make_scene
+from simbench.states import STEP
 from simbench.trajectory import Trajectory
 
 
@@ -62,7 +62,11 @@ def grid_scene(num_agents: int, blocks: int = 5, spacing: float = 40.0, seed: in
                     s0, s1 = a0 + junction_half, a1 - junction_half
                     if not forward:
                         s0, s1 = s1, s0
-                    line = np.array([[s0, c + offset], [s1, c + offset]]) if axis == 0 else np.array([[c + offset, s0], [c + offset, s1]])
+                    line = (
+                        np.array([[s0, c + offset], [s1, c + offset]])
+                        if axis == 0
+                        else np.array([[c + offset, s0], [c + offset, s1]])
+                    )
                     line = np.array([line[0], line.mean(axis=0), line[1]])
                     rows.append(line)
                     polys.append(lane_polygon(line, w))
@@ -70,8 +74,14 @@ def grid_scene(num_agents: int, blocks: int = 5, spacing: float = 40.0, seed: in
                     route.append(axis == 0 and abs(c) < 1e-9 and forward)
     n = len(rows)
     lanes = Lanes(
-        tuple(ids), Ragged.from_rows(rows), Ragged.from_rows(polys), np.full(n, w),
-        Ragged.from_rows([[] for _ in range(n)], width=None, dtype=np.int64), np.array(route), np.zeros(n, bool), np.full(n, 13.9),
+        tuple(ids),
+        Ragged.from_rows(rows),
+        Ragged.from_rows(polys),
+        np.full(n, w),
+        Ragged.from_rows([[] for _ in range(n)], width=None, dtype=np.int64),
+        np.array(route),
+        np.zeros(n, bool),
+        np.full(n, 13.9),
     )
     areas = []
     for axis in (0, 1):
@@ -83,8 +93,16 @@ def grid_scene(num_agents: int, blocks: int = 5, spacing: float = 40.0, seed: in
     kinds = [AreaKind.ROADBLOCK] * len(areas)
     for cx in coords:
         for cy in coords:
-            areas.append(np.array([[cx - junction_half, cy - junction_half], [cx + junction_half, cy - junction_half],
-                                   [cx + junction_half, cy + junction_half], [cx - junction_half, cy + junction_half]]))
+            areas.append(
+                np.array(
+                    [
+                        [cx - junction_half, cy - junction_half],
+                        [cx + junction_half, cy - junction_half],
+                        [cx + junction_half, cy + junction_half],
+                        [cx - junction_half, cy + junction_half],
+                    ]
+                )
+            )
             kinds.append(AreaKind.INTERSECTION)
     area_table = Areas(tuple(f"area_{k}" for k in range(len(areas))), np.array(kinds, np.int8), Ragged.from_rows(areas))
     centerline = np.array([[-half, -0.5 * w], [half, -0.5 * w]])
@@ -99,7 +117,7 @@ def _agents_on_lanes(rows, num_agents: int, rng) -> AgentTracks:
     """Agents driving along lanes within 60 m of the ego, at least 10 m apart on a lane, none on the
     ego's own lane within 25 m: dense but plausible traffic (random placement would put cars on
     top of the ego and of each other, which real traffic never does)."""
-    t = np.arange(NUM_AGENT_FRAMES) * AGENT_STEP
+    t = np.arange(NUM_AGENT_FRAMES) * STEP
     center = np.zeros((NUM_AGENT_FRAMES, num_agents, 2))
     heading = np.zeros((NUM_AGENT_FRAMES, num_agents))
     velocity = np.zeros((NUM_AGENT_FRAMES, num_agents, 2))
@@ -127,8 +145,14 @@ def _agents_on_lanes(rows, num_agents: int, rng) -> AgentTracks:
         velocity[:, k] = speed * u
         k += 1
     return AgentTracks(
-        tuple(f"agent_{k}" for k in range(num_agents)), np.zeros(num_agents, np.int8), np.full(num_agents, 4.6),
-        np.full(num_agents, 1.9), center, heading, velocity, np.ones((NUM_AGENT_FRAMES, num_agents), bool),
+        tuple(f"agent_{k}" for k in range(num_agents)),
+        np.zeros(num_agents, np.int8),
+        np.full(num_agents, 4.6),
+        np.full(num_agents, 1.9),
+        center,
+        heading,
+        velocity,
+        np.ones((NUM_AGENT_FRAMES, num_agents), bool),
     )
 
 

@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from simbench.observation import Observation
-from simbench.policy import ScenarioInfo
-from simbench.trajectory import Trajectory
+from simbench import Observation, ScenarioInfo, Trajectory
 
 
 class ConstantVelocity:

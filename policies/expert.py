@@ -5,9 +5,7 @@ The closed loop never calls ``plan``: it sees ``drives_in_sumo`` and leaves the 
 
 from __future__ import annotations
 
-from simbench.observation import Observation
-from simbench.policy import ScenarioInfo
-from simbench.trajectory import Trajectory
+from simbench import Observation, ScenarioInfo, Trajectory
 
 
 class ExpertPolicy:

@@ -9,11 +9,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from simbench.geometry import polyline_poses, polyline_project, to_local
-from simbench.observation import Observation
-from simbench.policy import ScenarioInfo
-from simbench.states import PACIFICA, rear_axle_to_center
-from simbench.trajectory import Trajectory
+from simbench import (
+    PACIFICA,
+    STEP,
+    Observation,
+    ScenarioInfo,
+    Trajectory,
+    polyline_poses,
+    polyline_project,
+    rear_axle_to_center,
+    to_local,
+)
 
 
 def idm_acceleration(speed, target, gap, leader_speed, accel=1.5, decel=3.0, min_gap=2.0, headway=1.5, exponent=4.0):
@@ -41,7 +47,7 @@ class IDMPolicy:
         s0, _ = polyline_project(rear_axle_to_center(ego.pose, ego.vehicle)[:2], line)
         gap, leader_speed = self._leader(observation, line, float(s0))
         target = observation.speed_limit if np.isfinite(observation.speed_limit) else self.fallback_speed
-        dt, s, v = 0.1, float(s0), float(max(ego.velocity[0], 0.0))
+        dt, s, v = STEP, float(s0), float(max(ego.velocity[0], 0.0))
         arcs = []
         steps_per_pose = int(round(self.interval / dt))
         for k in range(int(round(self.horizon / dt))):

@@ -1,7 +1,7 @@
 """Remote: sends each Observation as JSON to an HTTP endpoint and reads back a Trajectory.
 
 For planners that run in another process or on another machine. The endpoint receives
-``POST`` JSON (``simbench.observation_json``; ``{"reset": {...}}`` at episode start) and answers
+``POST`` JSON (``simbench.scene.observation_json``; ``{"reset": {...}}`` at episode start) and answers
 ``{"poses": [[x, y, heading], ...], "interval": 0.5}``. Configure with ``SIMBENCH_REMOTE_URL`` (or
 ``url=``) and ``SIMBENCH_REMOTE_TIMEOUT`` seconds (default 10).
 """
@@ -14,10 +14,7 @@ import urllib.error
 import urllib.request
 from dataclasses import asdict
 
-from simbench.observation import Observation
-from simbench.observation_json import observation_to_json, trajectory_from_json
-from simbench.policy import ScenarioInfo
-from simbench.trajectory import Trajectory
+from simbench import Observation, ScenarioInfo, Trajectory, observation_to_json, trajectory_from_json
 
 
 class RemotePolicyError(RuntimeError):
@@ -36,7 +33,9 @@ class RemotePolicy:
         self.raster = raster
 
     def _post(self, payload: dict) -> dict:
-        request = urllib.request.Request(self.url, data=json.dumps(payload).encode(), headers={"Content-Type": "application/json"})
+        request = urllib.request.Request(
+            self.url, data=json.dumps(payload).encode(), headers={"Content-Type": "application/json"}
+        )
         try:
             with urllib.request.urlopen(request, timeout=self.timeout) as response:
                 body = response.read()

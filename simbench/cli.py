@@ -3,32 +3,38 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
+from pathlib import Path
 
-from simbench.episode_media import RECORD_MODES
+import yaml
+from rich.console import Console
+from rich.table import Table
+
+from simbench.eval.cache_build import build_cache
+from simbench.eval.closed_loop import RunConfig, default_out, run_suite
+from simbench.eval.open_loop import evaluate
+from simbench.media.viewer import GRPC_PORT, WEB_VIEWER_PORT, find_replays, has_display, run_viewer, viewer_command
+from simbench.media.writer import RECORD_MODES
 from simbench.presets import PRESETS
-from simbench.replay_viewer import GRPC_PORT, WEB_VIEWER_PORT
-
-
-def _load_scene(path: str):
-    if path.endswith(".json"):
-        from simbench.scene_json import load_scene_json
-
-        return load_scene_json(path)
-    from simbench.scene_binary import load_scene
-
-    return load_scene(path)
+from simbench.report.compare import compare_runs
+from simbench.report.pages import write_report
+from simbench.report.progress import Tally, progress_bar
+from simbench.report.summary import two_stage_sentence
+from simbench.report.table import compare_table, eval_table, scores_table, summary_table
+from simbench.scene.cache import CacheOptions, SceneCache
+from simbench.scene.files import load_scene
+from simbench.scene.trajectory_json import load_trajectories
+from simbench.scoring import score_trajectories
+from simbench.sim.suites import family_files, load_scenario, load_suite
+from simbench.sim.sumo_build import build
 
 
 def cmd_score(args: argparse.Namespace) -> int:
-    from simbench.report_table import scores_table
-    from simbench.scoring import score_trajectories
-    from simbench.trajectory_io import load_trajectories
-
     try:
-        scene = _load_scene(args.scene)
+        scene = load_scene(args.scene)
         names, plans = load_trajectories(args.trajectories)
     except (ValueError, OSError) as e:
         print(f"simbench score: {e}", file=sys.stderr)
@@ -44,17 +50,19 @@ def cmd_score(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from simbench.progress import Tally, progress_bar
-    from simbench.report_table import summary_table
-    from simbench.runner import RunConfig, default_out, execute
-    from simbench.suites import load_suite
-
     try:
         ids = (args.scenario,) if args.scenario else load_suite(args.suite).scenario_ids
-        config = RunConfig(args.policy, args.suite, tuple(ids), Path(args.out) if args.out else default_out(args.policy, args.suite, args.resume),
-                           args.workers, args.resume, args.seed, Path(args.cache_dir) if args.cache_dir else None, record=args.record)
+        config = RunConfig(
+            args.policy,
+            args.suite,
+            tuple(ids),
+            Path(args.out) if args.out else default_out(args.policy, args.suite, args.resume),
+            args.workers,
+            args.resume,
+            args.seed,
+            Path(args.cache_dir) if args.cache_dir else None,
+            record=args.record,
+        )
         tally = Tally("EPDMS")
         with progress_bar(f"{args.policy} on {args.suite}", len(ids)) as (progress, task):
 
@@ -67,7 +75,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                 tally.add(record)
                 progress.update(task, advance=1, info=tally.info())
 
-            records, summary = execute(config, on_result, on_resume)
+            records, summary = run_suite(config, on_result, on_resume)
     except (ValueError, OSError, TypeError) as e:
         print(f"simbench run: {e}", file=sys.stderr)
         return 2
@@ -80,18 +88,12 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _write_report(run_dir) -> None:
-    from simbench.report import write_report
-
     html, md = write_report(run_dir)
     replays = len(list((run_dir / "replays").glob("*.rrd"))) if (run_dir / "replays").is_dir() else 0
     print(f"report: {html} ({md.name}); {replays} replays: simbench replay {run_dir}")
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from simbench.replay_viewer import find_replays, has_display, run_viewer, viewer_command
-
     try:
         files = find_replays(Path(args.run_dir), args.scenario)
         command = viewer_command(files, web=args.web, port=args.port, grpc_port=args.grpc_port)
@@ -110,8 +112,6 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     try:
         _write_report(Path(args.run_dir))
     except (FileNotFoundError, ValueError) as e:
@@ -121,11 +121,6 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from simbench.report_table import compare_table
-    from simbench.run_compare import compare_runs
-
     try:
         comparison = compare_runs(Path(args.run_a), Path(args.run_b))
     except (FileNotFoundError, ValueError) as e:
@@ -140,25 +135,18 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_scenarios(args: argparse.Namespace) -> int:
-    from simbench.suites import family_files, load_scenario, load_suite
-
     try:
         if args.action == "list":
             ids = load_suite(args.suite).scenario_ids if args.suite else None
             for family, path in family_files().items():
-                import yaml
-
                 raw = yaml.safe_load(path.read_text())
                 count = f"  ({sum(1 for i in ids if i.startswith(family + '-'))} in {args.suite})" if ids else ""
                 print(f"{family:22} {raw.get('description', '')}{count}")
             return 0
         spec, spec_dir = load_scenario(args.id)
         if args.action == "show":
-            import dataclasses
-
             print(json.dumps(dataclasses.asdict(spec), indent=1, default=str))
             return 0
-        from simbench.sumo_build import build
 
         built = build(spec, spec_dir)
         print(f"{built.folder}\n  sumo-gui -c {built.config_file}\n  netedit {built.net_file}")
@@ -169,15 +157,6 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 
 
 def cmd_cache(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from rich.console import Console
-    from rich.table import Table
-
-    from simbench.progress import progress_bar
-    from simbench.scene_cache import CacheOptions, SceneCache, build_cache
-    from simbench.suites import load_suite
-
     try:
         if args.action == "info":
             cache = SceneCache(args.dir)
@@ -216,13 +195,6 @@ def cmd_cache(args: argparse.Namespace) -> int:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from simbench.evaluation import evaluate, two_stage_sentence
-    from simbench.progress import Tally, progress_bar
-    from simbench.report_table import eval_table
-    from simbench.scene_cache import SceneCache
-
     try:
         cache = SceneCache(args.cache)
         scenarios = len({e.scenario_id for e in cache.entries})
@@ -240,8 +212,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
                     tally.add(row)
                 progress.update(task, advance=1, info=tally.info())
 
-            records, summary = evaluate(args.policy, Path(args.cache), args.preset, out, args.workers, args.resume, on_result, args.record,
-                                        on_resume)
+            records, summary = evaluate(
+                args.policy, Path(args.cache), args.preset, out, args.workers, args.resume, on_result, args.record, on_resume
+            )
     except (ValueError, OSError, TypeError) as e:
         print(f"simbench eval: {e}", file=sys.stderr)
         return 2
@@ -271,8 +244,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, default=0, help="seed handed to the policy (scenarios keep their own seeds)")
     run.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     run.add_argument("--cache-dir", help="where built scenarios and reference runs are cached (default: ~/.cache/simbench)")
-    run.add_argument("--record", default="failures", choices=RECORD_MODES,
-                     help="write rerun replays (OUT/replays/ID.rrd) of the failed scenarios, of all, or of none (default: failures)")
+    run.add_argument(
+        "--record",
+        default="failures",
+        choices=RECORD_MODES,
+        help="write rerun replays (OUT/replays/ID.rrd) of the failed scenarios, of all, or of none (default: failures)",
+    )
     run.set_defaults(run=cmd_run)
 
     replay = sub.add_parser("replay", help="open a run's recordings in the rerun viewer")
@@ -280,7 +257,12 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--scenario", help="just this scenario id (default: every recording, lowest score first)")
     replay.add_argument("--web", action="store_true", help="serve the web viewer on localhost instead of opening a window")
     replay.add_argument("--port", type=int, default=WEB_VIEWER_PORT, help=f"web viewer port (default: {WEB_VIEWER_PORT})")
-    replay.add_argument("--grpc-port", type=int, default=GRPC_PORT, help=f"port of the gRPC server that feeds the web viewer (default: {GRPC_PORT})")
+    replay.add_argument(
+        "--grpc-port",
+        type=int,
+        default=GRPC_PORT,
+        help=f"port of the gRPC server that feeds the web viewer (default: {GRPC_PORT})",
+    )
     replay.add_argument("--print-command", action="store_true", help="print the rerun command instead of running it")
     replay.set_defaults(run=cmd_replay)
 
@@ -311,8 +293,13 @@ def build_parser() -> argparse.ArgumentParser:
     cbuild.add_argument("--out", help="cache folder (default: cache/SUITE)")
     cbuild.add_argument("--resume", action="store_true", help="continue an interrupted build")
     cbuild.add_argument("--native-10hz", action="store_true", help="keep SUMO's 10 Hz actor states (NAVSIM interpolates 2 Hz)")
-    cbuild.add_argument("--two-stage-every", type=float, default=0.0, metavar="SECONDS",
-                        help="also cache v2.2 second-stage scenes for a group every SECONDS (0: none)")
+    cbuild.add_argument(
+        "--two-stage-every",
+        type=float,
+        default=0.0,
+        metavar="SECONDS",
+        help="also cache v2.2 second-stage scenes for a group every SECONDS (0: none)",
+    )
     cinfo = cache_sub.add_parser("info", help="scene counts per split and family")
     cinfo.add_argument("dir")
     cache.set_defaults(run=cmd_cache)
@@ -324,8 +311,12 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ev.add_argument("--out", help="output folder (default: runs/eval-POLICY-CACHE-PRESET)")
     ev.add_argument("--resume", action="store_true")
-    ev.add_argument("--record", default="failures", choices=RECORD_MODES,
-                    help="write rerun replays (OUT/replays/SCENE.rrd) of the failed scenes, of all, or of none (default: failures)")
+    ev.add_argument(
+        "--record",
+        default="failures",
+        choices=RECORD_MODES,
+        help="write rerun replays (OUT/replays/SCENE.rrd) of the failed scenes, of all, or of none (default: failures)",
+    )
     ev.set_defaults(run=cmd_eval)
     return parser
 

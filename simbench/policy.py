@@ -1,6 +1,6 @@
 """The policy API: a small protocol, and a registry filled from entry points and ``module:Class``.
 
-A policy plans from an :class:`~simbench.observation.Observation` and returns a
+A policy plans from an :class:`~simbench.scene.observation.Observation` and returns a
 :class:`~simbench.trajectory.Trajectory` (rear axle, ego frame at t0, by default 8 poses at 0.5 s).
 See ``docs/policy-api.md``.
 """
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import Protocol, runtime_checkable
 
-from simbench.observation import Observation
+from simbench.scene.observation import Observation
 from simbench.trajectory import Trajectory
 
 ENTRY_POINT_GROUP = "simbench.policies"
@@ -65,7 +65,7 @@ def registered() -> dict[str, object]:
     return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
 
 
-def load_policy_class(name: str):
+def load_policy(name: str):
     """The policy class for a registered ``name`` or a ``module:Class`` path; unknown names list the known ones."""
     if ":" in name:
         module, _, attr = name.partition(":")
@@ -81,4 +81,4 @@ def load_policy_class(name: str):
 
 
 def make_policy(name: str, **kwargs) -> Policy:
-    return load_policy_class(name)(**kwargs)
+    return load_policy(name)(**kwargs)

@@ -31,7 +31,11 @@ class Preset:
 
     def __post_init__(self) -> None:
         known = set(METRICS) | set(PAIRWISE_METRICS)
-        for field_name, names in (("multipliers", self.multipliers), ("weights", [n for n, _ in self.weights]), ("filterable", self.filterable)):
+        for field_name, names in (
+            ("multipliers", self.multipliers),
+            ("weights", [n for n, _ in self.weights]),
+            ("filterable", self.filterable),
+        ):
             unknown = [n for n in names if n not in known]
             if unknown:
                 raise ValueError(f"Preset {self.name!r}.{field_name}: unknown metrics {unknown}; known: {sorted(known)}")

@@ -18,12 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simbench.ego_areas import EgoRollout
 from simbench.metrics import METRICS, extended_comfort, raw_progress
+from simbench.metrics.rollout import EgoRollout
 from simbench.presets import Preset
 from simbench.presets import preset as get_preset
-from simbench.scene import Scene
-from simbench.scene_index import SceneIndex
+from simbench.scene.index import SceneIndex
+from simbench.scene.record import Scene
 from simbench.tracking import Tracker, initial_state
 from simbench.trajectory import NUM_STATES, Trajectory, resample_plan
 
@@ -79,7 +79,8 @@ def score_trajectories(
     """Score plans ``(G, K, 3)`` (rear axle, ego frame at t0) in ``scene`` under ``preset``.
 
     ``previous_states`` ``(G, 41, 11)`` or ``(1, 41, 11)``: the simulated states of the plans made
-    ``previous_shift`` steps (0.1 s each; NAVSIM: 5) earlier (``Scores.states`` of that call), for EC. ``ep_normalisation``: ``"reference"``
+    ``previous_shift`` steps (0.1 s each; NAVSIM: 5) earlier (``Scores.states`` of that call), for EC.
+    ``ep_normalisation``: ``"reference"``
     (each plan against the reference alone: the value it would get scored alone) or ``"batch"``
     (NAVSIM's scorer on a set of proposals: against the best of all plans and the reference, as
     PDM-Closed selects among its proposals).

@@ -12,6 +12,9 @@ from enum import IntEnum
 
 import numpy as np
 
+#: [s] the one simulation step: SUMO's step-length, agent frames, and the 41 scored states (NAVSIM's 10 Hz).
+STEP = 0.1
+
 
 class StateIndex(IntEnum):
     """Field positions in an ego state vector."""

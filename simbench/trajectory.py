@@ -12,12 +12,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from simbench.geometry import to_world, unwrap_angles, wrap_angle
+from simbench.states import STEP
 
 #: NAVSIM's default sampling: 8 poses at 0.5 s (4 s).
 DEFAULT_INTERVAL = 0.5
 #: Simulation grid used for scoring: 41 states, t = 0 ... 4 s at 0.1 s.
 NUM_STATES = 41
-STEP = 0.1
 
 
 @dataclass(frozen=True, slots=True)

@@ -8,8 +8,8 @@ import signal
 
 import numpy as np
 
-from simbench.observation import Observation
 from simbench.policy import ScenarioInfo
+from simbench.scene.observation import Observation
 from simbench.trajectory import Trajectory
 
 
@@ -50,11 +50,11 @@ class KillOnParked:
 
 def episode_fingerprint(scenario_id: str, policy: str) -> tuple[str, dict]:
     """A hash of the executed ego states and agent tracks, and the scores, of one episode (run in a worker)."""
-    from simbench.episode import run_episode
-    from simbench.episode_scoring import score_episode
     from simbench.policy import make_policy
-    from simbench.suites import load_scenario
-    from simbench.sumo_build import build
+    from simbench.sim.episode import run_episode
+    from simbench.sim.episode_scoring import score_episode
+    from simbench.sim.suites import load_scenario
+    from simbench.sim.sumo_build import build
 
     spec, folder = load_scenario(scenario_id)
     log = run_episode(build(spec, folder), make_policy(policy))

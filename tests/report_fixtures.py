@@ -7,7 +7,7 @@ from pathlib import Path
 
 from PIL import Image
 
-from simbench.results import append_record
+from simbench.util.jsonl import append_record
 
 SUB = ("nc", "dac", "ddc", "tlc", "ep", "ttc", "c", "lk", "hc", "ec")
 ODD_ID = "odd lane#1 ?%&-9001"  # characters that must be URL-quoted in a link
@@ -46,7 +46,14 @@ def run_record(sid: str, family: str, epdms: float, **scores) -> dict:
 
 
 def error_record(sid: str, family: str, message: str) -> dict:
-    return {"scenario_id": sid, "family": family, "seed": int(sid.rsplit("-", 1)[1]), "policy": "idm", "status": "error", "error": message}
+    return {
+        "scenario_id": sid,
+        "family": family,
+        "seed": int(sid.rsplit("-", 1)[1]),
+        "policy": "idm",
+        "status": "error",
+        "error": message,
+    }
 
 
 def closed_loop_records() -> list[dict]:
@@ -56,7 +63,11 @@ def closed_loop_records() -> list[dict]:
         run_record("braking_lead-9001", "braking_lead", 0.81, ttc=0.4),
         run_record("braking_lead-9002", "braking_lead", 0.93, ep=0.7),
         run_record("braking_lead-9003", "braking_lead", 0.97),
-        error_record("braking_lead-9004", "braking_lead", "RuntimeError: SUMO closed the connection\nTraceback (most recent call last):\n  x"),
+        error_record(
+            "braking_lead-9004",
+            "braking_lead",
+            "RuntimeError: SUMO closed the connection\nTraceback (most recent call last):\n  x",
+        ),
         run_record("free_lane-9000", "free_lane", 0.55, dac=0.0, lk=0.3) | {"first_violation_s": {"dac": 7.5}},
         run_record("free_lane-9001", "free_lane", 0.62, ep=0.2),
         run_record("free_lane-9002", "free_lane", 0.99),
@@ -79,29 +90,65 @@ def closed_loop_records() -> list[dict]:
 
 def scored(sid: str, epdms: float, nc: float = 1.0, ep: float = 1.0, ec: float | None = None) -> dict:
     """An ok closed-loop record of family ``sid`` less its seed, with PDMS = EPDMS."""
-    scores = {"nc": nc, "dac": 1.0, "ddc": 1.0, "tlc": 1.0, "ep": ep, "epdms": epdms, "pdms": epdms} | ({"ec": ec} if ec is not None else {})
-    return {"scenario_id": sid, "family": sid.rsplit("-", 1)[0], "seed": int(sid.rsplit("-", 1)[1]), "policy": "idm", "status": "ok",
-            "scores": scores}
+    scores = {"nc": nc, "dac": 1.0, "ddc": 1.0, "tlc": 1.0, "ep": ep, "epdms": epdms, "pdms": epdms} | (
+        {"ec": ec} if ec is not None else {}
+    )
+    return {
+        "scenario_id": sid,
+        "family": sid.rsplit("-", 1)[0],
+        "seed": int(sid.rsplit("-", 1)[1]),
+        "policy": "idm",
+        "status": "ok",
+        "scores": scores,
+    }
 
 
 def errored(sid: str) -> dict:
     """An error closed-loop record of family ``sid`` less its seed."""
-    return {"scenario_id": sid, "family": sid.rsplit("-", 1)[0], "seed": int(sid.rsplit("-", 1)[1]), "policy": "idm", "status": "error",
-            "error": "RuntimeError: boom"}
+    return {
+        "scenario_id": sid,
+        "family": sid.rsplit("-", 1)[0],
+        "seed": int(sid.rsplit("-", 1)[1]),
+        "policy": "idm",
+        "status": "error",
+        "error": "RuntimeError: boom",
+    }
 
 
 def compared_runs(root: Path) -> tuple[Path, Path]:
     """Run folders ``root/a`` and ``root/b``: f1 in both, f2 only in A, f3 only in B; EC only in B; f1-1 starts failing
     (NC 0), f1-2 stops (error -> ok). B − A: f1 EPDMS 1.4/3 − 0.7, f1 EP 2.3/3 − 0.7, overall EPDMS 2.36/4 − 1.8/3."""
-    a = make_run(root / "a", [scored("f1-1", 0.9, ep=0.8), errored("f1-2"), scored("f1-3", 0.5, ep=0.6), scored("f2-1", 0.4, ep=0.4)],
-                 SMALL_CONFIG)
-    b = make_run(root / "b", [scored("f1-1", 0.0, nc=0.0, ep=0.7, ec=0.9), scored("f1-2", 0.8, ep=1.0, ec=0.5),
-                              scored("f1-3", 0.6, ep=0.6, ec=0.7), scored("f3-1", 0.96, ec=1.0)], SMALL_CONFIG)
+    a = make_run(
+        root / "a",
+        [scored("f1-1", 0.9, ep=0.8), errored("f1-2"), scored("f1-3", 0.5, ep=0.6), scored("f2-1", 0.4, ep=0.4)],
+        SMALL_CONFIG,
+    )
+    b = make_run(
+        root / "b",
+        [
+            scored("f1-1", 0.0, nc=0.0, ep=0.7, ec=0.9),
+            scored("f1-2", 0.8, ep=1.0, ec=0.5),
+            scored("f1-3", 0.6, ep=0.6, ec=0.7),
+            scored("f3-1", 0.96, ec=1.0),
+        ],
+        SMALL_CONFIG,
+    )
     return a, b
 
 
 def eval_run(folder: Path, preset: str | None, score: float) -> Path:
-    """An eval run folder with one ok scene of family f1 scoring ``score`` (EP the same), under ``preset`` (none recorded where None)."""
-    record = {"scene_id": "f1-1000-t0020", "scenario_id": "f1-1000", "family": "f1", "split": "test", "status": "ok", "score": score,
-              "filtered": {"nc": 1.0, "ep": score}, "raw": {"nc": 1.0, "ep": score}}
-    return make_run(folder, [record], {"kind": "eval", "policy": "idm", "cache": "cache/test"} | ({"preset": preset} if preset else {}))
+    """An eval run folder with one ok scene of family f1 scoring ``score`` (EP the same), under ``preset``
+    (none recorded where None)."""
+    record = {
+        "scene_id": "f1-1000-t0020",
+        "scenario_id": "f1-1000",
+        "family": "f1",
+        "split": "test",
+        "status": "ok",
+        "score": score,
+        "filtered": {"nc": 1.0, "ep": score},
+        "raw": {"nc": 1.0, "ep": score},
+    }
+    return make_run(
+        folder, [record], {"kind": "eval", "policy": "idm", "cache": "cache/test"} | ({"preset": preset} if preset else {})
+    )

@@ -8,10 +8,10 @@ import pytest
 from report_fixtures import closed_loop_records, compared_runs, eval_run, make_run
 
 from simbench.cli import main
-from simbench.report_html import render_html
-from simbench.report_markdown import render_markdown
-from simbench.run_compare import compare_runs
-from simbench.run_folder import load_run
+from simbench.report.compare import compare_runs
+from simbench.report.folder import load_results_folder
+from simbench.report.html import render_html
+from simbench.report.markdown import render_markdown
 
 
 @pytest.mark.parametrize("stale", [False, True], ids=["fresh", "stale"])
@@ -23,7 +23,7 @@ def test_report_writes_both_files_and_prints_where(tmp_path, capsys, stale):
         md_path.write_text("stale report\n")
     assert main(["report", str(run)]) == 0
     out, err = capsys.readouterr()
-    folder = load_run(run)
+    folder = load_results_folder(run)
     assert html_path.read_text() == render_html(folder) and "stale" not in html_path.read_text()
     assert md_path.read_text() == render_markdown(folder) and "stale" not in md_path.read_text()
     assert out == f"report: {html_path} (report.md); 0 replays: simbench replay {run}\n"

@@ -8,17 +8,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import built  # noqa: E402
+from fixture_scenarios import built  # noqa: E402
 
-from simbench.episode import run_episode
-from simbench.episode_scoring import score_episode
+from simbench.eval.closed_loop import RunConfig, run_suite
 from simbench.policy import make_policy
-from simbench.runner import RunConfig, execute
+from simbench.sim.episode import run_episode
+from simbench.sim.episode_scoring import score_episode
+from simbench.sim.suites import load_suite
+from simbench.sim.sumo_world import SumoWorld, heading_from_sumo, heading_to_sumo
 from simbench.states import PACIFICA
 from simbench.states import StateIndex as S
-from simbench.suites import load_suite
-from simbench.sumo_world import SumoWorld, heading_from_sumo, heading_to_sumo
-from simbench.workers import WorkerPool
+from simbench.util.workers import WorkerPool
 
 FIXTURES = Path(__file__).parent / "scenarios"
 
@@ -110,7 +110,7 @@ def _comparable(records):
 
 def test_a_killed_worker_costs_one_scenario_and_the_run_finishes(tmp_path):
     ids = load_suite("fixtures").scenario_ids
-    records, summary = execute(RunConfig("policies_for_tests:KillOnParked", "fixtures", ids, tmp_path / "run", workers=2))
+    records, summary = run_suite(RunConfig("policies_for_tests:KillOnParked", "fixtures", ids, tmp_path / "run", workers=2))
     by_id = {r["scenario_id"]: r for r in records}
     assert set(by_id) == set(ids)
     assert by_id["parked_ahead-0001"]["status"] == "error" and "died" in by_id["parked_ahead-0001"]["error"]
@@ -121,14 +121,14 @@ def test_a_killed_worker_costs_one_scenario_and_the_run_finishes(tmp_path):
 
 def test_resume_after_an_interruption_completes_with_the_same_results(tmp_path):
     ids = load_suite("fixtures").scenario_ids
-    full, _ = execute(RunConfig("idm", "fixtures", ids, tmp_path / "full", workers=1))
+    full, _ = run_suite(RunConfig("idm", "fixtures", ids, tmp_path / "full", workers=1))
     # An interrupted run: one finished record and a torn line being written when it stopped.
     (tmp_path / "part").mkdir()
     lines = (tmp_path / "full" / "results.jsonl").read_text().splitlines()
     (tmp_path / "part" / "results.jsonl").write_text(lines[0] + "\n" + lines[1][: len(lines[1]) // 2])
     with pytest.raises(FileExistsError, match="--resume"):
-        execute(RunConfig("idm", "fixtures", ids, tmp_path / "part", workers=1))
-    resumed, summary = execute(RunConfig("idm", "fixtures", ids, tmp_path / "part", workers=2, resume=True))
+        run_suite(RunConfig("idm", "fixtures", ids, tmp_path / "part", workers=1))
+    resumed, summary = run_suite(RunConfig("idm", "fixtures", ids, tmp_path / "part", workers=2, resume=True))
     assert _comparable(resumed) == _comparable(full)
     assert json.loads((tmp_path / "part" / "summary.json").read_text()) == summary
 
@@ -136,7 +136,7 @@ def test_resume_after_an_interruption_completes_with_the_same_results(tmp_path):
 def test_an_ego_driving_the_lane_centreline_stays_on_it_within_5cm_in_the_closed_loop():
     """The whole loop (plan, tracker, moveToXY, SUMO step) on a straight lane for 10 s."""
     b = built("follow_stop-0001")
-    from simbench.episode import observe
+    from simbench.sim.episode import observe
     from simbench.tracking import Tracker
 
     policy, tracker = make_policy("idm"), Tracker()
@@ -156,7 +156,8 @@ def _straddle(shadow: bool) -> tuple[float, list]:
     """The ego slows to 2 m/s astride its lane boundary; returns the left-lane follower's lowest speed."""
     with SumoWorld(built("straddle-0001"), shadow=shadow) as world:
         lanes = world.map.geometry.lanes
-        y_mid = (lanes.centerlines[world.map.lane_index["WE_0"]][0, 1] + lanes.centerlines[world.map.lane_index["WE_1"]][0, 1]) / 2
+        index = world.map.lane_index
+        y_mid = (lanes.centerlines[index["WE_0"]][0, 1] + lanes.centerlines[index["WE_1"]][0, 1]) / 2
         state, lowest = world.ego_state, math.inf
         for _ in range(100):
             state = state.copy()

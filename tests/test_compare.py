@@ -1,4 +1,4 @@
-"""``simbench.run_compare.compare_runs`` and ``report_table.compare_table`` on two synthetic run folders with known means."""
+"""``simbench.report.compare.compare_runs`` and ``report_table.compare_table`` on two synthetic run folders with known means."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import pytest
 from report_fixtures import compared_runs, eval_run
 from rich.console import Console
 
-from simbench.report_table import compare_table
-from simbench.run_compare import compare_runs
+from simbench.report.compare import compare_runs
+from simbench.report.table import compare_table
 
 
 @pytest.fixture

@@ -1,7 +1,7 @@
 """Property tests for the geometry stack against independent oracles.
 
 - FCL's narrow phase (``BoxCollider.overlaps``) against a vectorised separating-axis test (the 4-axis
-  formula of shared/reference/libraries.md section 3.1), on random and near-touching oriented boxes.
+  formula for two oriented rectangles: project both onto the four edge normals), on random and near-touching oriented boxes.
 - The broad phase (``candidate_pairs``) never drops a pair that FCL says collides.
 - Frame transforms round-trip; ``wrap_angle`` lands in [-pi, pi).
 - ``segment_hits_box`` against dense sampling along the segment.
@@ -24,18 +24,18 @@ from simbench.geometry import (
     to_world,
     wrap_angle,
 )
-from simbench.map_index import PolygonIndex
-from simbench.scene import Ragged
+from simbench.scene.polygon_index import PolygonIndex
+from simbench.scene.record import Ragged
 
 FAST = settings(max_examples=250, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
 BATCH = settings(max_examples=40, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
-TOUCH_EXCLUSION = 1e-6  # |SAT margin| below this is ambiguous (libraries.md section 3.2)
+TOUCH_EXCLUSION = 1e-6  # |SAT margin| below this is ambiguous (FCL and the SAT test disagree on exact contact)
 
 seeds = st.integers(min_value=0, max_value=2**32 - 1)
 
 
 # --------------------------------------------------------------------------------------------------
-# Independent oracle: the separating-axis test of libraries.md section 3.1.
+# Independent oracle: the separating-axis test on the four edge normals of the two boxes.
 # --------------------------------------------------------------------------------------------------
 
 
@@ -68,7 +68,7 @@ def touching_distance(ti, ai, bi, tj, aj, bj, phi, iterations=80):
 
 
 def random_box_pairs(rng: np.random.Generator, count: int, near_touching: bool):
-    """Box pairs (centres, yaws, sizes) in the setting of libraries.md section 3.2."""
+    """Box pairs (centres, yaws, sizes): vehicle-sized boxes, random and near-touching."""
     length = rng.uniform(3.5, 12.0, (count, 2))
     width = rng.uniform(1.5, 2.6, (count, 2))
     yaw = rng.uniform(-4 * np.pi, 4 * np.pi, (count, 2))
@@ -502,7 +502,7 @@ def test_polygon_index_edge_points_are_outside(seed):
 @BATCH
 @given(seed=seeds)
 def test_polygon_index_vertices_are_outside(seed):
-    """A point exactly on a polygon vertex is on the boundary, so outside (shapely's contains; NAVSIM appendix item 6)."""
+    """A point exactly on a polygon vertex is on the boundary, so outside (as shapely's contains, which NAVSIM uses)."""
     ring = integer_star_ring(seed)
     index = PolygonIndex.build(Ragged.from_rows([ring]))
     pi, _ = index.contains(ring)

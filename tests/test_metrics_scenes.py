@@ -1,9 +1,10 @@
 """Hand-built scenes, one or more per sub-metric and per at-fault case (NAVSIM PDMS v1.1 / EPDMS v2.2).
 
-Expected values come from shared/reference/navsim-metrics.md (sections 5, 6, 7, 9, 10 and the
-appendix of behaviours confirmed by running NAVSIM's own scorer). Where a test needs an exact ego
+Expected values come from NAVSIM's scorer (``navsim/planning/simulation/planner/pdm_planner/scoring/pdm_scorer.py``
+and its v2 ``pdm_scorer``: the metric definitions, and behaviours confirmed by running NAVSIM's own
+scorer). Where a test needs an exact ego
 motion, the metric functions run on hand-made state arrays (``EgoRollout.build``), bypassing the
-LQR tracker, which smooths plans heavily (appendix item 7).
+LQR tracker, which smooths plans heavily.
 
 Map used by most tests (``straight_road``): eastbound lanes of 3.5 m, lane 0 centred on y = 0
 (y in [-1.75, 1.75]), lane 1 on y = 3.5; the route and the reference centreline are lane 0. The ego is
@@ -16,7 +17,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simbench.ego_areas import EgoRollout
 from simbench.metrics import METRICS, comfort, extended_comfort, history_comfort
 from simbench.metrics.collision import no_at_fault_collision
 from simbench.metrics.comfort import V1_1_WINDOWS, V2_2_WINDOWS, comfort_checks
@@ -26,17 +26,18 @@ from simbench.metrics.map_compliance import (
     driving_direction_compliance,
     traffic_light_compliance,
 )
+from simbench.metrics.rollout import EgoRollout
 from simbench.metrics.ttc import time_to_collision
 from simbench.presets import NAVSIM_V1_1, NAVSIM_V2_2, PRESETS
-from simbench.scene import AgentType, AreaKind, EgoHistory, Ragged, RedLights
-from simbench.scene_builder import (
+from simbench.scene.builder import (
     agent,
     constant_speed_plan,
     make_scene,
     straight_road,
     with_area,
 )
-from simbench.scene_index import SceneIndex
+from simbench.scene.index import SceneIndex
+from simbench.scene.record import AgentType, AreaKind, EgoHistory, Ragged, RedLights
 from simbench.scoring import score_trajectories
 from simbench.states import PACIFICA, STATE_SIZE
 from simbench.states import StateIndex as S
@@ -77,7 +78,9 @@ def braking(speed: float, decel: float, x0: float = 0.0) -> np.ndarray:
     """Constant deceleration along +x to a stop, then standing: ``(1, T, 11)``."""
     tt = np.minimum(TIME, speed / decel)
     moving = TIME < speed / decel
-    return states(x0 + speed * tt - 0.5 * decel * tt**2, 0.0, 0.0, np.maximum(speed - decel * TIME, 0.0), np.where(moving, -decel, 0.0))
+    return states(
+        x0 + speed * tt - 0.5 * decel * tt**2, 0.0, 0.0, np.maximum(speed - decel * TIME, 0.0), np.where(moving, -decel, 0.0)
+    )
 
 
 def rollout(scene, *rows: np.ndarray) -> tuple[EgoRollout, SceneIndex]:
@@ -99,7 +102,7 @@ ROAD = straight_road(lanes=2)
 
 
 # ---------------------------------------------------------------------------------------------
-# NC: no at-fault collision (section 6.1)
+# NC: no at-fault collision
 # ---------------------------------------------------------------------------------------------
 
 
@@ -116,7 +119,7 @@ def test_nc_rear_ended_by_faster_car_is_not_at_fault(ego_y):
         result = METRICS["nc"](r, index, preset)
         assert result.value.tolist() == [1.0]
         assert result.first_step.tolist() == [-1]
-        # Appendix item 1: TTC does not share NC's ignore list and sees the car as "ahead" of the
+        # NAVSIM quirk: TTC does not share NC's ignore list and sees the car as "ahead" of the
         # current rear axle by frame t + delta, so TTC = 0 although NC = 1.
         assert METRICS["ttc"](r, index, preset).value.tolist() == [0.0]
 
@@ -145,7 +148,8 @@ def test_nc_at_fault_value_depends_on_agent_type(kind, expected):
 def test_nc_takes_minimum_over_events():
     # A static object (0.5) and then a stopped car (0) in the same proposal: NC = 0.
     scene = make_scene(
-        ROAD, ego_speed=10.0,
+        ROAD,
+        ego_speed=10.0,
         agents=[agent("cone", x=15.0, kind=AgentType.STATIC, length=0.5, width=0.5), agent("car", x=35.0)],
     )
     assert nc(scene, cruise(10.0)).value.tolist() == [0.0]
@@ -158,7 +162,9 @@ def _side_swipe_scene(ego_y: float, ego_speed: float = 5.0, kind: AgentType = Ag
     the ego's front edge: ACTIVE_LATERAL.
     """
     y0 = ego_y + HALF_WIDTH + 0.95 + 0.5
-    scene = make_scene(ROAD, ego_y=ego_y, ego_speed=ego_speed, agents=[agent("side", x=REAR_TO_CENTER, y=y0, speed=ego_speed, kind=kind)])
+    scene = make_scene(
+        ROAD, ego_y=ego_y, ego_speed=ego_speed, agents=[agent("side", x=REAR_TO_CENTER, y=y0, speed=ego_speed, kind=kind)]
+    )
     scene.agents.center[:, 0, 1] = y0 - 0.5 * np.arange(scene.agents.num_frames) * DT
     return scene
 
@@ -188,12 +194,16 @@ def test_nc_moving_static_object_counts_as_stopped_track():
     assert result.first_step[0] in (9, 10, 11)
 
 
-@pytest.mark.parametrize("ego_speed, expected", [(0.0, 1.0), (0.05, 1.0), (0.5, 0.0)], ids=["stopped", "at_threshold", "creeping"])
+@pytest.mark.parametrize(
+    "ego_speed, expected", [(0.0, 1.0), (0.05, 1.0), (0.5, 0.0)], ids=["stopped", "at_threshold", "creeping"]
+)
 def test_nc_stopped_ego_hit_from_side_is_not_at_fault(ego_speed, expected):
     # Ego straddling lanes 0 and 1 (y = 1.75); a car comes down from the left at 3 m/s (heading -pi/2)
     # and hits the ego's side at ~0.95 s. At ego speed <= 0.05 m/s every hit is STOPPED_EGO, even when
-    # straddling (appendix item 17); creeping at 0.5 m/s makes it an at-fault lateral contact.
-    scene = make_scene(ROAD, ego_y=1.75, ego_speed=ego_speed, agents=[agent("cross", x=REAR_TO_CENTER, y=8.0, heading=-np.pi / 2, speed=3.0)])
+    # straddling; creeping at 0.5 m/s makes it an at-fault lateral contact.
+    scene = make_scene(
+        ROAD, ego_y=1.75, ego_speed=ego_speed, agents=[agent("cross", x=REAR_TO_CENTER, y=8.0, heading=-np.pi / 2, speed=3.0)]
+    )
     r, index = rollout(scene, states(ego_speed * TIME, 1.75, 0.0, ego_speed))
     assert r.multiple_lanes[0].all()
     assert no_at_fault_collision(r, index).value.tolist() == [expected]
@@ -223,7 +233,7 @@ def test_nc_ignore_list_is_per_proposal():
 
 @pytest.mark.parametrize("preset, expected", [(NAVSIM_V1_1, 0.0), (NAVSIM_V2_2, 1.0)], ids=["v1.1", "v2.2"])
 def test_nc_overlap_at_t0_with_parked_car(preset, expected):
-    # Appendix item 12: a parked car already overlapping the moving ego's front at t = 0 is an
+    # NAVSIM quirk: a parked car already overlapping the moving ego's front at t = 0 is an
     # at-fault STOPPED_TRACK collision in v1.1; v2.2's log replay drops that track from every frame.
     scene = make_scene(ROAD, ego_speed=5.0, agents=[agent("parked", x=FRONT + 2.0)])
     r, index = rollout(scene, cruise(5.0))
@@ -272,7 +282,9 @@ def test_dac_box_across_road_and_junction_seam_passes():
     assert drivable_area_compliance(r).value.tolist() == [1.0]
 
 
-@pytest.mark.parametrize("nudge, expected", [(0.0, 0.0), (1e-9, 1.0), (-1e-9, 0.0)], ids=["on_edge", "just_inside", "just_outside"])
+@pytest.mark.parametrize(
+    "nudge, expected", [(0.0, 0.0), (1e-9, 1.0), (-1e-9, 0.0)], ids=["on_edge", "just_inside", "just_outside"]
+)
 def test_dac_corner_exactly_on_road_edge_counts_as_outside(nudge, expected):
     # The right corners are placed on the road edge y = -1.75 (exactly, in floating point), or 1 nm
     # inside or outside it.
@@ -284,7 +296,7 @@ def test_dac_corner_exactly_on_road_edge_counts_as_outside(nudge, expected):
 
 
 # ---------------------------------------------------------------------------------------------
-# DDC: driving-direction compliance (section 6.3)
+# DDC: driving-direction compliance
 # ---------------------------------------------------------------------------------------------
 
 TWO_WAY = straight_road(lanes=1, oncoming_lanes=1)  # east_0 (route) at y = 0, west_0 at y = 3.5
@@ -331,7 +343,7 @@ def test_ddc_window_sums_eleven_samples(speed, expected):
 
 
 # ---------------------------------------------------------------------------------------------
-# TLC: traffic-light compliance (section 6.4)
+# TLC: traffic-light compliance
 # ---------------------------------------------------------------------------------------------
 
 RED_POLYGON = box(20.0, 25.0, -1.75, 1.75)  # in lane 0; the 10 m/s ego covers it at t ~ 1.6 ... 2.6 s
@@ -395,7 +407,12 @@ def _jerky(kind: str) -> np.ndarray:
 
 @pytest.mark.parametrize(
     "kind, failing",
-    [("alternating_accel", "lon_accel"), ("hard_braking", "lon_accel"), ("tight_turn", "yaw_rate"), ("heading_zigzag", "yaw_accel")],
+    [
+        ("alternating_accel", "lon_accel"),
+        ("hard_braking", "lon_accel"),
+        ("tight_turn", "yaw_rate"),
+        ("heading_zigzag", "yaw_accel"),
+    ],
 )
 def test_comfort_v11_jerky_profile_fails(kind, failing):
     rows = _jerky(kind)
@@ -449,7 +466,7 @@ def test_hc_end_to_end_only_v22_sees_the_history():
 
 
 # ---------------------------------------------------------------------------------------------
-# LK: lane keeping (section 6.9)
+# LK: lane keeping
 # ---------------------------------------------------------------------------------------------
 
 
@@ -488,7 +505,7 @@ def test_lk_counter_not_reset_across_intersection(after, expected):
 
 
 # ---------------------------------------------------------------------------------------------
-# EP: ego progress (section 6.5)
+# EP: ego progress
 # ---------------------------------------------------------------------------------------------
 
 
@@ -550,7 +567,7 @@ def test_ep_v11_halved_by_static_collision_v22_not():
 
 
 # ---------------------------------------------------------------------------------------------
-# EC: two-frame extended comfort (section 9)
+# EC: two-frame extended comfort
 # ---------------------------------------------------------------------------------------------
 
 
@@ -596,7 +613,7 @@ def test_ec_end_to_end_identical_plans():
 
 
 # ---------------------------------------------------------------------------------------------
-# TTC: time to collision within bound (section 6.6)
+# TTC: time to collision within bound
 # ---------------------------------------------------------------------------------------------
 
 
@@ -627,7 +644,7 @@ def test_ttc_horizon_differs_between_versions(preset, expected):
     # Stopped car with its rear at x = 47 m; the ego at 10 m/s would touch it at 4.3 s (after the
     # scored 4 s, so NC = 1). TTC's projected gap (0.9 s ahead) closes only from state 34 (3.4 s),
     # after 3.1 s: v1.1 evaluates states up to 4.0 s and fails; v2.2 evaluates states only up to
-    # 3.1 s (projected front at 44.05 m) and passes (appendix item 4).
+    # 3.1 s (projected front at 44.05 m) and passes.
     scene = make_scene(ROAD, ego_speed=10.0, agents=[agent("parked", x=47.0 + 2.25)])
     r, index = rollout(scene, cruise(10.0))
     assert METRICS["nc"](r, index, preset).value.tolist() == [1.0]
@@ -655,7 +672,7 @@ def test_ttc_skips_stopped_ego(ego_speed, expected):
 
 
 # ---------------------------------------------------------------------------------------------
-# Human filter (v2.2, section 10)
+# Human filter (v2.2)
 # ---------------------------------------------------------------------------------------------
 
 
@@ -686,7 +703,7 @@ def test_human_filter_keeps_failure_when_human_stays_on_road():
 )
 def test_human_filter_triggers_only_on_exact_zero(kind, raw, filtered):
     # Plan and human both drive through an obstacle 20 m ahead. A human NC of 0 (stopped car) excuses
-    # the plan's NC; a human NC of 0.5 (static object) does not (appendix item 9).
+    # the plan's NC; a human NC of 0.5 (static object) does not.
     obstacle = agent("obstacle", x=20.0, kind=kind, length=1.0, width=1.0)
     scene = make_scene(ROAD, ego_speed=10.0, agents=[obstacle], human=constant_speed_plan(10.0))
     scores = score_trajectories(scene, constant_speed_plan(10.0), "navsim-v2.2")
@@ -713,8 +730,13 @@ def _busy_scene():
     active[15:] = True
     lights = RedLights(("tl",), Ragged.from_rows([box(26.0, 30.0, 1.75, 5.25)]), active)
     return make_scene(
-        road, ego_speed=8.0, agents=agents, red_lights=lights, history=_history(JERKY_HISTORY * 0.3),
-        reference=constant_speed_plan(9.0), human=constant_speed_plan(7.0, y=0.5),
+        road,
+        ego_speed=8.0,
+        agents=agents,
+        red_lights=lights,
+        history=_history(JERKY_HISTORY * 0.3),
+        reference=constant_speed_plan(9.0),
+        human=constant_speed_plan(7.0, y=0.5),
     )
 
 
@@ -766,12 +788,14 @@ def test_batch_equals_single_plan_scoring(preset, with_previous):
     rev = score_trajectories(index, plans[order], preset, previous_states=None if previous is None else previous[order])
     assert np.array_equal(rev.score, batch.score[order])
     for name in batch.raw:
-        assert np.array_equal(rev.raw[name], batch.raw[name][order]) and np.array_equal(rev.filtered[name], batch.filtered[name][order])
+        assert np.array_equal(rev.raw[name], batch.raw[name][order]) and np.array_equal(
+            rev.filtered[name], batch.filtered[name][order]
+        )
 
 
 def test_comfort_first_step_is_where_a_smoothed_signal_leaves_its_bound():
     from simbench.metrics.comfort import comfort, history_comfort
-    from simbench.scene import EgoHistory
+    from simbench.scene.record import EgoHistory
 
     states = np.zeros((2, 150, 11))
     states[:, :, 0] = np.arange(150) * 1.0  # 10 m/s along x

@@ -15,17 +15,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import built  # noqa: E402
+from fixture_scenarios import built  # noqa: E402
 
 from policies.pdm_closed import LATERAL_OFFSETS, SPEED_FRACTIONS, PDMClosed
-from simbench.episode import observe, run_episode
-from simbench.episode_scoring import score_episode
 from simbench.geometry import polyline_project, to_world
 from simbench.policy import make_policy
+from simbench.sim.episode import observe, run_episode
+from simbench.sim.episode_scoring import score_episode
+from simbench.sim.suites import load_scenario
+from simbench.sim.sumo_world import SumoWorld
 from simbench.states import PACIFICA
 from simbench.states import StateIndex as S
-from simbench.suites import load_scenario
-from simbench.sumo_world import SumoWorld
 
 FIXTURES = Path(__file__).parent / "scenarios"
 BUILTIN = Path(__file__).resolve().parent.parent / "scenarios"
@@ -178,7 +178,8 @@ def test_it_stops_at_a_red_light_that_constant_velocity_runs():
     front = front_arc(pdm)
     speed = pdm.ego_states[:, S.VELOCITY_X]
     assert not pdm.collisions and scores["nc"] == 1.0
-    assert scores["tlc"] == 1.0, f"PDM-Closed entered the red light's connector {light}: front bumper at most {front.max() - stop_line:+.1f} m past the stop line"
+    past = front.max() - stop_line
+    assert scores["tlc"] == 1.0, f"PDM-Closed entered the red light's connector {light}: front {past:+.1f} m past the stop line"
     assert front.max() <= stop_line
     assert speed[-1] < 0.5 and stop_line - front[-1] < 10.0  # waiting at the line
 
@@ -194,15 +195,18 @@ def test_it_stops_at_a_red_light_that_constant_velocity_runs():
 def test_pdm_closed_scores_higher_than_idm_on_the_smoke_suite(tmp_path_factory, monkeypatch):
     families = sorted(p.stem for p in (BUILTIN / "families").glob("*.yaml"))
     if len(families) < 10:
-        pytest.skip(f"the built-in scenario families are still being written: {len(families)} of at least 10 in scenarios/families/ ({', '.join(families)})")
-    from simbench.runner import RunConfig, execute
-    from simbench.suites import load_suite
+        pytest.skip(
+            f"the built-in scenario families are still being written: {len(families)} of at least 10 in scenarios/families/ "
+            f"({', '.join(families)})"
+        )
+    from simbench.eval.closed_loop import RunConfig, run_suite
+    from simbench.sim.suites import load_suite
 
     monkeypatch.delenv("SIMBENCH_SCENARIOS")  # the built-in suites and families
     cache = tmp_path_factory.mktemp("smoke-cache")
     ids = load_suite("smoke").scenario_ids
     runs = {
-        policy: execute(RunConfig(policy, "smoke", ids, tmp_path_factory.mktemp(policy), workers=2, cache_dir=cache))
+        policy: run_suite(RunConfig(policy, "smoke", ids, tmp_path_factory.mktemp(policy), workers=2, cache_dir=cache))
         for policy in ("idm", "pdm_closed")
     }
     for policy, (records, _) in runs.items():

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import pytest
 
-from simbench.episode import observe, run_episode
-from simbench.policy import load_policy_class, make_policy, registered
-from simbench.suites import load_scenario
-from simbench.sumo_build import build
-from simbench.sumo_world import SumoWorld
+from simbench.policy import load_policy, make_policy, registered
+from simbench.sim.episode import observe, run_episode
+from simbench.sim.suites import load_scenario
+from simbench.sim.sumo_build import build
+from simbench.sim.sumo_world import SumoWorld
 
 FIXTURES = Path(__file__).parent / "scenarios"
 
@@ -65,14 +65,14 @@ def planner_server():
 def test_registry_holds_the_baselines_and_unknown_names_list_them():
     assert {"constant_velocity", "idm", "expert", "remote", "pdm_closed"} <= set(registered())
     with pytest.raises(ValueError, match="unknown policy 'pdm_open'; known: constant_velocity, expert, idm, pdm_closed, remote"):
-        load_policy_class("pdm_open")
+        load_policy("pdm_open")
 
 
 def test_an_incomplete_policy_class_is_refused():
     with pytest.raises(TypeError, match="not a simbench policy, missing plan, version"):
-        load_policy_class("tests_incomplete_policy:Incomplete")
+        load_policy("tests_incomplete_policy:Incomplete")
     with pytest.raises(ValueError, match="cannot import"):
-        load_policy_class("no_such_module:Thing")
+        load_policy("no_such_module:Thing")
 
 
 @pytest.mark.parametrize("name", sorted(registered()))

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simbench.progress import Tally
-from simbench.runner import RunConfig, execute
-from simbench.suites import load_suite
+from simbench.eval.closed_loop import RunConfig, run_suite
+from simbench.report.progress import Tally
+from simbench.sim.suites import load_suite
 
 
 def ok(epdms: float, nc: float = 1.0) -> dict:
@@ -32,9 +32,9 @@ def test_tally_of_eval_rows_leaves_two_stage_groups_out():
 @pytest.mark.usefixtures("fixture_scenarios")
 def test_a_resumed_run_reports_what_it_already_has_before_the_rest(tmp_path):
     ids = load_suite("fixtures").scenario_ids
-    execute(RunConfig("constant_velocity", "fixtures", ids[:1], tmp_path / "run", workers=1, record="none"))
+    run_suite(RunConfig("constant_velocity", "fixtures", ids[:1], tmp_path / "run", workers=1, record="none"))
     seen: list[tuple[str, object]] = []
-    execute(RunConfig("constant_velocity", "fixtures", ids, tmp_path / "run", workers=1, resume=True, record="none"),
+    run_suite(RunConfig("constant_velocity", "fixtures", ids, tmp_path / "run", workers=1, resume=True, record="none"),
             on_result=lambda r: seen.append(("result", r["scenario_id"])),
             on_resume=lambda records: seen.append(("resume", [r["scenario_id"] for r in records])))
     assert seen[0] == ("resume", [ids[0]])

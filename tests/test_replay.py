@@ -12,23 +12,24 @@ from urllib.parse import unquote
 
 import numpy as np
 import pytest
+from fixture_scenarios import built
 from PIL import Image
 
 from simbench.cli import main
-from simbench.episode import run_episode
-from simbench.episode_events import episode_events
-from simbench.episode_scoring import episode_metrics, score_episode
-from simbench.palette import AGENT_COLORS, EGO
+from simbench.eval.closed_loop import RunConfig, run_suite
+from simbench.media.events import episode_events
+from simbench.media.palette import AGENT_COLORS, EGO
+from simbench.media.replay import write_replay, yaw_quaternions
+from simbench.media.top_view import PIXELS_PER_METRE, draw_top_view
 from simbench.policy import make_policy
-from simbench.replay import write_replay, yaw_quaternions
-from simbench.report import write_report
-from simbench.results import is_failure, read_records
-from simbench.runner import RunConfig, execute
-from simbench.scene import AgentType
+from simbench.records import is_failure
+from simbench.report.pages import write_report
+from simbench.scene.record import AgentType
+from simbench.sim.episode import run_episode
+from simbench.sim.episode_scoring import episode_metrics, score_episode
+from simbench.sim.suites import load_suite
 from simbench.states import PACIFICA, rear_axle_to_center
-from simbench.suites import load_suite
-from simbench.top_view import PIXELS_PER_METRE, draw_top_view
-from tests.conftest import built
+from simbench.util.jsonl import read_records
 
 rr = pytest.importorskip("rerun")
 
@@ -39,7 +40,7 @@ pytestmark = pytest.mark.usefixtures("fixture_scenarios")
 def collision(tmp_path_factory):
     """constant_velocity driven into the parked car of ``parked_ahead-0001``, scored and recorded."""
     mp = pytest.MonkeyPatch()
-    from tests.conftest import FIXTURES
+    from fixture_scenarios import FIXTURES
 
     mp.setenv("SIMBENCH_SCENARIOS", str(FIXTURES))
     mp.setenv("SIMBENCH_CACHE", str(tmp_path_factory.getbasetemp() / "sumo-cache"))
@@ -69,8 +70,23 @@ def seconds(values: list) -> np.ndarray:
 def test_replay_holds_the_episode_entities_and_a_timeline_of_its_length(collision):
     log, _, _, path = collision
     found = chunks(path)
-    for entity in ("/world/road", "/world/lanes", "/world/route", "/world/ego", "/world/ego/box", "/world/path", "/world/agents",
-                   "/world/plan", "/metrics/nc", "/metrics/dac", "/metrics/ttc", "/metrics/plan_pdms", "/ego/speed", "/events", "/summary"):
+    for entity in (
+        "/world/road",
+        "/world/lanes",
+        "/world/route",
+        "/world/ego",
+        "/world/ego/box",
+        "/world/path",
+        "/world/agents",
+        "/world/plan",
+        "/metrics/nc",
+        "/metrics/dac",
+        "/metrics/ttc",
+        "/metrics/plan_pdms",
+        "/ego/speed",
+        "/events",
+        "/summary",
+    ):
         assert entity in found, f"{entity} missing from the recording"
     assert all(c.is_static for c in found["/world/road"])
     ego_times = seconds(column(found["/world/ego"], "sim_time"))
@@ -147,7 +163,8 @@ def test_failure_picture_shows_the_ego_and_the_highlighted_agent(collision, tmp_
     centre = image[h // 2 - 20 : h // 2 + 20, w // 2 - 40 : w // 2 + 40]
     assert np.any(np.all(centre == EGO, axis=-1)), "the ego box is not drawn at the centre"
     assert np.any(np.all(image == AGENT_COLORS[AgentType.VEHICLE], axis=-1)), "the parked vehicle is not drawn"
-    # The highlight: a white outline around the parked car (PIXELS_PER_METRE px per metre from the ego's box centre), absent without it.
+    # The highlight: a white outline around the parked car (PIXELS_PER_METRE px per metre from the ego's box centre),
+    # absent without it.
     ego_center = rear_axle_to_center(log.ego_states[step, :3], PACIFICA)
     parked = log.agents.center[step, log.agents.ids.index("parked")]
     x, y = (np.array([w / 2, h / 2]) + (parked - ego_center[:2]) * [PIXELS_PER_METRE, -PIXELS_PER_METRE]).astype(int)
@@ -162,7 +179,7 @@ def test_record_modes_write_none_the_failures_or_all(tmp_path):
     ids = load_suite("fixtures").scenario_ids
     replays = {}
     for mode in ("none", "failures", "all"):
-        records, _ = execute(RunConfig("constant_velocity", "fixtures", ids, tmp_path / mode, workers=2, record=mode))
+        records, _ = run_suite(RunConfig("constant_velocity", "fixtures", ids, tmp_path / mode, workers=2, record=mode))
         folder = tmp_path / mode / "replays"
         replays[mode] = {p.stem for p in folder.glob("*.rrd")} if folder.exists() else set()
         failed = {r["scenario_id"] for r in records if is_failure(r)}
@@ -187,18 +204,21 @@ def test_record_modes_write_none_the_failures_or_all(tmp_path):
 def test_a_run_that_records_nothing_never_imports_rerun(tmp_path, monkeypatch):
     code = (
         "import sys\n"
-        "from simbench.runner import run_scenario\n"
-        f"a = run_scenario('follow_stop-0001', 'constant_velocity', {str(tmp_path / 'cache')!r}, 0, {str(tmp_path / 'out')!r}, 'failures')\n"
-        f"b = run_scenario('parked_ahead-0001', 'constant_velocity', {str(tmp_path / 'cache')!r}, 0, {str(tmp_path / 'out')!r}, 'none')\n"
+        "from simbench.eval.closed_loop import run_scenario\n"
+        f"a = run_scenario('follow_stop-0001', 'constant_velocity', {str(tmp_path / 'cache')!r}, 0, "
+        f"{str(tmp_path / 'out')!r}, 'failures')\n"
+        f"b = run_scenario('parked_ahead-0001', 'constant_velocity', {str(tmp_path / 'cache')!r}, 0, "
+        f"{str(tmp_path / 'out')!r}, 'none')\n"
         "print('rerun' in sys.modules, a.get('replay'), b.get('replay'), b['scores']['nc'], b.get('picture'))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    # A passing scenario under 'failures' and a failing one under 'none': no replay, rerun never loaded; the failure's picture is drawn.
+    # A passing scenario under 'failures' and a failing one under 'none': no replay, rerun never loaded;
+    # the failure's picture is drawn.
     assert out == ["False", "None", "None", "0.0", "pictures/parked_ahead-0001.png"]
 
 
 def test_replay_command_prints_the_viewer_command_without_a_display(tmp_path, monkeypatch, capsys):
-    records, _ = execute(RunConfig("constant_velocity", "fixtures", ("parked_ahead-0001",), tmp_path / "run", workers=1))
+    records, _ = run_suite(RunConfig("constant_velocity", "fixtures", ("parked_ahead-0001",), tmp_path / "run", workers=1))
     assert records[0]["replay"] == "replays/parked_ahead-0001.rrd"
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
@@ -226,10 +246,25 @@ def test_replay_web_serves_the_viewer_on_localhost_and_ctrl_c_stops_it(tmp_path)
     import time
     import urllib.request
 
-    execute(RunConfig("constant_velocity", "fixtures", ("parked_ahead-0001",), tmp_path / "run", workers=1))
+    run_suite(RunConfig("constant_velocity", "fixtures", ("parked_ahead-0001",), tmp_path / "run", workers=1))
     port, grpc = _free_port(), _free_port()
-    process = subprocess.Popen([sys.executable, "-m", "simbench.cli", "replay", str(tmp_path / "run"), "--web", "--port", str(port),
-                                "--grpc-port", str(grpc)], start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "simbench.cli",
+            "replay",
+            str(tmp_path / "run"),
+            "--web",
+            "--port",
+            str(port),
+            "--grpc-port",
+            str(grpc),
+        ],
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     try:
         body, deadline = None, time.monotonic() + 60
         while body is None and time.monotonic() < deadline and process.poll() is None:
@@ -239,7 +274,9 @@ def test_replay_web_serves_the_viewer_on_localhost_and_ctrl_c_stops_it(tmp_path)
                     body = response.read().decode(errors="replace")
             except OSError:
                 time.sleep(0.5)
-        assert body is not None, f"the web viewer never answered: {process.stderr.read1().decode() if process.poll() is not None else ''}"
+        assert body is not None, (
+            f"the web viewer never answered: {process.stderr.read1().decode() if process.poll() is not None else ''}"
+        )
         assert "rerun" in body.lower()
         process.send_signal(signal.SIGINT)  # what Ctrl-C sends the foreground process
         assert process.wait(timeout=20) == 130
@@ -268,14 +305,29 @@ def test_the_rerun_viewer_renders_the_replay_headless(collision, tmp_path):
     """The recording opens in the real viewer with its blueprint: the ego's red box in the top view on the left."""
     import shutil
 
-    from simbench.replay_viewer import rerun_binary
+    from simbench.media.viewer import rerun_binary
 
     if shutil.which("xvfb-run") is None:
         pytest.skip("xvfb-run not installed: apt-get install xvfb mesa-vulkan-drivers (the .ci/run script installs them)")
     _, _, _, path = collision
     shot = tmp_path / "shot.png"
-    run = subprocess.run(["xvfb-run", "-a", rerun_binary(), "--renderer", "vulkan", "--window-size", "1280x720",
-                          "--screenshot-to", str(shot), str(path)], capture_output=True, text=True, timeout=120)
+    run = subprocess.run(
+        [
+            "xvfb-run",
+            "-a",
+            rerun_binary(),
+            "--renderer",
+            "vulkan",
+            "--window-size",
+            "1280x720",
+            "--screenshot-to",
+            str(shot),
+            str(path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     if run.returncode != 0 and any(w in (run.stderr + run.stdout).lower() for w in ("adapter", "vulkan", "render context")):
         pytest.skip(f"no Vulkan adapter for the viewer (mesa-vulkan-drivers): {run.stderr[-300:]}")
     assert run.returncode == 0, run.stderr[-2000:]
@@ -308,13 +360,13 @@ def test_plans_start_at_the_ego_of_their_replan_step_and_lights_are_recorded(tmp
 
 
 def test_a_picture_that_cannot_be_drawn_costs_the_media_not_the_score(tmp_path, monkeypatch):
-    import simbench.top_view
+    import simbench.media.writer
+    from simbench.eval.closed_loop import run_scenario
 
     def broken(*args, **kwargs):
         raise OSError("No space left on device")
 
-    monkeypatch.setattr(simbench.top_view, "draw_top_view", broken)
-    from simbench.runner import run_scenario
+    monkeypatch.setattr(simbench.media.writer, "draw_top_view", broken)
 
     record = run_scenario("parked_ahead-0001", "constant_velocity", str(tmp_path / "cache"), 0, str(tmp_path / "out"), "none")
     assert record["scores"]["nc"] == 0.0 and record["picture"] is None
@@ -323,7 +375,7 @@ def test_a_picture_that_cannot_be_drawn_costs_the_media_not_the_score(tmp_path, 
 
 
 def test_file_stems_keep_distinct_ids_distinct():
-    from simbench.episode_media import file_stem
+    from simbench.media.writer import file_stem
 
     assert file_stem("free_lane-1000@0035") == "free_lane-1000@0035"
     assert file_stem("a b-1") != file_stem("a_b-1") and "/" not in file_stem("../x/y-1")

@@ -1,4 +1,4 @@
-"""``simbench.report``: the run folder's report.html / report.md from synthetic run folders of both kinds."""
+"""``simbench.report.pages``: the run folder's report.html / report.md from synthetic run folders of both kinds."""
 
 from __future__ import annotations
 
@@ -14,10 +14,10 @@ import pytest
 from PIL import Image
 from report_fixtures import CONFIG, ODD_ID, SUB, closed_loop_records, make_run, run_record, write_png
 
-from simbench import atomic_files
-from simbench.report import write_report
-from simbench.report_html import SUMMARY_HEADER_COLOUR, score_colour
-from simbench.results import append_record
+from simbench.report.html import SUMMARY_HEADER_COLOUR, score_colour
+from simbench.report.pages import write_report
+from simbench.util import atomic_files
+from simbench.util.jsonl import append_record
 
 
 @pytest.fixture
@@ -111,7 +111,9 @@ def test_every_link_resolves_inside_the_run_folder_and_records_without_files_get
         assert not parsed.scheme and not parsed.netloc and not link.startswith("/"), link
         assert (run_dir / unquote(link)).is_file(), link
     worst = {r["id"]: r for r in page.rows("worst")}
-    assert sorted(v for _, _, v in worst["braking_lead-9000"]["_links"]) == ["pictures/braking_lead-9000.png"] * 2 + ["replays/braking_lead-9000.rrd"]
+    assert sorted(v for _, _, v in worst["braking_lead-9000"]["_links"]) == ["pictures/braking_lead-9000.png"] * 2 + [
+        "replays/braking_lead-9000.rrd"
+    ]
     assert ("img", "src", "pictures/braking_lead-9000.png") in worst["braking_lead-9000"]["_links"]
     odd = {unquote(v) for _, _, v in worst[ODD_ID]["_links"]}
     assert odd == {f"replays/{ODD_ID}.rrd", f"pictures/{ODD_ID}.png"}
@@ -154,11 +156,13 @@ def test_failures_counted_and_errors_listed_with_their_first_line(run_dir):
 
 
 def test_failed_table_lists_every_failed_record_lowest_first_with_its_files(run_dir):
-    from simbench.results import is_failure
+    from simbench.records import is_failure
 
     rows = page_of(run_dir).rows("failed")
     records = closed_loop_records()
-    failed = sorted((r for r in records if r["status"] == "ok" and is_failure(r)), key=lambda r: (r["scores"]["epdms"], r["scenario_id"]))
+    failed = sorted(
+        (r for r in records if r["status"] == "ok" and is_failure(r)), key=lambda r: (r["scores"]["epdms"], r["scenario_id"])
+    )
     assert [r["id"] for r in rows] == [r["scenario_id"] for r in failed]
     for row in rows:
         assert all((run_dir / unquote(link)).is_file() for _, _, link in row["_links"])
@@ -168,7 +172,12 @@ def test_configuration_shows_provenance(run_dir):
     page = page_of(run_dir)
     config = dict(r["cells"] for r in page.tables["config"])
     assert config["policy"] == "idm" and config["policy version"] == "7b" and config["git revision"] == "ab19d7cfeedbeef"
-    assert config["suite"] == "smoke" and config["seed"] == "3" and config["record mode"] == "failures" and config["python"] == "3.11.7"
+    assert (
+        config["suite"] == "smoke"
+        and config["seed"] == "3"
+        and config["record mode"] == "failures"
+        and config["python"] == "3.11.7"
+    )
     assert config["presets"] == "navsim-v2.2 (EPDMS), navsim-v1.1 (PDMS)"
     assert {r["package"]: r["version"] for r in page.rows("packages")} == CONFIG["packages"]
     assert {r["option"]: r["value"] for r in page.rows("options")} == CONFIG["config"]
@@ -202,7 +211,12 @@ def test_markdown_has_the_family_rows_and_relative_links(run_dir):
 
 def test_writes_are_atomic(run_dir, monkeypatch):
     html_path, md_path = write_report(run_dir)
-    assert sorted(p.name for p in run_dir.iterdir() if p.is_file()) == ["config.json", "report.html", "report.md", "results.jsonl"]
+    assert sorted(p.name for p in run_dir.iterdir() if p.is_file()) == [
+        "config.json",
+        "report.html",
+        "report.md",
+        "results.jsonl",
+    ]
     before = html_path.read_text()
     append_record(run_dir / "results.jsonl", run_record("free_lane-9009", "free_lane", 0.01))
 
@@ -251,24 +265,56 @@ def test_without_config_the_report_says_not_recorded(tmp_path):
 def eval_records() -> list[dict]:
     def scene(sid, family, score, **filtered):
         values = {m: 1.0 for m in ("nc", "dac", "ddc", "tlc", "ep", "ttc", "lk", "hc", "ec")} | filtered
-        return {"scene_id": sid, "scenario_id": sid.rsplit("-t", 1)[0], "family": family, "split": "test", "status": "ok",
-                "score": score, "filtered": values, "raw": values}
+        return {
+            "scene_id": sid,
+            "scenario_id": sid.rsplit("-t", 1)[0],
+            "family": family,
+            "split": "test",
+            "status": "ok",
+            "score": score,
+            "filtered": values,
+            "raw": values,
+        }
 
     return [
         scene("free_lane-1000-t0020", "free_lane", 0.9, ep=0.8),
         scene("free_lane-1000-t0025", "free_lane", 0.7, ep=0.6) | {"picture": "pictures/free_lane-1000-t0025.png"},
         scene("cut_in-1000-t0020", "cut_in", 0.0, nc=0.0),
-        {"scene_id": "cut_in-1000-t0025", "scenario_id": "cut_in-1000", "family": "cut_in", "split": "test", "status": "error",
-         "error": "RuntimeError: first"},
-        {"group": "free_lane-1000-t0025", "scene_id": "free_lane-1000-t0025#two-stage", "scenario_id": "free_lane-1000",
-         "family": "free_lane", "split": "test", "status": "ok", "score": 0.05, "stage_one": {"orig": 0.7, "prev": 0.9},
-         "stage_two": {"now": 0.1, "prev": 0.2}, "filtered": {}, "raw": {}},
+        {
+            "scene_id": "cut_in-1000-t0025",
+            "scenario_id": "cut_in-1000",
+            "family": "cut_in",
+            "split": "test",
+            "status": "error",
+            "error": "RuntimeError: first",
+        },
+        {
+            "group": "free_lane-1000-t0025",
+            "scene_id": "free_lane-1000-t0025#two-stage",
+            "scenario_id": "free_lane-1000",
+            "family": "free_lane",
+            "split": "test",
+            "status": "ok",
+            "score": 0.05,
+            "stage_one": {"orig": 0.7, "prev": 0.9},
+            "stage_two": {"now": 0.1, "prev": 0.2},
+            "filtered": {},
+            "raw": {},
+        },
     ]
 
 
 def test_eval_run_report(tmp_path):
-    config = {"kind": "eval", "policy": "pdm_closed", "policy_version": "2", "preset": "navsim-v2.2", "cache": "cache/test",
-              "git_revision": "cafe", "python": "3.11.7", "packages": {"numpy": "2.4.6"}}
+    config = {
+        "kind": "eval",
+        "policy": "pdm_closed",
+        "policy_version": "2",
+        "preset": "navsim-v2.2",
+        "cache": "cache/test",
+        "git_revision": "cafe",
+        "python": "3.11.7",
+        "packages": {"numpy": "2.4.6"},
+    }
     folder = make_run(tmp_path / "eval", eval_records(), config)
     write_png(folder / "pictures" / "free_lane-1000-t0025.png")
     page = page_of(folder)
@@ -297,15 +343,24 @@ def _chromium() -> str | None:
 
 
 def _screenshot(browser: str, page: Path, png: Path, profile: Path) -> np.ndarray:
-    cmd = [browser, "--headless=new", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--window-size=1280,1600",
-           f"--user-data-dir={profile}", f"--screenshot={png}", page.resolve().as_uri()]
+    cmd = [
+        browser,
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--hide-scrollbars",
+        "--window-size=1280,1600",
+        f"--user-data-dir={profile}",
+        f"--screenshot={png}",
+        page.resolve().as_uri(),
+    ]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0 and png.is_file(), f"{' '.join(cmd)} failed ({done.returncode}): {done.stderr[-2000:]}"
     return np.asarray(Image.open(png).convert("RGB"))
 
 
 def _count(pixels: np.ndarray, colour: str) -> int:
-    rgb = [int(colour[i:i + 2], 16) for i in (1, 3, 5)]
+    rgb = [int(colour[i : i + 2], 16) for i in (1, 3, 5)]
     return int(np.all(pixels == rgb, axis=-1).sum())
 
 
@@ -314,14 +369,18 @@ def test_chromium_renders_the_summary_table(tmp_path):
     if browser is None:
         pytest.skip("Chromium not installed: apt-get install chromium chromium-driver (the .ci/run script installs it)")
     # family "mid" scores 0.25 and 0.75: its EPDMS cell (mean 0.5) is the only amber on the page
-    records = [run_record("mid-1", "mid", 0.25), run_record("mid-2", "mid", 0.75),
-               run_record("top-1", "top", 0.9), run_record("top-2", "top", 0.95)]
+    records = [
+        run_record("mid-1", "mid", 0.25),
+        run_record("mid-2", "mid", 0.75),
+        run_record("top-1", "top", 0.9),
+        run_record("top-2", "top", 0.95),
+    ]
     folder = make_run(tmp_path / "run", records)
     html_path, _ = write_report(folder)
     text = html_path.read_text()
     start = text.index('<table id="summary">')
     stripped = folder / "stripped.html"
-    stripped.write_text(text[:start] + text[text.index("</table>", start) + len("</table>"):])
+    stripped.write_text(text[:start] + text[text.index("</table>", start) + len("</table>") :])
     full = _screenshot(browser, html_path, tmp_path / "full.png", tmp_path / "profile-1")
     bare = _screenshot(browser, stripped, tmp_path / "bare.png", tmp_path / "profile-2")
     amber = score_colour(0.5)

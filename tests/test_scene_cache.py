@@ -15,15 +15,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simbench.episode import run_episode
-from simbench.evaluation import evaluate
-from simbench.log_scenes import SUBSAMPLE, scene_from_log, scene_steps, with_reference
+from simbench.eval.cache_build import build_cache
+from simbench.eval.open_loop import evaluate
 from simbench.policy import make_policy
-from simbench.scene_binary import scene_to_arrays
-from simbench.scene_cache import CacheError, CacheOptions, SceneCache, build_cache, read_index
+from simbench.scene.binary_form import scene_to_arrays
+from simbench.scene.cache import CacheError, CacheOptions, SceneCache, read_index
 from simbench.scoring import score_trajectories
-from simbench.suites import load_scenario, load_suite, parse_scenario_id
-from simbench.sumo_build import build
+from simbench.sim.episode import run_episode
+from simbench.sim.log_scenes import SUBSAMPLE, scene_from_log, scene_steps, with_reference
+from simbench.sim.suites import load_scenario, load_suite, parse_scenario_id
+from simbench.sim.sumo_build import build
 
 FIXTURES = Path(__file__).parent / "scenarios"
 BUILTIN = Path(__file__).resolve().parent.parent / "scenarios"
@@ -126,7 +127,9 @@ def test_loading_maps_the_file_read_only_without_copying(cache_dir):
                 a = np.asarray(a)
                 assert not a.flags.writeable, f"{e.scene_id}: {name} is writeable"
                 target = _mapping(a)
-                assert isinstance(target, mmap.mmap), f"{e.scene_id}: {name} is not a view of the mapped file ({type(target).__name__})"
+                assert isinstance(target, mmap.mmap), (
+                    f"{e.scene_id}: {name} is not a view of the mapped file ({type(target).__name__})"
+                )
                 mappings.add(id(target))
                 if a.size:
                     with pytest.raises(ValueError, match="read-only"):
@@ -187,11 +190,14 @@ def test_2hz_actors_equal_the_log_at_every_5th_frame_and_are_linear_in_between(c
                     continue
                 for field in ("center", "velocity"):
                     ours, logged = getattr(a, field)[:, n], getattr(log.agents, field)[:, m]
-                    np.testing.assert_allclose(ours[k], logged[t0], rtol=0, atol=1e-9, err_msg=f"{e.scene_id} {agent_id} {field} frame {k}")
+                    np.testing.assert_allclose(
+                        ours[k], logged[t0], rtol=0, atol=1e-9, err_msg=f"{e.scene_id} {agent_id} {field} frame {k}"
+                    )
                     for j in range(1, SUBSAMPLE):
                         expected = logged[t0] + (logged[t1] - logged[t0]) * j / SUBSAMPLE
-                        np.testing.assert_allclose(ours[k + j], expected, rtol=0, atol=1e-9,
-                                                   err_msg=f"{e.scene_id} {agent_id} {field} frame {k + j}")
+                        np.testing.assert_allclose(
+                            ours[k + j], expected, rtol=0, atol=1e-9, err_msg=f"{e.scene_id} {agent_id} {field} frame {k + j}"
+                        )
                         if field == "center":
                             largest_gap = max(largest_gap, float(np.linalg.norm(ours[k + j] - logged[e.step + k + j])))
                 assert a.valid[k : k + SUBSAMPLE + 1, n].all()
@@ -244,7 +250,9 @@ def test_an_interrupted_build_resumes_to_the_same_index_and_scenes(cache_dir, tm
     with pytest.raises(CacheError, match="other options"):
         build_cache(SCENARIOS, "test", part, CacheOptions(native_10hz=True), resume=True)
     rebuilt = []
-    summary = build_cache(SCENARIOS, "test", part, CacheOptions(), resume=True, on_result=lambda s, status, v: rebuilt.append((s, status)))
+    summary = build_cache(
+        SCENARIOS, "test", part, CacheOptions(), resume=True, on_result=lambda s, status, v: rebuilt.append((s, status))
+    )
     assert rebuilt == [(last, "ok")]  # only the unfinished scenario was built again
     original = read_index(cache_dir / "index.jsonl")
     assert summary == {"scenarios": len(SCENARIOS), "errors": 0, "scenes": len(original)}
@@ -286,7 +294,10 @@ def test_a_cache_of_another_format_version_is_a_clear_error(cache_dir, tmp_path)
     shutil.copytree(cache_dir, folder)
     meta = json.loads((folder / "cache.json").read_text())
     (folder / "cache.json").write_text(json.dumps({**meta, "version": meta["version"] + 1}))
-    with pytest.raises(CacheError, match=rf"cache format version {meta['version'] + 1}; this simbench reads version {meta['version']}: rebuild it"):
+    with pytest.raises(
+        CacheError,
+        match=rf"cache format version {meta['version'] + 1}; this simbench reads version {meta['version']}: rebuild it",
+    ):
         SceneCache(folder)
     (folder / "cache.json").write_text(json.dumps({**meta, "format": "something-else"}))
     with pytest.raises(CacheError, match="expected format 'simbench-scene-cache', got 'something-else'"):
@@ -352,8 +363,8 @@ def test_the_built_in_splits_never_share_a_scenario_seed():
 
 def test_eval_records_exactly_the_failed_scenes_with_their_futures(cache_dir, tmp_path):
     rr = pytest.importorskip("rerun")
-    from simbench.episode_media import file_stem
-    from simbench.results import is_failure
+    from simbench.media.writer import file_stem
+    from simbench.records import is_failure
 
     for mode in ("failures", "none"):
         out = tmp_path / mode
@@ -382,7 +393,7 @@ def test_the_report_of_an_eval_links_each_failed_scene_to_its_files(cache_dir, t
     import re
     from urllib.parse import unquote
 
-    from simbench.report import write_report
+    from simbench.report.pages import write_report
 
     out = tmp_path / "eval"
     records, _ = evaluate("constant_velocity", cache_dir, "navsim-v2.2", out)
@@ -390,7 +401,7 @@ def test_the_report_of_an_eval_links_each_failed_scene_to_its_files(cache_dir, t
     page = html.read_text()
     links = {unquote(v) for v in re.findall(r'(?:href|src)="([^"#]+)"', page)}
     assert links and all((out / link).exists() for link in links)
-    from simbench.results import is_failure
+    from simbench.records import is_failure
 
     failed = [r for r in records if "group" not in r and is_failure(r)]
     assert failed and all(r["picture"] in links and r["replay"] in links for r in failed)
@@ -400,8 +411,8 @@ def test_the_report_of_an_eval_links_each_failed_scene_to_its_files(cache_dir, t
 
 
 def test_scene_metrics_follow_the_human_filter(cache_dir):
-    from simbench.scene_index import SceneIndex
-    from simbench.scene_media import scene_metrics
+    from simbench.media.scene_episode import scores_as_episode_metrics
+    from simbench.scene.index import SceneIndex
     from simbench.scoring import Scores, score_trajectories
 
     cache = SceneCache(cache_dir)
@@ -409,8 +420,15 @@ def test_scene_metrics_follow_the_human_filter(cache_dir):
     index = SceneIndex.build(scene)
     scores = score_trajectories(index, scene.human, "navsim-v2.2")
     # As if the human filter had reset a DAC violation at state 12: no drop, no failure moment.
-    faked = Scores(scores.preset, {**scores.raw, "dac": np.zeros(1)}, {**scores.filtered, "dac": np.ones(1)},
-                   {**scores.first_step, "dac": np.array([12])}, scores.score, scores.progress, scores.states)
-    metrics = scene_metrics(index, faked)
+    faked = Scores(
+        scores.preset,
+        {**scores.raw, "dac": np.zeros(1)},
+        {**scores.filtered, "dac": np.ones(1)},
+        {**scores.first_step, "dac": np.array([12])},
+        scores.score,
+        scores.progress,
+        scores.states,
+    )
+    metrics = scores_as_episode_metrics(index, faked)
     assert metrics.results["dac"].value[0] == 1.0 and metrics.results["dac"].first_step[0] == -1
     assert faked.filtered_first_step()["dac"][0] == -1

@@ -10,10 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simbench.arrayfile import read_arrays, write_arrays
-from simbench.scene import AgentType, Ragged, RedLights
-from simbench.scene_binary import load_scene, save_scene, scene_to_arrays
-from simbench.scene_builder import (
+from simbench.scene.binary_form import load_scene_binary, save_scene_binary, scene_to_arrays
+from simbench.scene.builder import (
     agent,
     agent_tracks,
     constant_speed_plan,
@@ -21,13 +19,15 @@ from simbench.scene_builder import (
     straight_road,
     with_area,
 )
-from simbench.scene_json import (
+from simbench.scene.json_form import (
     SceneFormatError,
     load_scene_json,
     save_scene_json,
     scene_from_json,
     scene_to_json,
 )
+from simbench.scene.record import AgentType, Ragged, RedLights
+from simbench.util.arrayfile import read_arrays, write_arrays
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 
@@ -38,8 +38,15 @@ def scene():
     lights = RedLights(("tl",), Ragged.from_rows([[[40, -1.75], [42, -1.75], [42, 1.75], [40, 1.75]]]), np.zeros((51, 1), bool))
     lights.active[10:30, 0] = True
     scene = make_scene(
-        map_, ego_speed=8.0, red_lights=lights, human=constant_speed_plan(7.0), scene_id="io-test",
-        agents=[agent("lead", x=30.0, speed=5.0, frames=(3, 40)), agent("cone", x=60.0, y=3.5, kind=AgentType.STATIC, length=0.5, width=0.5)],
+        map_,
+        ego_speed=8.0,
+        red_lights=lights,
+        human=constant_speed_plan(7.0),
+        scene_id="io-test",
+        agents=[
+            agent("lead", x=30.0, speed=5.0, frames=(3, 40)),
+            agent("cone", x=60.0, y=3.5, kind=AgentType.STATIC, length=0.5, width=0.5),
+        ],
     )
     past = agent_tracks([agent("lead", x=22.5, speed=5.0, frames=(2, 16))], num_frames=16)
     return dataclasses.replace(scene, past_agents=past).validate()
@@ -63,16 +70,16 @@ def test_json_round_trip_is_exact(scene, tmp_path):
 
 
 def test_binary_round_trip_is_exact_and_agrees_with_json(scene, tmp_path):
-    save_scene(scene, tmp_path / "s.bin")
-    from_binary = load_scene(tmp_path / "s.bin")
+    save_scene_binary(scene, tmp_path / "s.bin")
+    from_binary = load_scene_binary(tmp_path / "s.bin")
     assert_same(scene, from_binary)
     save_scene_json(from_binary, tmp_path / "s.json")
     assert_same(load_scene_json(tmp_path / "s.json"), from_binary)
 
 
 def test_binary_arrays_are_read_only_views(scene, tmp_path):
-    save_scene(scene, tmp_path / "s.bin")
-    loaded = load_scene(tmp_path / "s.bin")
+    save_scene_binary(scene, tmp_path / "s.bin")
+    loaded = load_scene_binary(tmp_path / "s.bin")
     with pytest.raises(ValueError):
         loaded.agents.center[0, 0, 0] = 1.0
 
@@ -93,7 +100,7 @@ def test_binary_of_another_version_is_refused(scene, tmp_path):
     meta["version"] = 99
     write_arrays(tmp_path / "s.bin", arrays, meta)
     with pytest.raises(ValueError, match="version 1, got 99"):
-        load_scene(tmp_path / "s.bin")
+        load_scene_binary(tmp_path / "s.bin")
 
 
 def _mutated(scene, edit):
@@ -105,15 +112,24 @@ def _mutated(scene, edit):
 @pytest.mark.parametrize(
     "edit, message",
     [
-        (lambda d: d["map"]["lanes"][1].__setitem__("width", -3), r"map\.lanes\[1\]\.width: expected a positive number \[m\], got -3"),
+        (
+            lambda d: d["map"]["lanes"][1].__setitem__("width", -3),
+            r"map\.lanes\[1\]\.width: expected a positive number \[m\], got -3",
+        ),
         (lambda d: d["agents"]["tracks"][0].__setitem__("lenght", 4), r"agents\.tracks\[0\]\.lenght: .*did you mean 'length'"),
         (lambda d: d["ego"].pop("pose"), r"ego\.pose: expected a value \(required field is missing\)"),
         (lambda d: d["ego"].__setitem__("pose", [0, 0]), r"ego\.pose: expected \[x, y, heading\]"),
-        (lambda d: d["agents"]["tracks"][1].__setitem__("type", "truck"), r"agents\.tracks\[1\]\.type: expected one of \['bicycle'"),
+        (
+            lambda d: d["agents"]["tracks"][1].__setitem__("type", "truck"),
+            r"agents\.tracks\[1\]\.type: expected one of \['bicycle'",
+        ),
         (lambda d: d["map"].__setitem__("route", ["nope"]), r"map\.route\[0\]: expected a lane id defined in map\.lanes"),
         (lambda d: d.__setitem__("version", 2), r"version: expected version 1"),
         (lambda d: d["agents"]["tracks"][0].__setitem__("heading", [0.0]), r"agents\.tracks\[0\]\.heading: expected 37 headings"),
-        (lambda d: d["red_lights"][0].__setitem__("red_frames", [[5, 2]]), r"red_lights\[0\]\.red_frames\[0\]: expected \[start, stop\]"),
+        (
+            lambda d: d["red_lights"][0].__setitem__("red_frames", [[5, 2]]),
+            r"red_lights\[0\]\.red_frames\[0\]: expected \[start, stop\]",
+        ),
     ],
 )
 def test_malformed_json_names_the_field(scene, edit, message):

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from simbench.runner import RunConfig, execute
-from simbench.suites import family_files, load_suite
+from simbench.eval.closed_loop import RunConfig, run_suite
+from simbench.sim.suites import family_files, load_suite
 
 
 @pytest.fixture(scope="module")
@@ -13,7 +13,7 @@ def smoke_runs(tmp_path_factory):
     cache = tmp_path_factory.mktemp("cache")
     ids = load_suite("smoke").scenario_ids
     return {
-        policy: execute(RunConfig(policy, "smoke", ids, tmp_path_factory.mktemp(policy), workers=2, cache_dir=cache))
+        policy: run_suite(RunConfig(policy, "smoke", ids, tmp_path_factory.mktemp(policy), workers=2, cache_dir=cache))
         for policy in ("idm", "constant_velocity")
     }
 

@@ -2,7 +2,7 @@
 
 The oracle below is a literal transcription of NAVSIM's ``BatchLQRTracker``,
 ``batch_lqr_utils.get_velocity_curvature_profiles_with_derivatives_from_poses`` and
-``BatchKinematicBicycleModel`` (shared/reference/navsim-metrics.md section 3; they equal nuPlan's):
+``BatchKinematicBicycleModel`` (NAVSIM's ``navsim/planning/simulation/planner/pdm_planner/simulation/``; they equal nuPlan's):
 regularised least squares solved with ``np.linalg.pinv`` on the matrices nuPlan builds, the 10-step
 matrix-product recursion for the lateral system, the one-step LQR solves, the stopping P controller and
 the bicycle with first-order command lags. The library uses a closed form for the speed filter, a
@@ -120,7 +120,9 @@ def fit_initial_curvature_and_curvature_rate_profile(
     return x[:, 0], x[:, 1:]
 
 
-def velocity_curvature_profiles(discretization_time, poses, jerk_penalty, curvature_rate_penalty, banded=make_banded_difference_matrix):
+def velocity_curvature_profiles(
+    discretization_time, poses, jerk_penalty, curvature_rate_penalty, banded=make_banded_difference_matrix
+):
     pose_differences = np.diff(poses, axis=1)
     xy_displacements = pose_differences[..., :2]
     heading_displacements = normalize_angle(pose_differences[..., 2])
@@ -449,7 +451,7 @@ def test_stopping_controller_stops():
 def test_braking_plan_ends_nearly_stopped(v_start, decel, num_states):
     """Plans that brake to a stop and then stand: the ego ends below the 0.2 m/s stopping speed.
 
-    (10 m/s at 3 m/s^2 ends at 0.41 m/s after 4 s, so that case runs 8 s: the tracker lags, appendix item 7.)
+    (10 m/s at 3 m/s^2 ends at 0.41 m/s after 4 s, so that case runs 8 s: the tracker lags.)
     """
     t = np.arange(num_states) * DT
     stop_time = v_start / decel

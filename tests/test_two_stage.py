@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simbench.scene_builder import constant_speed_plan, make_scene, straight_road
-from simbench.two_stage import PERTURBATIONS, SIGMA2, group_score, perturbed_scene, weights
+from simbench.eval.two_stage import PERTURBATIONS, SIGMA2, group_score, perturbed_scene, weights
+from simbench.scene.builder import constant_speed_plan, make_scene, straight_road
 
 STARTS = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 0.3], [-2.0, -0.3]])
 

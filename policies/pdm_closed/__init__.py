@@ -10,11 +10,7 @@ import numpy as np
 
 from policies.pdm_closed.forecast import forecast_scene
 from policies.pdm_closed.proposals import LATERAL_OFFSETS, SPEED_FRACTIONS, STEP, proposals
-from simbench.geometry import polyline_project
-from simbench.observation import Observation
-from simbench.policy import ScenarioInfo
-from simbench.scoring import score_trajectories
-from simbench.trajectory import Trajectory
+from simbench import Observation, ScenarioInfo, Trajectory, polyline_project, score_trajectories
 
 __all__ = ["LATERAL_OFFSETS", "PDMClosed", "SPEED_FRACTIONS", "current_speed_limit"]
 

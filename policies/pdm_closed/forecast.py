@@ -4,8 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from simbench.observation import Observation
-from simbench.scene import AGENT_STEP, NUM_AGENT_FRAMES, AgentTracks, AgentType, MapGeometry, RedLights, Scene, SceneMeta
+from simbench import (
+    NUM_AGENT_FRAMES,
+    STEP,
+    AgentTracks,
+    AgentType,
+    EgoHistory,
+    MapGeometry,
+    Observation,
+    RedLights,
+    Scene,
+    SceneMeta,
+)
 
 #: Nearest objects kept per type within the radius (NAVSIM's PDMObjectManager).
 KEEP = {AgentType.VEHICLE: 50, AgentType.PEDESTRIAN: 25, AgentType.BICYCLE: 10, AgentType.STATIC: 50}
@@ -24,7 +34,7 @@ def constant_velocity_agents(obs: Observation, num_frames: int = NUM_AGENT_FRAME
         if len(of_kind) > count:
             now[of_kind[np.argsort(distance[of_kind])[count:]]] = False
     idx = np.flatnonzero(now)
-    t = np.arange(num_frames) * AGENT_STEP
+    t = np.arange(num_frames) * STEP
     velocity = a.velocity[-1, idx]
     heading = a.heading[-1, idx].copy()
     backwards = (velocity[:, 0] * np.cos(heading) + velocity[:, 1] * np.sin(heading)) < 0
@@ -39,12 +49,15 @@ def constant_velocity_agents(obs: Observation, num_frames: int = NUM_AGENT_FRAME
 
 def forecast_scene(obs: Observation, num_frames: int = NUM_AGENT_FRAMES) -> Scene:
     """The scene PDM-Closed scores its proposals in: forecast agents, lights held from t0, no history (HC = 1)."""
-    from simbench.scene import EgoHistory
 
     lanes = obs.lanes
     route = np.flatnonzero(lanes.on_route)
     red = obs.red_lights
-    active = np.broadcast_to(red.active[-1:], (num_frames, len(red.ids))).copy() if red.active.size else np.zeros((num_frames, len(red.ids)), bool)
+    active = (
+        np.broadcast_to(red.active[-1:], (num_frames, len(red.ids))).copy()
+        if red.active.size
+        else np.zeros((num_frames, len(red.ids)), bool)
+    )
     return Scene(
         meta=SceneMeta(f"{obs.scenario_id}@{obs.time:.1f}:pdm-forecast"),
         ego=obs.ego,

@@ -10,15 +10,24 @@ from __future__ import annotations
 
 import numpy as np
 
-from simbench.geometry import box_corners, polyline_poses, polyline_project, to_local
-from simbench.scene import Scene
-from simbench.states import PACIFICA
+from simbench import (
+    PACIFICA,
+    STEP,
+    BoxCollider,
+    PolygonIndex,
+    Ragged,
+    Scene,
+    box_corners,
+    polyline_poses,
+    polyline_project,
+    rear_axle_to_center,
+    to_local,
+)
 
 SPEED_FRACTIONS = (0.2, 0.4, 0.6, 0.8, 1.0)
 LATERAL_OFFSETS = (0.0, -1.0, 1.0)  # [m], positive to the left; the centreline first, as tuplan_garage (it wins ties)
 MIN_GAP, HEADWAY, ACCEL, DECEL, EXPONENT = 1.0, 1.5, 1.5, 3.0, 10.0
 LEADER_UPDATE_STEPS = 2
-STEP = 0.1
 FALLBACK_SPEED = 15.0  # [m/s] when the lane has no speed limit
 
 
@@ -45,7 +54,9 @@ def _obstacle_points(scene: Scene, frame: int):
     corners = box_corners(a.center[f, valid], a.heading[f, valid], a.length[valid], a.width[valid])
     velocity = a.velocity[f, valid]
     lights = scene.red_lights
-    rings = [lights.polygons[r] for r in np.flatnonzero(lights.active[min(f, len(lights.active) - 1)])] if lights.active.size else []
+    rings = (
+        [lights.polygons[r] for r in np.flatnonzero(lights.active[min(f, len(lights.active) - 1)])] if lights.active.size else []
+    )
     points = [c for c in corners] + [np.asarray(r) for r in rings]
     speeds = list(velocity) + [np.zeros(2)] * len(rings)
     return points, speeds
@@ -96,7 +107,8 @@ def leaders(scene: Scene, paths: list[np.ndarray], ego_arc: np.ndarray, frame: i
 
 
 def proposals(scene: Scene, speed_limit: float, num_poses: int = 40) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Rear-axle proposal poses ``(15, num_poses, 3)`` in the ego frame at 0.1 s, path-major (paths in LATERAL_OFFSETS order x 5 speeds)."""
+    """Rear-axle proposal poses ``(15, num_poses, 3)`` in the ego frame at 0.1 s, path-major
+    (paths in LATERAL_OFFSETS order x 5 speeds)."""
     ego = scene.ego
     centre = scene.map.centerline
     paths = [offset_path(centre, o) for o in LATERAL_OFFSETS]
@@ -125,10 +137,6 @@ def proposals(scene: Scene, speed_limit: float, num_poses: int = 40) -> tuple[np
 
 def _initially_overlapping(scene: Scene) -> set[int]:
     """Obstacles NAVSIM ignores: agents whose box overlaps the ego at t0, red lights the ego is fully inside."""
-    from simbench.collision import BoxCollider
-    from simbench.map_index import PolygonIndex
-    from simbench.scene import Ragged
-    from simbench.states import rear_axle_to_center
 
     points, _ = _obstacle_points(scene, 0)
     if not points:
@@ -140,8 +148,12 @@ def _initially_overlapping(scene: Scene) -> set[int]:
     ignore = set()
     if num_agents:
         hit = BoxCollider().overlaps(
-            np.broadcast_to(center[:2], (num_agents, 2)), np.full(num_agents, center[2]), np.broadcast_to([PACIFICA.length, PACIFICA.width], (num_agents, 2)),
-            a.center[0, valid], a.heading[0, valid], np.column_stack([a.length[valid], a.width[valid]]),
+            np.broadcast_to(center[:2], (num_agents, 2)),
+            np.full(num_agents, center[2]),
+            np.broadcast_to([PACIFICA.length, PACIFICA.width], (num_agents, 2)),
+            a.center[0, valid],
+            a.heading[0, valid],
+            np.column_stack([a.length[valid], a.width[valid]]),
         )
         ignore |= set(np.flatnonzero(hit).tolist())
     if len(points) > num_agents:

@@ -1,4 +1,4 @@
-"""Sub-metrics as functions of an :class:`~simbench.ego_areas.EgoRollout` and a :class:`~simbench.scene_index.SceneIndex`.
+"""Sub-metrics as functions of an :class:`~simbench.metrics.rollout.EgoRollout` and a :class:`~simbench.scene.index.SceneIndex`.
 
 ``METRICS`` is the registry of per-proposal metrics, each ``fn(rollout, index, preset) -> MetricResult``.
 EP (normalised against the reference) and EC (two consecutive plans) need more than one rollout
@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from typing import Callable
 
-from simbench.ego_areas import EgoRollout
 from simbench.metrics.base import NO_VIOLATION, MetricResult
 from simbench.metrics.collision import no_at_fault_collision
 from simbench.metrics.comfort import comfort, extended_comfort, history_comfort
@@ -19,8 +18,9 @@ from simbench.metrics.map_compliance import (
     driving_direction_compliance,
     traffic_light_compliance,
 )
+from simbench.metrics.rollout import EgoRollout
 from simbench.metrics.ttc import time_to_collision
-from simbench.scene_index import SceneIndex
+from simbench.scene.index import SceneIndex
 
 MetricFn = Callable[[EgoRollout, SceneIndex, "object"], MetricResult]
 

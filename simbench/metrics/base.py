@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simbench.trajectory import STEP
+from simbench.states import STEP
 
 NO_VIOLATION = -1
 METRIC_NAMES = {"nc": "no at-fault collision", "dac": "drivable area compliance", "ddc": "driving direction compliance",

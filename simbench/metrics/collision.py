@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from simbench.ego_areas import EgoRollout
 from simbench.geometry import segment_hits_box
 from simbench.metrics.base import MetricResult
 from simbench.metrics.contacts import sweep_contacts
-from simbench.scene import AgentType
-from simbench.scene_index import SceneIndex
+from simbench.metrics.rollout import EgoRollout
+from simbench.scene.index import SceneIndex
+from simbench.scene.record import AgentType
 
 STOPPED_SPEED = 5e-2  # [m/s]
 BEHIND_ANGLE = np.deg2rad(150.0)
@@ -38,7 +38,9 @@ def agent_mask(index: SceneIndex, drop_initial_overlaps: bool) -> np.ndarray | N
     return ~index.initial_overlap if drop_initial_overlaps else None
 
 
-def classify_contacts(rollout: EgoRollout, index: SceneIndex, g: np.ndarray, t: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def classify_contacts(
+    rollout: EgoRollout, index: SceneIndex, g: np.ndarray, t: np.ndarray, n: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """For candidate contacts (proposal g, state t, agent n), each ``(K,)``: whether the ego is at
     fault by the rules above, and NC's value for such a hit (0, or 0.5 for a static object)."""
     agents = index.scene.agents
@@ -47,7 +49,9 @@ def classify_contacts(rollout: EgoRollout, index: SceneIndex, g: np.ndarray, t: 
     track_stopped = static | (index.agent_first_speed[n] <= STOPPED_SPEED)
     behind = relative_angle(rollout.states[g, t, :3], agents.center[t, n]) > BEHIND_ANGLE
     corners = rollout.corners[g, t]
-    front = segment_hits_box(corners[:, 0], corners[:, 3], agents.center[t, n], agents.heading[t, n], agents.length[n], agents.width[n])
+    front = segment_hits_box(
+        corners[:, 0], corners[:, 3], agents.center[t, n], agents.heading[t, n], agents.length[n], agents.width[n]
+    )
     lateral = ~ego_stopped & ~track_stopped & ~behind & ~front  # only these need the lane test
     lateral_at_fault = rollout.non_drivable[g, t].copy()
     lateral_at_fault[lateral] |= rollout.multiple_lanes_at(g[lateral], t[lateral])
@@ -63,7 +67,18 @@ def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_o
     agents = index.scene.agents
     at_fault, penalty = classify_contacts(rollout, index, g, t, n)
     value, first = sweep_contacts(
-        index.boxes, g_count, g, t, n, center[g, t], heading[g, t], index.ego_size,
-        agents.center[t, n], agents.heading[t, n], index.agent_objects, at_fault, penalty,
+        index.boxes,
+        g_count,
+        g,
+        t,
+        n,
+        center[g, t],
+        heading[g, t],
+        index.ego_size,
+        agents.center[t, n],
+        agents.heading[t, n],
+        index.agent_objects,
+        at_fault,
+        penalty,
     )
     return MetricResult(value, first)

@@ -14,9 +14,9 @@ from scipy.signal import savgol_filter
 
 from simbench.geometry import unwrap_angles
 from simbench.metrics.base import MetricResult
-from simbench.scene import EgoHistory
+from simbench.scene.record import EgoHistory
+from simbench.states import STEP
 from simbench.states import StateIndex as S
-from simbench.trajectory import STEP
 
 DECIMALS = 8
 LON_ACCEL = (-4.05, 2.40)  # [m/s^2]

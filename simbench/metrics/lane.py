@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from simbench.ego_areas import EgoRollout
 from simbench.geometry import polyline_project
 from simbench.metrics.base import MetricResult
-from simbench.scene_index import SceneIndex
+from simbench.metrics.rollout import EgoRollout
+from simbench.scene.index import SceneIndex
 
 LANE_KEEPING_LIMIT = 0.5  # [m]
 LANE_KEEPING_STEPS = 20  # consecutive steps (2 s at 0.1 s)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from simbench.ego_areas import EgoRollout
 from simbench.metrics.base import NO_VIOLATION, MetricResult
-from simbench.scene_index import SceneIndex
+from simbench.metrics.rollout import EgoRollout
+from simbench.scene.index import SceneIndex
 
 DDC_HORIZON = 10  # steps: the window is t-10 ... t (11 samples, 1 s)
 DDC_COMPLIANT = 2.0  # [m] below: 1

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from simbench.ego_areas import EgoRollout
 from simbench.metrics.base import MetricResult
 from simbench.metrics.collision import (
     AHEAD_ANGLE,
@@ -21,8 +20,9 @@ from simbench.metrics.collision import (
     relative_angle,
 )
 from simbench.metrics.contacts import sweep_contacts
-from simbench.scene_index import SceneIndex
-from simbench.trajectory import STEP
+from simbench.metrics.rollout import EgoRollout
+from simbench.scene.index import SceneIndex
+from simbench.states import STEP
 
 OFFSETS = np.arange(0, 10, 3)  # steps: 0, 0.3, 0.6, 0.9 s
 STOPPED_SPEED = 5e-3  # [m/s]

@@ -1,9 +1,10 @@
 """The ego simulator: nuPlan's LQR tracker driving a kinematic bicycle, batched over proposals.
 
 Reference point: the rear axle; world frame; states laid out as :class:`simbench.states.StateIndex`.
-The constants are NAVSIM's (nuPlan's, but for the speed fit's regulariser: see profiles.py): Q/R longitudinal 10/1, lateral (1, 10, 0)/1, a 10-step
-(1 s) horizon, a stopping P controller (gain 0.5) below 0.2 m/s, jerk and curvature-rate penalties
-1e-4 and 1e-2, 0.2 s / 0.05 s command lags, a pi/3 steering limit and Euler steps of 0.1 s.
+The constants are NAVSIM's (nuPlan's, but for the speed fit's regulariser: see profiles.py): Q/R
+longitudinal 10/1, lateral (1, 10, 0)/1, a 10-step (1 s) horizon, a stopping P controller (gain 0.5)
+below 0.2 m/s, jerk and curvature-rate penalties 1e-4 and 1e-2, 0.2 s / 0.05 s command lags, a pi/3
+steering limit and Euler steps of 0.1 s.
 
 >>> import numpy as np
 >>> from simbench.trajectory import Trajectory
@@ -19,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simbench.states import PACIFICA, STATE_SIZE, StateIndex
+from simbench.states import PACIFICA, STATE_SIZE, STEP, StateIndex
 from simbench.tracking import kernel
 from simbench.tracking.profiles import (
     CURVATURE_RATE_PENALTY,
@@ -29,7 +30,7 @@ from simbench.tracking.profiles import (
     projected_displacements,
     speed_filter,
 )
-from simbench.trajectory import NUM_STATES, STEP, Trajectory, resample_plan
+from simbench.trajectory import NUM_STATES, Trajectory, resample_plan
 
 __all__ = ["Tracker", "initial_state"]
 

@@ -1,0 +1,138 @@
+"""``simbench run``: a policy through a suite, in worker processes, with results written as they finish."""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from simbench.media.writer import check_record_mode, media_or_error, write_media
+from simbench.policy import load_policy, make_policy
+from simbench.presets import preset as get_preset
+from simbench.report.summary import summarise
+from simbench.sim.episode import run_episode
+from simbench.sim.episode_scoring import PLAN_PRESETS, episode_metrics, score_episode
+from simbench.sim.suites import load_scenario, parse_scenario_id
+from simbench.sim.sumo_build import build, default_cache_dir
+from simbench.util.atomic_files import write_json_atomic
+from simbench.util.jsonl import append_record, drop_torn_tail, read_records
+from simbench.util.provenance import provenance
+from simbench.util.workers import WorkerPool
+
+
+@dataclass(frozen=True, slots=True)
+class RunConfig:
+    policy: str
+    suite: str
+    scenario_ids: tuple[str, ...]
+    out: Path
+    workers: int = 1
+    resume: bool = False
+    seed: int = 0  # passed to the policy's reset; scenarios keep their own seeds
+    cache_dir: Path | None = None
+    timeout: float = 900.0  # [s] per scenario
+    record: str = "failures"  # rerun replays: "failures", "all" or "none" (simbench.media.writer)
+
+    def __post_init__(self) -> None:
+        check_record_mode(self.record)
+
+
+def reference_progress(scenario_id: str, cache_dir: Path) -> float:
+    """Route progress [m] of the scenario's reference policy run, cached by scenario content hash."""
+    spec, spec_dir = load_scenario(scenario_id)
+    path = cache_dir / "reference" / f"{scenario_id}-{spec.content_hash()}-{spec.reference_policy}.json"
+    if path.exists():
+        return json.loads(path.read_text())["progress_m"]
+    log = run_episode(build(spec, spec_dir, cache_dir), make_policy(spec.reference_policy))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(path, {"scenario_id": scenario_id, "policy": spec.reference_policy, "progress_m": log.route_progress()})
+    return log.route_progress()
+
+
+def run_scenario(scenario_id: str, policy_name: str, cache_dir: str, policy_seed: int, out_dir: str | None = None,
+                 record: str = "none") -> dict:
+    """One scenario, end to end (worker side): build, reference run, the policy's episode, scores, and the
+    replay and failure picture ``record`` asks for, written under ``out_dir``."""
+    start = time.perf_counter()
+    cache = Path(cache_dir)
+    spec, spec_dir = load_scenario(scenario_id)
+    built = build(spec, spec_dir, cache)
+    reference = reference_progress(scenario_id, cache) if policy_name != spec.reference_policy else None
+    policy = make_policy(policy_name)
+    log = run_episode(built, policy, policy_seed=policy_seed)
+    metrics = episode_metrics(log)
+    result = score_episode(log, reference, metrics)
+    media = media_or_error(write_media, log, result, metrics, Path(out_dir), record) if out_dir is not None else {}
+    return {
+        **result, **media, "termination": log.termination, "duration_s": log.duration, "plans": len(log.plans),
+        "sumo_collisions": len({(c["collider"], c["victim"]) for c in log.collisions}), "wall_s": time.perf_counter() - start,
+    }
+
+
+def run_config_record(config: RunConfig, policy_version: str) -> dict:
+    return {
+        "kind": "run",
+        "policy": config.policy,
+        "policy_version": policy_version,
+        "suite": config.suite,
+        "seed": config.seed,
+        "presets": [f"{name} ({get_preset(name).score_name.upper()})" for name in reversed(PLAN_PRESETS)],
+        "scenarios": len(config.scenario_ids),
+        "record": config.record,
+        **provenance(),
+        "config": {k: str(v) for k, v in asdict(config).items() if k != "scenario_ids"},
+    }
+
+
+def run_suite(config: RunConfig, on_result=None, on_resume=None) -> tuple[list[dict], dict]:
+    """Run (or resume) ``config``; returns every record of the run and the summary. Records are on disk as they finish.
+
+    ``on_result(record)`` is called as each scenario finishes; ``on_resume(records)`` once, first, with the
+    records a resumed run already has.
+    """
+    cls = load_policy(config.policy)  # fail fast, in the parent, on an unknown policy
+    out = config.out
+    out.mkdir(parents=True, exist_ok=True)
+    results_path = out / "results.jsonl"
+    if results_path.exists() and not config.resume:
+        raise FileExistsError(f"{results_path} exists; pass --resume to continue that run, or choose another --out")
+    drop_torn_tail(results_path)
+    wanted = set(config.scenario_ids)
+    finished = [r for r in read_records(results_path) if r["scenario_id"] in wanted]
+    done = {r["scenario_id"] for r in finished}
+    todo = [s for s in config.scenario_ids if s not in done]
+    if on_resume:
+        on_resume(finished)
+    write_json_atomic(out / "config.json", run_config_record(config, getattr(cls, "version", "")))
+    cache = str(config.cache_dir or default_cache_dir())
+    tasks = [(s, (s, config.policy, cache, config.seed, str(out), config.record)) for s in todo]
+    pool = WorkerPool(run_scenario, config.workers, timeout=config.timeout)
+    for scenario_id, status, value in pool.run(tasks):
+        family, seed = parse_scenario_id(scenario_id)
+        record = {"scenario_id": scenario_id, "family": family, "seed": seed, "policy": config.policy, "status": status}
+        if status == "ok":
+            record.update(value)
+        else:
+            record["error"] = value
+        append_record(results_path, record)
+        if on_result:
+            on_result(record)
+    records = [r for r in read_records(results_path) if r["scenario_id"] in wanted]
+    summary = summarise(records)
+    write_json_atomic(out / "summary.json", summary)
+    return records, summary
+
+
+def default_out(policy: str, suite: str, resume: bool = False) -> Path:
+    """``runs/POLICY-SUITE``; a new run beside an earlier one gets ``runs/POLICY-SUITE.2``, ...
+    (``--resume`` takes the latest)."""
+    base = Path("runs") / f"{policy.replace(':', '_').replace('/', '_')}-{Path(suite).stem}"
+    candidates = [base] + [base.with_name(f"{base.name}.{k}") for k in range(2, 1000)]
+    existing = [c for c in candidates if (c / "results.jsonl").exists()]
+    if resume:
+        return existing[-1] if existing else base
+    return next(c for c in candidates if not (c / "results.jsonl").exists())
+
+
+__all__ = ["RunConfig", "default_out", "run_suite", "reference_progress", "run_scenario"]

@@ -1,0 +1,115 @@
+"""A top-view picture (PNG) of an episode at one step: the road, the agents, the ego, its plan and the red lights.
+
+Drawn with Pillow (rerun-sdk's own dependency) so that the report needs neither a display nor a
+GPU: the native rerun viewer needs a display and a Vulkan or GL adapter (headless only under Xvfb with a
+software Vulkan driver such as mesa's lavapipe).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+from simbench.geometry import box_corners, to_world
+from simbench.media.palette import (
+    AGENT_COLORS,
+    BACKGROUND,
+    CONNECTOR,
+    EGO,
+    FUTURE_COLORS,
+    LANE_EDGE,
+    PATH,
+    PLAN,
+    RED_LIGHT,
+    ROAD,
+    ROUTE,
+)
+from simbench.scene.record import AgentType
+from simbench.sim.episode import EpisodeLog
+from simbench.states import PACIFICA, STEP, rear_axle_to_center
+from simbench.util.atomic_files import atomic_path
+
+PIXELS_PER_METRE = 8.0
+SIZE = (800, 560)  # [px] 100 m x 70 m
+
+
+def draw_top_view(log: EpisodeLog, step: int, path: Path, title: str = "", highlight: str | None = None,
+                  paths: dict[str, np.ndarray] | None = None) -> Path:
+    """Write the picture of ``log`` at ``step`` (centred on the ego) to ``path``; ``highlight`` outlines that agent id.
+
+    ``paths``: other futures to draw (name -> world-frame points ``(K, 2)``), labelled at their ends.
+    """
+    step = int(np.clip(step, 0, len(log.ego_states) - 1))
+    ego = log.ego_states[step]
+    ego_center = rear_axle_to_center(ego[None, :3], PACIFICA)[0]
+    image = Image.new("RGB", SIZE, BACKGROUND)
+    draw = ImageDraw.Draw(image)
+
+    def px(points: np.ndarray) -> list[tuple[float, float]]:
+        d = (np.asarray(points)[..., :2] - ego_center[:2]) * PIXELS_PER_METRE
+        return [(SIZE[0] / 2 + x, SIZE[1] / 2 - y) for x, y in d.reshape(-1, 2)]  # image y points down
+
+    areas = log.map.areas.polygons
+    for i in range(len(areas)):
+        if len(areas[i]) >= 3:
+            draw.polygon(px(areas[i]), fill=CONNECTOR)
+    lanes = log.map.lanes
+    for i in range(len(lanes.ids)):
+        ring = lanes.polygons[i]
+        if len(ring) >= 3:
+            draw.polygon(
+                px(ring), fill=CONNECTOR if lanes.is_connector[i] else ROAD, outline=None if lanes.is_connector[i] else LANE_EDGE
+            )
+    lights = log.red_lights
+    if len(lights.ids):
+        frame = min(step, lights.active.shape[0] - 1)
+        for r in np.flatnonzero(lights.active[frame]):
+            draw.polygon(px(lights.polygons[int(r)]), outline=RED_LIGHT, width=3)
+    draw.line(px(log.map.centerline), fill=ROUTE, width=2)
+    draw.line(px(log.ego_states[: step + 1, :2]), fill=PATH, width=2)
+    font = ImageFont.load_default(size=12)
+    for k, (name, points) in enumerate((paths or {}).items()):
+        color = FUTURE_COLORS[k % len(FUTURE_COLORS)]
+        draw.line(px(points), fill=color, width=2)
+        draw.text(px(points[-1])[0], name, fill=color, font=font)
+    plan = next((p for p in reversed(log.plans) if p.step <= step), None)
+    if plan is not None:
+        start = log.ego_states[plan.step, :3]
+        draw.line(px(to_world(np.vstack([np.zeros(3), plan.poses]), start)), fill=PLAN, width=3)
+    agents = log.agents
+    if agents.num_frames:
+        frame = min(step, agents.num_frames - 1)
+        valid = np.flatnonzero(agents.valid[frame])
+        corners = box_corners(
+            agents.center[frame, valid], agents.heading[frame, valid], agents.length[valid], agents.width[valid]
+        )
+        for k, n in enumerate(valid.tolist()):
+            marked = agents.ids[n] == highlight
+            draw.polygon(
+                px(corners[k]),
+                fill=AGENT_COLORS[AgentType(int(agents.kind[n]))],
+                outline=(255, 255, 255) if marked else None,
+                width=3 if marked else 1,
+            )
+            x, y = px(agents.center[frame, n])[0]
+            if 0 <= x < SIZE[0] and 0 <= y < SIZE[1]:
+                speed = float(np.hypot(*agents.velocity[frame, n]))
+                draw.text((x + 6, y - 14), f"{agents.ids[n]} {speed:.1f} m/s", fill=(235, 235, 235), font=font)
+    ego_box = box_corners(ego_center[:2], ego_center[2], PACIFICA.length, PACIFICA.width)
+    draw.polygon(px(ego_box), fill=EGO, outline=(255, 255, 255))
+    speed = float(np.hypot(ego[3], ego[4]))
+    header = f"{log.scenario_id}  {log.policy}  t = {step * STEP:.1f} s  ego {speed:.1f} m/s"
+    draw.rectangle([0, 0, SIZE[0], 40 if title else 22], fill=(0, 0, 0))
+    draw.text((8, 4), header, fill=(255, 255, 255), font=ImageFont.load_default(size=14))
+    if title:
+        draw.text((8, 22), title, fill=(255, 190, 90), font=font)
+    draw.line([(SIZE[0] - 18 - 10 * PIXELS_PER_METRE, SIZE[1] - 16), (SIZE[0] - 18, SIZE[1] - 16)], fill=(255, 255, 255), width=2)
+    draw.text((SIZE[0] - 18 - 10 * PIXELS_PER_METRE, SIZE[1] - 32), "10 m", fill=(255, 255, 255), font=font)
+    with atomic_path(path) as tmp:
+        image.save(tmp, format="PNG")
+    return path
+
+
+__all__ = ["draw_top_view"]

@@ -1,0 +1,166 @@
+"""The scene cache: a folder of memory-mapped binary scenes with an index; reading it, and writing its files.
+
+Layout: ``cache.json`` (format, version, options), ``index.jsonl`` (one line per scene: id,
+scenario, family, seed, split, step, file), ``scenarios.jsonl`` (one line per finished scenario,
+``ok`` or ``error``: what a resumed build skips) and ``scenes/<scenario>/<step>.bin``. The cache is
+built from expert runs by :mod:`simbench.eval.cache_build`, or from scenes made elsewhere by
+:func:`write_scene_cache`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from simbench.scene.binary_form import load_scene_binary, save_scene_binary
+from simbench.scene.record import Scene
+from simbench.states import STEP
+from simbench.util.atomic_files import write_json_atomic
+from simbench.util.jsonl import append_record, drop_torn_tail, read_records
+
+FORMAT = "simbench-scene-cache"
+VERSION = 1
+
+
+@dataclass(frozen=True, slots=True)
+class CacheOptions:
+    warmup: float = 2.0  # [s] before the first scene
+    interval: float = 0.5  # [s] between scenes
+    native_10hz: bool = False  # keep SUMO's 10 Hz actor states instead of NAVSIM's 2 Hz interpolation
+    reference_policy: str = "pdm_closed"
+    reference_preset: str = "navsim-v1.1"  # the preset PDM-Closed selects its proposal with
+    two_stage_every: float = 0.0  # [s] between v2.2 two-stage groups; 0 = no second-stage scenes
+
+
+class CacheError(ValueError):
+    pass
+
+
+@dataclass(frozen=True, slots=True)
+class CacheEntry:
+    """One cached scene. Second-stage scenes (``stage`` 2) belong to the group of first-stage scene
+    ``group`` as ``role`` ``now`` (from t0 + 4 s) or ``prev`` (from t0 + 3.5 s), perturbation ``pair``."""
+
+    scene_id: str
+    scenario_id: str
+    family: str
+    seed: int
+    split: str
+    step: int
+    file: str
+    stage: int = 1
+    group: str = ""
+    role: str = ""
+    pair: int = -1
+
+
+class SceneCache:
+    """A built cache opened for reading. ``load(scene_id)`` maps one scene (well under a millisecond)."""
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+        meta_path = self.folder / "cache.json"
+        if not meta_path.exists():
+            raise CacheError(f"{self.folder}: not a scene cache (no cache.json); build one with 'simbench cache build'")
+        try:
+            meta = json.loads(meta_path.read_text())
+        except json.JSONDecodeError as e:
+            raise CacheError(f"{meta_path}: corrupt ({e.msg})") from None
+        if meta.get("format") != FORMAT:
+            raise CacheError(f"{meta_path}: expected format {FORMAT!r}, got {meta.get('format')!r}")
+        if meta.get("version") != VERSION:
+            raise CacheError(
+                f"{meta_path}: cache format version {meta.get('version')!r}; this simbench reads version {VERSION}: rebuild it"
+            )
+        self.options = CacheOptions(**meta["options"])
+        self.entries = [CacheEntry(**r) for r in read_index(self.folder / "index.jsonl")]
+        self._by_id = {e.scene_id: e for e in self.entries}
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    def load(self, scene_id: str) -> Scene:
+        entry = self._by_id.get(scene_id)
+        if entry is None:
+            raise CacheError(f"{self.folder}: unknown scene id {scene_id!r} ({len(self.entries)} scenes in the cache)")
+        try:
+            return load_scene_binary(self.folder / entry.file)
+        except FileNotFoundError:
+            raise CacheError(
+                f"{self.folder}: scene file {entry.file} is missing (the cache is incomplete: rebuild with --resume)"
+            ) from None
+
+    def counts(self) -> dict[tuple[str, str], int]:
+        out: dict[tuple[str, str], int] = {}
+        for e in self.entries:
+            out[(e.split, e.family)] = out.get((e.split, e.family), 0) + 1
+        return out
+
+
+def read_index(path: Path) -> list[dict]:
+    return read_records(path, key="scene_id")
+
+
+def init_cache(folder: Path, options: CacheOptions, resume: bool) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    meta_path = folder / "cache.json"
+    if meta_path.exists():
+        existing = json.loads(meta_path.read_text())
+        if not resume:
+            raise FileExistsError(
+                f"{folder} already holds a cache; pass --resume to continue building it, or choose another --out"
+            )
+        if existing.get("version") != VERSION or existing.get("options") != asdict(options):
+            raise CacheError(f"{folder}: built with other options or version ({existing.get('options')}); use another --out")
+    else:
+        write_json_atomic(meta_path, {"format": FORMAT, "version": VERSION, "options": asdict(options)})
+    for name in ("index.jsonl", "scenarios.jsonl"):
+        drop_torn_tail(folder / name)
+
+
+def finished_scenarios(folder: Path) -> set[str]:
+    return {r["scenario_id"] for r in read_records(folder / "scenarios.jsonl")}
+
+
+def record_scenario(folder: Path, scenario_id: str, status: str, entries: list[dict], detail: str = "") -> None:
+    for e in entries:
+        append_record(folder / "index.jsonl", e)
+    append_record(
+        folder / "scenarios.jsonl", {"scenario_id": scenario_id, "status": status, "scenes": len(entries), "detail": detail}
+    )
+
+
+def write_scene_cache(
+    folder: Path, scenes: list[Scene], scenario_id: str = "custom", family: str = "custom", split: str = "custom"
+) -> SceneCache:
+    """A cache of scenes made elsewhere (hand-written JSON scenes, converted logs): one scenario whose scenes follow
+    each other ``CacheOptions.interval`` (0.5 s, NAVSIM's) apart, in the order given, so that EC compares each plan
+    with the previous one. ``simbench eval`` reads it like a built cache. Every scene needs its ``reference`` plan."""
+    options = CacheOptions()
+    init_cache(Path(folder), options, resume=False)
+    entries = []
+    for k, scene in enumerate(scenes):
+        if scene.reference is None:
+            raise CacheError(
+                f"scenes[{k}] ({scene.meta.scene_id!r}): no reference plan; EP is normalised by it (docs/scene-format.md)"
+            )
+        step = k * round(options.interval / STEP)
+        relative = f"scenes/{scenario_id}/{step:04d}.bin"
+        save_scene_binary(scene.validate(), Path(folder) / relative)
+        entries.append(asdict(CacheEntry(scene.meta.scene_id, scenario_id, family, scene.meta.seed, split, step, relative)))
+    record_scenario(Path(folder), scenario_id, "ok", entries)
+    return SceneCache(folder)
+
+
+__all__ = [
+    "CacheEntry",
+    "CacheError",
+    "CacheOptions",
+    "SceneCache",
+    "finished_scenarios",
+    "init_cache",
+    "read_index",
+    "record_scenario",
+    "write_scene_cache",
+]

@@ -1,0 +1,132 @@
+"""What the scorer derives from a Scene once and reuses for every call: polygon index, FCL models, agent facts."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from simbench.collision import BoxCollider, PolygonCollider, candidate_pairs
+from simbench.scene.polygon_index import PolygonIndex
+from simbench.scene.record import AreaKind, Ragged, Scene
+from simbench.states import rear_axle_to_center
+
+
+@dataclass(frozen=True, slots=True)
+class SceneIndex:
+    """Derived, read-only view of a :class:`Scene` for scoring."""
+
+    scene: Scene
+    lanes: PolygonIndex  # lanes and lane connectors, polygon id = lane index
+    drivable: PolygonIndex  # roadblocks, intersections and car parks
+    intersections: PolygonIndex
+    red_lights: PolygonCollider
+    boxes: BoxCollider
+    agent_half: np.ndarray  # (N, 2) half length, half width [m]
+    agent_objects: tuple[list, np.ndarray]  # FCL box per distinct agent size, and each agent's box index
+    agent_first_speed: np.ndarray  # (N,) [m/s] at the agent's first valid frame (NAVSIM's unique_objects)
+    initial_overlap: np.ndarray  # (N,) bool: box overlaps the ego box at frame 0
+
+    @staticmethod
+    def build(scene: Scene, cell: float = 2.0, same_map: "SceneIndex | None" = None) -> "SceneIndex":
+        """Index ``scene``. ``same_map``: the index of a scene with the very same lane and area records (the
+        scenes cut from one episode), whose map polygon indexes are reused instead of triangulated again."""
+        lanes, areas = scene.map.lanes, scene.map.areas
+        if same_map is not None:
+            if same_map.scene.map.lanes is not lanes or same_map.scene.map.areas is not areas:
+                raise ValueError("SceneIndex.build: same_map indexes another map (its lanes or areas are other records)")
+            lane_index, drivable_index, intersection_index = same_map.lanes, same_map.drivable, same_map.intersections
+        else:
+            drivable = np.isin(areas.kind, [AreaKind.ROADBLOCK, AreaKind.INTERSECTION, AreaKind.CARPARK])
+            lane_index = PolygonIndex.build(lanes.polygons, cell)
+            drivable_index = PolygonIndex.build(_subset(areas.polygons, drivable), cell)
+            intersection_index = PolygonIndex.build(_subset(areas.polygons, areas.kind == AreaKind.INTERSECTION), cell)
+        red = PolygonIndex.build(scene.red_lights.polygons, cell)
+        boxes = BoxCollider()
+        agents = scene.agents
+        first = np.argmax(agents.valid, axis=0)  # (N,) first valid frame (0 if never valid)
+        speed = np.hypot(*agents.velocity[first, np.arange(agents.num_agents)].T) if agents.num_agents else np.zeros(0)
+        index = SceneIndex(
+            scene=scene,
+            lanes=lane_index,
+            drivable=drivable_index,
+            intersections=intersection_index,
+            red_lights=PolygonCollider(red.triangles, red.polygon, len(scene.red_lights.ids)),
+            boxes=boxes,
+            agent_half=np.column_stack([agents.length, agents.width]) / 2.0,
+            agent_objects=boxes.objects_for_sizes(1, np.column_stack([agents.length, agents.width])),
+            agent_first_speed=speed,
+            initial_overlap=np.zeros(agents.num_agents, bool),
+        )
+        object.__setattr__(index, "initial_overlap", index._initial_overlap())
+        return index
+
+    @property
+    def ego_size(self) -> tuple[float, float]:
+        v = self.scene.ego.vehicle
+        return (v.length, v.width)
+
+    def candidates(
+        self, ego_center: np.ndarray, ego_heading: np.ndarray, frames: np.ndarray, agent_mask: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Broad-phase ``(g, s, n)`` triples that can touch, sorted by g, then s, then n.
+
+        ``ego_center`` (G, S, 2) and ``ego_heading`` (G, S) are ego boxes; slot s reads agent frame
+        ``frames[s]``. Slots past the last agent frame see no agents. ``agent_mask`` (N,) drops agents.
+        """
+        agents = self.scene.agents
+        frames = np.asarray(frames, dtype=np.int64)
+        in_range = frames < agents.num_frames
+        f = np.minimum(frames, agents.num_frames - 1)
+        valid = agents.valid[f] & in_range[:, None]
+        if agent_mask is not None:
+            valid = valid & agent_mask[None, :]
+        length, width = self.ego_size
+        g, s, n = candidate_pairs(
+            ego_center, ego_heading, (length / 2, width / 2), agents.center[f], agents.heading[f], self.agent_half, valid
+        )
+        order = np.lexsort((n, s, g))
+        return g[order], s[order], n[order]
+
+    def overlaps(
+        self, ego_center: np.ndarray, ego_heading: np.ndarray, frames: np.ndarray, agent_mask: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Exact ego-agent overlaps (FCL) among :meth:`candidates`, same layout and order."""
+        g, s, n = self.candidates(ego_center, ego_heading, frames, agent_mask)
+        if len(g) == 0:
+            return g, s, n
+        agents = self.scene.agents
+        f = np.minimum(np.asarray(frames, dtype=np.int64), agents.num_frames - 1)
+        hit = self.boxes.overlaps(
+            ego_center[g, s], ego_heading[g, s], np.broadcast_to(self.ego_size, (len(g), 2)),
+            agents.center[f[s], n], agents.heading[f[s], n], 2 * self.agent_half[n],
+        )
+        return g[hit], s[hit], n[hit]
+
+    def red_light_hits(self, ego_center: np.ndarray, ego_heading: np.ndarray, frames: np.ndarray) -> np.ndarray:
+        """Whether each ego box (G, S) touches a polygon that is red in frame ``frames[s]``: (G, S) bool."""
+        lights = self.scene.red_lights
+        out = np.zeros(ego_heading.shape, dtype=bool)
+        if len(lights.ids) == 0:
+            return out
+        f = np.minimum(np.asarray(frames), lights.active.shape[0] - 1)
+        active = lights.active[f]  # (S, R)
+        reach = float(np.hypot(*self.ego_size)) / 2 + self.red_lights.radius  # (R,)
+        d = ego_center[:, :, None, :] - self.red_lights.center[None, None]  # (G, S, R, 2)
+        near = active[None] & (np.einsum("gsrk,gsrk->gsr", d, d) <= reach**2)
+        g, s, r = np.nonzero(near)
+        hit = self.red_lights.overlaps(ego_center[g, s], ego_heading[g, s], self.ego_size, r)
+        out[g[hit], s[hit]] = True
+        return out
+
+    def _initial_overlap(self) -> np.ndarray:
+        ego = self.scene.ego
+        center = rear_axle_to_center(ego.pose, ego.vehicle)
+        _, _, n = self.overlaps(center[None, None, :2], center[None, None, 2], np.zeros(1, np.int64))
+        mask = np.zeros(self.scene.agents.num_agents, bool)
+        mask[n] = True
+        return mask
+
+
+def _subset(rings: Ragged, keep: np.ndarray) -> Ragged:
+    return Ragged.from_rows([rings[i] for i in np.flatnonzero(keep)])

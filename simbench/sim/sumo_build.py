@@ -1,0 +1,282 @@
+"""Compiling a ScenarioSpec into SUMO files (net, routes, config), cached by content hash.
+
+The built folder holds ``net.net.xml``, ``routes.rou.xml`` and ``scenario.sumocfg`` and opens as it
+is in SUMO's own tools (``sumo-gui -c scenario.sumocfg``, ``netedit net.net.xml``); there the ego is an
+ordinary SUMO vehicle, i.e. the ``expert`` policy.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import sumo  # the eclipse-sumo wheel; importing it also sets SUMO_HOME for the tools
+import sumolib
+
+from simbench.sim.scenario import DEFAULT_TYPES, ScenarioSpec, VehicleType
+from simbench.states import PACIFICA, STEP
+
+BUILD_VERSION = 4  # bump when the generated files change
+EGO_ID = "ego"
+EGO_TYPE = "simbench_ego"
+#: Options shared by libsumo runs and the generated .sumocfg (SUMO's sumo options: https://sumo.dlr.de/docs/sumo.html).
+SUMO_OPTIONS = {
+    "step-length": str(STEP),  # SUMO steps at the agent frame rate
+    "collision.action": "warn",
+    "collision.check-junctions": "true",
+    "collision.mingap-factor": "0",
+    "time-to-teleport": "-1",
+    "no-step-log": "true",
+    "no-warnings": "true",
+}
+
+
+def default_cache_dir() -> Path:
+    """``$SIMBENCH_CACHE`` or ``~/.cache/simbench``."""
+    return Path(os.environ.get("SIMBENCH_CACHE", Path.home() / ".cache" / "simbench"))
+
+
+@dataclass(frozen=True, slots=True)
+class BuiltScenario:
+    spec: ScenarioSpec
+    folder: Path
+
+    @property
+    def net_file(self) -> Path:
+        return self.folder / "net.net.xml"
+
+    @property
+    def route_file(self) -> Path:
+        return self.folder / "routes.rou.xml"
+
+    @property
+    def config_file(self) -> Path:
+        return self.folder / "scenario.sumocfg"
+
+
+def sumo_home() -> Path:
+    return Path(sumo.SUMO_HOME)
+
+
+def sumo_version() -> str:
+    return getattr(sumolib, "__version__", "unknown")
+
+
+def build(spec: ScenarioSpec, spec_dir: Path, cache_dir: Path | None = None) -> BuiltScenario:
+    """The built scenario for ``spec``, compiling it (netconvert, randomTrips) unless cached."""
+    cache_dir = cache_dir or default_cache_dir()
+    key = f"{spec.scenario_id}-{spec.content_hash()}-v{BUILD_VERSION}-{sumo_version()}"
+    folder = cache_dir / "built" / key
+    if (folder / "scenario.sumocfg").exists():
+        return BuiltScenario(spec, folder)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{key}."))
+    try:
+        _write_network(spec, spec_dir, tmp)
+        _write_routes(spec, tmp)
+        _write_config(tmp)
+        try:
+            tmp.rename(folder)
+        except OSError:  # another process built it first
+            shutil.rmtree(tmp, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return BuiltScenario(spec, folder)
+
+
+def _run(cmd: list[str], what: str) -> None:
+    env = dict(os.environ, SUMO_HOME=str(sumo_home()))
+    result = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if result.returncode != 0:
+        raise RuntimeError(f"{what} failed ({' '.join(cmd[:2])} ...):\n{result.stderr.strip()[-2000:]}")
+
+
+def _write_network(spec: ScenarioSpec, spec_dir: Path, out: Path) -> None:
+    bin_dir = sumo_home() / "bin"
+    net = out / "net.net.xml"
+    common = ["--offset.disable-normalization", "true", "--no-turnarounds", "true", "-o", str(net)]
+    n = spec.network
+    if n.plain is not None:
+        nodes = "".join(f'  <node id={quoteattr(x.id)} x="{x.x}" y="{x.y}" type="{x.type}"/>\n' for x in n.plain.nodes)
+        (out / "plain.nod.xml").write_text(f"<nodes>\n{nodes}</nodes>\n")
+        edges = ""
+        for e in n.plain.edges:
+            shape = f' shape="{" ".join(f"{x},{y}" for x, y in e.shape)}"' if e.shape else ""
+            sidewalk = f' sidewalkWidth="{e.sidewalk}"' if e.sidewalk > 0 else ""
+            edges += (f'  <edge id={quoteattr(e.id)} from={quoteattr(e.from_)} to={quoteattr(e.to)} numLanes="{e.lanes}" '
+                      f'speed="{e.speed}" width="{e.width}" priority="{e.priority}"{shape}{sidewalk}/>\n')
+        (out / "plain.edg.xml").write_text(f"<edges>\n{edges}</edges>\n")
+        cons = ""
+        for c in n.plain.connections:
+            lanes = f' fromLane="{c.from_lane}" toLane="{c.to_lane}"' if c.from_lane >= 0 else ""
+            cons += f"  <connection from={quoteattr(c.from_)} to={quoteattr(c.to)}{lanes}/>\n"
+        (out / "plain.con.xml").write_text(f"<connections>\n{cons}</connections>\n")
+        cmd = [str(bin_dir / "netconvert"), "-n", str(out / "plain.nod.xml"), "-e", str(out / "plain.edg.xml"),
+               "-x", str(out / "plain.con.xml")]
+        if n.plain.crossings:
+            cmd += ["--crossings.guess", "true"]
+        cmd += ["--default.junctions.radius", str(n.plain.junction_radius)]
+        if spec.traffic_lights:
+            _write_tls(spec, out)
+            cmd += ["--tllogic-files", str(out / "plain.tll.xml")]
+        _run(cmd + common, "netconvert")
+    elif n.grid is not None:
+        g = n.grid
+        cmd = [str(bin_dir / "netgenerate"), "--grid", "--grid.number", str(g.number), "--grid.length", str(g.length),
+               "-L", str(g.lanes), "--default.speed", str(g.speed), "--no-turnarounds", "true", "-o", str(net)]
+        if g.traffic_lights:
+            cmd += ["--tls.guess", "true"]
+        _run(cmd, "netgenerate")
+    else:
+        source = (spec_dir / n.file).resolve()
+        if not source.exists():
+            raise FileNotFoundError(f"network.file: {source} does not exist")
+        if source.name.endswith(".net.xml"):
+            shutil.copy(source, net)
+        elif source.suffix == ".osm":
+            _run([str(bin_dir / "netconvert"), "--osm-files", str(source)] + common, "netconvert (OpenStreetMap)")
+        elif source.suffix == ".xodr":
+            _run([str(bin_dir / "netconvert"), "--opendrive-files", str(source)] + common, "netconvert (OpenDRIVE)")
+        else:
+            raise ValueError(f"network.file: expected a .net.xml, .osm or .xodr file, got {source.name}")
+
+
+def _write_tls(spec: ScenarioSpec, out: Path) -> None:
+    logics = ""
+    for tl in spec.traffic_lights:
+        phases = "".join(f'    <phase duration="{p.duration}" state="{p.state}"/>\n' for p in tl.phases)
+        logics += f'  <tlLogic id={quoteattr(tl.junction)} type="static" programID="simbench" offset="{tl.offset}">\n'
+        logics += f"{phases}  </tlLogic>\n"
+    (out / "plain.tll.xml").write_text(f"<tlLogics>\n{logics}</tlLogics>\n")
+
+
+def _vtype_xml(t: VehicleType) -> str:
+    return (
+        f'  <vType id={quoteattr(t.id)} length="{t.length}" width="{t.width}" accel="{t.accel}" decel="{t.decel}" '
+        f'maxSpeed="{t.max_speed}" sigma="{t.sigma}" tau="{t.tau}" minGap="{t.min_gap}" speedFactor="{t.speed_factor}" '
+        f'vClass="{t.vclass}"/>\n'
+    )
+
+
+def _write_routes(spec: ScenarioSpec, out: Path) -> None:
+    types = {t.id: t for t in DEFAULT_TYPES} | {t.id: t for t in spec.vehicle_types}
+    xml = ["<routes>\n"] + [_vtype_xml(t) for t in types.values()]
+    # The expert ego drives with SUMO's IDM (smooth accelerations: a human-like history for HC) rather
+    # than Krauss, whose bang-bang accelerations fail every jerk bound.
+    xml.append(
+        f'  <vType id="{EGO_TYPE}" length="{PACIFICA.length}" width="{PACIFICA.width}" minGap="2.0" accel="2.0" '
+        f'decel="3.5" emergencyDecel="9.0" tau="1.2" maxSpeed="40" carFollowModel="IDM" delta="4"/>\n'
+    )
+    for f in spec.background.flows:
+        xml.append(f'  <route id="route_{f.id}" edges="{" ".join(f.route)}"/>\n')
+    departures = []  # (depart, xml) sorted: SUMO reads route files in departure order
+    ego = spec.ego
+    departures.append(
+        (
+            0.0,
+            f'  <vehicle id="{EGO_ID}" type="{EGO_TYPE}" depart="0" departLane="{ego.lane}" '
+            f'departPos="{ego.position + PACIFICA.front:.3f}" departSpeed="{ego.speed}">\n'
+            f'    <route edges="{" ".join(ego.route)}"/>\n  </vehicle>\n',
+        )
+    )
+    for a in spec.actors:
+        if a.kind == "pedestrian":
+            departures.append(
+                (
+                    a.depart,
+                    f'  <person id={quoteattr(a.id)} depart="{a.depart}" departPos="{a.position}">\n'
+                    f'    <walk edges="{" ".join(a.route)}"/>\n  </person>\n',
+                )
+            )
+            continue
+        front = a.position + types[a.type].length / 2  # actor positions are box centres
+        stop = ""
+        if a.kind == "parked":
+            stop = f'    <stop lane="{a.route[0]}_{a.lane}" endPos="{front:.3f}" duration="100000"/>\n'
+        departures.append(
+            (
+                a.depart,
+                f'  <vehicle id={quoteattr(a.id)} type="{a.type}" depart="{a.depart}" departLane="{a.lane}" '
+                f'departPos="{front:.3f}" departSpeed="{a.speed}">\n'
+                f'    <route edges="{" ".join(a.route)}"/>\n{stop}  </vehicle>\n',
+            )
+        )
+    for f in spec.background.flows:
+        departures.append(
+            (
+                f.begin,
+                f'  <flow id={quoteattr(f.id)} type="{f.type}" route="route_{f.id}" begin="{f.begin}" end="{f.end}" '
+                f'vehsPerHour="{f.rate}" departLane="{f.depart_lane}" departSpeed="{f.depart_speed}"/>\n',
+            )
+        )
+    departures.sort(key=lambda d: d[0])
+    xml += [x for _, x in departures]
+    xml.append("</routes>\n")
+    (out / "routes.rou.xml").write_text("".join(xml))
+    if spec.background.random_trips is not None:
+        _random_trips(spec, out)
+
+
+def _random_trips(spec: ScenarioSpec, out: Path) -> None:
+    rt = spec.background.random_trips
+    types = {t.id: t for t in DEFAULT_TYPES} | {t.id: t for t in spec.vehicle_types}
+    (out / "trip_types.add.xml").write_text(
+        "<additional>\n" + _vtype_xml(types[rt.type]).replace(f'id="{rt.type}"', 'id="trip_type"') + "</additional>\n"
+    )
+    script = sumo_home() / "tools" / "randomTrips.py"
+    _run(
+        [
+            sys.executable,
+            str(script),
+            "-n",
+            str(out / "net.net.xml"),
+            "-r",
+            str(out / "trips.rou.xml"),
+            "-o",
+            str(out / "trips.trips.xml"),
+            "--seed",
+            str(spec.seed),
+            "-p",
+            str(rt.period),
+            "-e",
+            str(rt.end),
+            "--fringe-factor",
+            str(rt.fringe_factor),
+            "--min-distance",
+            str(rt.min_distance),
+            "--prefix",
+            "bg",
+            "--validate",
+            "--trip-attributes",
+            'type="trip_type"',
+            "--additional-file",
+            str(out / "trip_types.add.xml"),
+        ],
+        "randomTrips.py",
+    )
+
+
+def route_files(built: BuiltScenario) -> list[Path]:
+    """The route files to load: the scenario's, then the random trips' (which carry their vehicle type)."""
+    files = [built.route_file]
+    if (built.folder / "trips.rou.xml").exists():
+        files.append(built.folder / "trips.rou.xml")
+    return files
+
+
+def _write_config(out: Path) -> None:
+    routes = ["routes.rou.xml"] + (["trips.rou.xml"] if (out / "trips.rou.xml").exists() else [])
+    adds = ""
+    options = "".join(f'    <{k} value="{v}"/>\n' for k, v in SUMO_OPTIONS.items() if k not in ("no-step-log", "no-warnings"))
+    (out / "scenario.sumocfg").write_text(
+        '<configuration>\n  <input>\n    <net-file value="net.net.xml"/>\n'
+        f'    <route-files value="{",".join(routes)}"/>\n{adds}  </input>\n'
+        f"  <processing>\n{options}  </processing>\n</configuration>\n"
+    )

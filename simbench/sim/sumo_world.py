@@ -1,0 +1,383 @@
+"""The SUMO world: one libsumo simulation per process, with the ego driven from outside.
+
+This module is the only place that talks to SUMO and the only place where SUMO's conventions are
+converted: SUMO reports a vehicle's front-bumper centre and an angle in degrees clockwise from
+north; simbench uses box centres (agents) or the rear axle (ego) and radians counter-clockwise
+from +x. Per step the world records every other road user into an :class:`EpisodeRecorder`.
+
+The ego is inserted by the routes file on a route through the whole scenario (so junction foes
+yield to it), then SUMO's control of it is switched off and it is moved every step with
+``moveToXY(keepRoute=2)`` to the tracker's state, with ``setPreviousSpeed`` after the step.
+
+SUMO registers a vehicle on one lane only, so an ego straddling two lanes is invisible to the
+second lane's traffic. While the ego's box reaches into a lane other than its own, the world keeps
+a *shadow* vehicle (the ego's size, never recorded or scored) on that lane, level with the ego, so
+that followers there brake for it as they would for the ego.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import libsumo
+import numpy as np
+
+from simbench.geometry import polyline_project, wrap_angle
+from simbench.scene.record import AgentTracks, AgentType, NavigationCommand, Ragged, RedLights
+from simbench.sim.scenario import ScenarioSpec
+from simbench.sim.sumo_build import EGO_ID, SUMO_OPTIONS, BuiltScenario, route_files
+from simbench.sim.sumo_map import SumoMap, extract_map, load_net
+from simbench.states import PACIFICA, STATE_SIZE, STEP, rear_axle_to_center
+from simbench.states import StateIndex as S
+
+SHADOW_ID = "ego.shadow"
+
+
+def heading_from_sumo(angle_deg: float) -> float:
+    """SUMO angle (degrees clockwise from north) to heading (radians counter-clockwise from +x)."""
+    return math.atan2(math.cos(math.radians(angle_deg)), math.sin(math.radians(angle_deg)))
+
+
+def heading_to_sumo(heading: float) -> float:
+    return (90.0 - math.degrees(heading)) % 360.0
+
+
+@dataclass
+class EpisodeRecorder:
+    """Per-step records of the other road users and the lights, turned into arrays at the end."""
+
+    columns: dict[str, int] = field(default_factory=dict)
+    kinds: list[int] = field(default_factory=list)
+    sizes: list[tuple[float, float]] = field(default_factory=list)
+    frames: list[dict[int, tuple[float, float, float, float, float]]] = field(default_factory=list)
+    red: list[np.ndarray] = field(default_factory=list)
+
+    def add_frame(self, agents: dict[str, tuple], red: np.ndarray) -> None:
+        frame = {}
+        for agent_id, (kind, length, width, x, y, heading, vx, vy) in agents.items():
+            col = self.columns.get(agent_id)
+            if col is None:
+                col = self.columns[agent_id] = len(self.kinds)
+                self.kinds.append(kind)
+                self.sizes.append((length, width))
+            frame[col] = (x, y, heading, vx, vy)
+        self.frames.append(frame)
+        self.red.append(red)
+
+    def agent_tracks(self, start: int = 0, stop: int | None = None, num_frames: int | None = None) -> AgentTracks:
+        """Frames ``start .. stop`` as an :class:`AgentTracks`, padded with absent frames to ``num_frames``."""
+        frames = self.frames[start:stop]
+        t = num_frames or len(frames)
+        n = len(self.kinds)
+        data = np.zeros((t, n, 5))
+        valid = np.zeros((t, n), bool)
+        for k, frame in enumerate(frames[:t]):
+            if frame:
+                cols = np.fromiter(frame.keys(), dtype=np.int64, count=len(frame))
+                data[k, cols] = np.array(list(frame.values()))
+                valid[k, cols] = True
+        sizes = np.array(self.sizes, dtype=np.float64).reshape(n, 2)
+        return AgentTracks(
+            ids=tuple(self.columns),
+            kind=np.array(self.kinds, dtype=np.int8),
+            length=sizes[:, 0].copy(),
+            width=sizes[:, 1].copy(),
+            center=data[..., :2].copy(),
+            heading=data[..., 2].copy(),
+            velocity=data[..., 3:5].copy(),
+            valid=valid,
+        )
+
+    def red_lights(
+        self, ids: tuple[str, ...], polygons: Ragged, start: int = 0, stop: int | None = None, num_frames: int | None = None
+    ) -> RedLights:
+        frames = self.red[start:stop]
+        t = num_frames or len(frames)
+        active = np.zeros((t, len(ids)), bool)
+        if frames:
+            active[: len(frames)] = np.stack(frames)[:t]
+        return RedLights(ids, polygons, active)
+
+
+class SumoWorld:
+    """A running SUMO simulation of one built scenario. Use as a context manager."""
+
+    def __init__(self, built: BuiltScenario, expert: bool = False, shadow: bool = True):
+        self.sumo = libsumo
+        self.built = built
+        self.spec: ScenarioSpec = built.spec
+        self.expert = expert
+        self.shadow = shadow  # keep the straddling ego visible to the second lane (see the module docstring)
+        self.recorder = EpisodeRecorder()
+        self.step_index = 0
+        self.map: SumoMap = extract_map(load_net(built.net_file), self.spec.ego.route, self.spec.ego.lane)
+        self._events_done: set[tuple[str, int]] = set()
+        self._collisions: list[dict] = []
+        self._shadow_lane: str | None = None
+        self._red_links: list[tuple[str, int, str]] = []
+
+    # -- lifecycle -------------------------------------------------------------------------------
+
+    def __enter__(self) -> "SumoWorld":
+        cmd = ["sumo", "-n", str(self.built.net_file), "-r", ",".join(str(p) for p in route_files(self.built))]
+        for key, value in SUMO_OPTIONS.items():
+            cmd += [f"--{key}", value]
+        cmd += ["--seed", str(self.spec.seed)]
+        self.sumo.start(cmd)
+        self._red_links = self._red_light_links()
+        self.sumo.simulationStep()  # inserts the ego and the t = 0 actors
+        if EGO_ID not in self.sumo.vehicle.getIDList():
+            raise RuntimeError(
+                f"{self.spec.scenario_id}: SUMO could not insert the ego "
+                f"(route {self.spec.ego.route}, lane {self.spec.ego.lane}, "
+                f"position {self.spec.ego.position}); check ego.position against the edge length"
+            )
+        present = set(self.sumo.vehicle.getIDList())
+        missing = [a.id for a in self.spec.actors if a.kind != "pedestrian" and a.depart <= 0.0 and a.id not in present]
+        if missing:
+            raise RuntimeError(
+                f"{self.spec.scenario_id}: SUMO could not insert the actors {missing} at t = 0 "
+                "(too close to a vehicle ahead or behind, or past the edge's end); move them"
+            )
+        if not self.expert:
+            self.sumo.vehicle.setSpeedMode(EGO_ID, 0)
+            self.sumo.vehicle.setLaneChangeMode(EGO_ID, 0)
+        self._ego = self._read_ego(previous=None)
+        self._record()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.sumo.close()
+
+    # -- the ego ---------------------------------------------------------------------------------
+
+    @property
+    def time(self) -> float:
+        """Seconds since the first recorded frame."""
+        return self.step_index * STEP
+
+    @property
+    def ego_state(self) -> np.ndarray:
+        """The ego's state ``(11,)``: rear axle, world frame."""
+        return self._ego.copy()
+
+    def step(self, ego_next: np.ndarray | None = None) -> None:
+        """Advance 0.1 s. ``ego_next``: the ego's state after the step (rear axle); None in expert mode."""
+        if self.expert:
+            self.sumo.simulationStep()
+            self._ego = self._read_ego(previous=self._ego)
+        else:
+            x, y, heading = ego_next[S.X], ego_next[S.Y], ego_next[S.HEADING]
+            fx, fy = x + PACIFICA.front * math.cos(heading), y + PACIFICA.front * math.sin(heading)
+            self.sumo.vehicle.moveToXY(EGO_ID, "", -1, fx, fy, heading_to_sumo(heading), keepRoute=2)
+            if self.shadow:
+                self._place_shadow(ego_next)
+            self.sumo.simulationStep()
+            self.sumo.vehicle.setPreviousSpeed(EGO_ID, float(max(ego_next[S.VELOCITY_X], 0.0)), float(ego_next[S.ACCELERATION_X]))
+            self._ego = np.array(ego_next, dtype=np.float64)
+        self.step_index += 1
+        self._collisions += self._ego_collisions()
+        self._fire_events()
+        self._record()
+
+    def _read_ego(self, previous: np.ndarray | None) -> np.ndarray:
+        v = self.sumo.vehicle
+        fx, fy = v.getPosition(EGO_ID)
+        heading = heading_from_sumo(v.getAngle(EGO_ID))
+        state = np.zeros(STATE_SIZE)
+        state[S.X] = fx - PACIFICA.front * math.cos(heading)
+        state[S.Y] = fy - PACIFICA.front * math.sin(heading)
+        state[S.HEADING] = heading
+        state[S.VELOCITY_X] = v.getSpeed(EGO_ID)
+        state[S.ACCELERATION_X] = v.getAcceleration(EGO_ID)
+        if previous is not None:
+            dh = float(wrap_angle(heading - previous[S.HEADING]))
+            state[S.ANGULAR_VELOCITY] = dh / STEP
+            state[S.ANGULAR_ACCELERATION] = (state[S.ANGULAR_VELOCITY] - previous[S.ANGULAR_VELOCITY]) / STEP
+            speed = max(state[S.VELOCITY_X], 1e-3)
+            state[S.STEERING_ANGLE] = math.atan(PACIFICA.wheel_base * state[S.ANGULAR_VELOCITY] / speed) if speed > 0.1 else 0.0
+        return state
+
+    def _place_shadow(self, ego_next: np.ndarray) -> None:
+        """Keep a shadow on the second lane the ego's box covers, or remove it (see the module docstring)."""
+        v = self.sumo.vehicle
+        lane_ids = self.map.geometry.lanes.ids
+        center = rear_axle_to_center(ego_next[:3], PACIFICA)
+        own, _, _ = self._lane_of(center[0], center[1])
+        other = None
+        c, s = math.cos(ego_next[S.HEADING]), math.sin(ego_next[S.HEADING])
+        for side in (1.0, -1.0):  # left and right edges of the box, at its centre
+            px = center[0] - side * s * PACIFICA.width / 2
+            py = center[1] + side * c * PACIFICA.width / 2
+            lane, pos, dist = self._lane_of(px, py)
+            if lane and lane != own and not lane.startswith(":") and dist < 1e-6 + 10:
+                other = (lane, pos)
+                break
+        if other is None:
+            if self._shadow_lane is not None and SHADOW_ID in v.getIDList():
+                v.remove(SHADOW_ID)
+            self._shadow_lane = None
+            return
+        lane, pos = other
+        if lane not in lane_ids:
+            return
+        edge = lane.rsplit("_", 1)[0]
+        front = min(pos + PACIFICA.length / 2, self.sumo.lane.getLength(lane))
+        if SHADOW_ID not in v.getIDList():
+            self.sumo.route.add(f"{SHADOW_ID}.route.{self.step_index}", [edge])
+            v.add(
+                SHADOW_ID,
+                f"{SHADOW_ID}.route.{self.step_index}",
+                typeID=v.getTypeID(EGO_ID),
+                departLane=lane.rsplit("_", 1)[1],
+                departPos=f"{front:.2f}",
+                departSpeed=f"{max(ego_next[S.VELOCITY_X], 0.0):.2f}",
+            )
+            v.setSpeedMode(SHADOW_ID, 0)
+            v.setLaneChangeMode(SHADOW_ID, 0)
+        x, y = self.sumo.simulation.convert2D(edge, front, int(lane.rsplit("_", 1)[1]))
+        v.moveToXY(SHADOW_ID, edge, int(lane.rsplit("_", 1)[1]), x, y, heading_to_sumo(ego_next[S.HEADING]), keepRoute=1)
+        self._shadow_lane = lane
+
+    def _lane_of(self, x: float, y: float) -> tuple[str, float, float]:
+        """(lane id, position along it, lateral distance) of the nearest passenger lane to a point."""
+        try:
+            edge, pos, lane = self.sumo.simulation.convertRoad(x, y, isGeo=False, vClass="passenger")
+        except self.sumo.TraCIException:
+            return "", 0.0, math.inf
+        if not edge:
+            return "", 0.0, math.inf
+        lane_id = f"{edge}_{lane}"
+        lx, ly = self.sumo.simulation.convert2D(edge, pos, lane)
+        width = self.sumo.lane.getWidth(lane_id)
+        dist = math.hypot(lx - x, ly - y)
+        return (lane_id, pos, dist) if dist <= width / 2 else ("", pos, dist)
+
+    # -- scripted actors ---------------------------------------------------------------------------
+
+    def _fire_events(self) -> None:
+        vehicles = set(self.sumo.vehicle.getIDList())
+        for actor in self.spec.actors:
+            if actor.id not in vehicles:
+                continue
+            for k, event in enumerate(actor.events):
+                if (actor.id, k) in self._events_done or not self._triggered(actor.id, event.when):
+                    continue
+                self._events_done.add((actor.id, k))
+                self._act(actor.id, event.do)
+
+    def _triggered(self, actor_id: str, when) -> bool:
+        if when.time is not None:
+            return self.time >= when.time - 1e-9
+        ax, ay = self.sumo.vehicle.getPosition(actor_id)
+        ego = self._ego
+        center = rear_axle_to_center(ego[:3], PACIFICA)
+        distance = math.hypot(ax - center[0], ay - center[1])
+        if when.distance is not None:
+            return distance <= when.distance
+        closing = ego[S.VELOCITY_X] - self.sumo.vehicle.getSpeed(actor_id)
+        return closing > 0 and distance / closing <= when.ttc
+
+    def _act(self, actor_id: str, action) -> None:
+        v = self.sumo.vehicle
+        if action.kind == "brake":  # decelerate at `decel` to `speed`, then hold it
+            v.setEmergencyDecel(actor_id, max(action.decel, v.getEmergencyDecel(actor_id)))
+            v.setDecel(actor_id, action.decel)
+            v.setSpeed(actor_id, action.speed)
+        elif action.kind == "cut_in":
+            v.setLaneChangeMode(actor_id, 0)
+            v.changeLane(actor_id, action.lane, action.duration)
+        elif action.kind == "set_speed":
+            v.setSpeed(actor_id, action.speed)
+        elif action.kind == "run_red_light":
+            v.setSpeedMode(actor_id, 7)  # keep safe speed and accel limits; ignore lights and right of way
+
+    # -- recording -------------------------------------------------------------------------------
+
+    def _record(self) -> None:
+        v, p = self.sumo.vehicle, self.sumo.person
+        agents = {}
+        for vid in v.getIDList():
+            if vid in (EGO_ID, SHADOW_ID):
+                continue
+            fx, fy = v.getPosition(vid)
+            heading = heading_from_sumo(v.getAngle(vid))
+            length, width = v.getLength(vid), v.getWidth(vid)
+            speed = v.getSpeed(vid)
+            kind = AgentType.BICYCLE if v.getVehicleClass(vid) == "bicycle" else AgentType.VEHICLE
+            c, s = math.cos(heading), math.sin(heading)
+            agents[vid] = (kind, length, width, fx - length / 2 * c, fy - length / 2 * s, heading, speed * c, speed * s)
+        for pid in p.getIDList():
+            x, y = p.getPosition(pid)
+            heading = heading_from_sumo(p.getAngle(pid))
+            speed = p.getSpeed(pid)
+            agents[pid] = (
+                AgentType.PEDESTRIAN,
+                p.getLength(pid),
+                p.getWidth(pid),
+                x,
+                y,
+                heading,
+                speed * math.cos(heading),
+                speed * math.sin(heading),
+            )
+        self.recorder.add_frame(agents, self._red_now())
+
+    def _red_light_links(self) -> list[tuple[str, int, str]]:
+        """(traffic light, link index, internal lane) of each on-route signalised connection."""
+        lanes = self.map.geometry.lanes
+        on_route = {lanes.ids[i] for i in self.map.geometry.route}
+        links = []
+        for tls in self.sumo.trafficlight.getIDList():
+            for i, controlled in enumerate(self.sumo.trafficlight.getControlledLinks(tls)):
+                for _, _, via in controlled:
+                    if via in on_route:
+                        links.append((tls, i, via))
+        return links
+
+    @property
+    def red_light_ids(self) -> tuple[str, ...]:
+        return tuple(via for _, _, via in self._red_links)
+
+    @property
+    def red_light_polygons(self) -> Ragged:
+        lanes = self.map.geometry.lanes
+        index = self.map.lane_index
+        return Ragged.from_rows([lanes.polygons[index[via]] for via in self.red_light_ids])
+
+    def _red_now(self) -> np.ndarray:
+        states = {}
+        red = np.zeros(len(self._red_links), bool)
+        for k, (tls, i, _) in enumerate(self._red_links):
+            if tls not in states:
+                states[tls] = self.sumo.trafficlight.getRedYellowGreenState(tls)
+            red[k] = states[tls][i] in "rR"
+        return red
+
+    def _ego_collisions(self) -> list[dict]:
+        out = []
+        for c in self.sumo.simulation.getCollisions():
+            if EGO_ID in (c.collider, c.victim) and SHADOW_ID not in (c.collider, c.victim):
+                out.append({"step": self.step_index, "collider": c.collider, "victim": c.victim, "type": c.type})
+        return out
+
+    @property
+    def collisions(self) -> list[dict]:
+        """SUMO's own collision reports involving the ego (it re-reports an overlap every step)."""
+        return list(self._collisions)
+
+    def navigation_command(self) -> NavigationCommand:
+        """The turn at the next junction of the route, from SUMO's direction of the connection leaving the ego's lane."""
+        lane = self.sumo.vehicle.getLaneID(EGO_ID) if EGO_ID in self.sumo.vehicle.getIDList() else ""
+        direction = self.map.turn_at.get(lane, "s")
+        if direction in "lL":
+            return NavigationCommand.LEFT
+        return NavigationCommand.RIGHT if direction in "rR" else NavigationCommand.STRAIGHT
+
+    def ego_route_progress(self) -> float:
+        """Arc length [m] of the ego's box centre along the route centreline."""
+        ego = self._ego
+        center = rear_axle_to_center(ego[:3], PACIFICA)
+        arc, _ = polyline_project(center[:2], self.map.geometry.centerline)
+        return float(arc)

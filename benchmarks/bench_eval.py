@@ -62,10 +62,9 @@ def main() -> None:
     forecast = forecast_scene(obs)
     t_forecast = best_of(lambda: forecast_scene(obs), repeat=5)
     t_proposals = best_of(lambda: proposals(forecast, current_speed_limit(obs)), repeat=5)
-    poses, _ = proposals(forecast, current_speed_limit(obs))
-    t_scoring = best_of(
-        lambda: score_trajectories(forecast, Trajectory(poses, 0.1), "navsim-v1.1", ep_normalisation="batch"), repeat=5
-    )
+    local = proposals(forecast, current_speed_limit(obs)).in_ego_frame(forecast.ego.pose)
+    candidates = Trajectory(local[:, 1:], 0.1, start=local[:, 0])
+    t_scoring = best_of(lambda: score_trajectories(forecast, candidates, "navsim-v1.1", ep_normalisation="batch"), repeat=5)
     print(
         f"PDM-Closed plan: {plan_time * 1e3:.1f} ms per call = forecast {t_forecast * 1e3:.1f} "
         f"+ IDM proposals {t_proposals * 1e3:.1f} "

@@ -9,7 +9,6 @@ import os
 import sys
 from pathlib import Path
 
-import yaml
 from rich.console import Console
 from rich.table import Table
 
@@ -28,8 +27,10 @@ from simbench.scene.cache import CacheOptions, SceneCache
 from simbench.scene.files import load_scene
 from simbench.scene.trajectory_json import load_trajectories
 from simbench.scoring import score_trajectories
+from simbench.sim.scenario import load_spec
 from simbench.sim.suites import family_files, load_scenario, load_suite
 from simbench.sim.sumo_build import build
+from simbench.util.typed_yaml import SpecError
 
 
 def cmd_score(args: argparse.Namespace) -> int:
@@ -52,24 +53,28 @@ def cmd_score(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     try:
         ids = (args.scenario,) if args.scenario else load_suite(args.suite).scenario_ids
+        label = args.scenario or args.suite  # what the run is of: a one-scenario run is not labelled with a suite
         config = RunConfig(
             args.policy,
-            args.suite,
+            label,
             tuple(ids),
-            Path(args.out) if args.out else default_out(args.policy, args.suite, args.resume),
+            Path(args.out) if args.out else default_out(args.policy, label, args.resume),
             args.workers,
             args.resume,
             args.seed,
             Path(args.cache_dir) if args.cache_dir else None,
             record=args.record,
+            plan_references=not args.no_plan_references,
         )
         tally = Tally("EPDMS")
-        with progress_bar(f"{args.policy} on {args.suite}", len(ids)) as (progress, task):
+        with progress_bar(f"{args.policy} on {label}", len(ids)) as (progress, task):
 
             def on_resume(records: list[dict]) -> None:
                 for record in records:
                     tally.add(record)
                 progress.update(task, completed=len(records), info=tally.info())
+                if args.resume:
+                    _print_above(progress, _resume_line(config.out, len(records), len(ids)))
 
             def on_result(record: dict) -> None:
                 tally.add(record)
@@ -79,12 +84,24 @@ def cmd_run(args: argparse.Namespace) -> int:
     except (ValueError, OSError, TypeError) as e:
         print(f"simbench run: {e}", file=sys.stderr)
         return 2
-    summary_table(summary, f"{args.policy} on {args.suite} ({len(records)} scenarios) -> {config.out}")
+    except KeyboardInterrupt:
+        print("simbench run: interrupted; the finished scenarios are kept: continue with --resume", file=sys.stderr)
+        return 130
+    summary_table(summary, f"{args.policy} on {label} ({len(records)} scenarios) -> {config.out}")
     for record in records:
         if record["status"] != "ok":
             print(f"error in {record['scenario_id']}: {record['error'].splitlines()[0]}", file=sys.stderr)
     _write_report(config.out)
     return 0
+
+
+def _resume_line(folder: Path, done: int, total: int) -> str:
+    return f"resuming {folder}: {done} of {total} scenarios already done (skipped), {total - done} left"
+
+
+def _print_above(progress, line: str) -> None:
+    """One line above a live progress bar, as written (not wrapped, no rich markup: paths may hold brackets)."""
+    progress.console.print(line, soft_wrap=True, markup=False, highlight=False)
 
 
 def _write_report(run_dir) -> None:
@@ -137,12 +154,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_scenarios(args: argparse.Namespace) -> int:
     try:
         if args.action == "list":
-            ids = load_suite(args.suite).scenario_ids if args.suite else None
-            for family, path in family_files().items():
-                raw = yaml.safe_load(path.read_text())
-                count = f"  ({sum(1 for i in ids if i.startswith(family + '-'))} in {args.suite})" if ids else ""
-                print(f"{family:22} {raw.get('description', '')}{count}")
-            return 0
+            return _list_families(args.suite)
         spec, spec_dir = load_scenario(args.id)
         if args.action == "show":
             print(json.dumps(dataclasses.asdict(spec), indent=1, default=str))
@@ -154,6 +166,23 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     except (ValueError, OSError, RuntimeError) as e:
         print(f"simbench scenarios: {e}", file=sys.stderr)
         return 2
+
+
+def _list_families(suite: str | None) -> int:
+    """One line per family along the search path; a broken family file's line shows its error (then exit 2)."""
+    ids = load_suite(suite).scenario_ids if suite else None
+    broken = 0
+    for family, path in family_files().items():
+        try:
+            text = load_spec(path).description
+        except SpecError as e:
+            broken += 1
+            text = f"BROKEN: {e}"
+        count = f"  ({sum(1 for i in ids if i.startswith(family + '-'))} in {suite})" if ids else ""
+        print(f"{family:22} {text}{count}")
+    if broken:
+        print(f"simbench scenarios: {broken} broken family file(s)", file=sys.stderr)
+    return 2 if broken else 0
 
 
 def cmd_cache(args: argparse.Namespace) -> int:
@@ -169,7 +198,9 @@ def cmd_cache(args: argparse.Namespace) -> int:
             return 0
         suite = load_suite(args.suite)
         out = Path(args.out or f"cache/{Path(args.suite).stem}")
-        options = CacheOptions(native_10hz=args.native_10hz, two_stage_every=args.two_stage_every)
+        options = CacheOptions(
+            native_10hz=args.native_10hz, two_stage_every=args.two_stage_every, reference_preset=args.reference_preset
+        )
         stats = {"failed": 0, "scenes": 0}
         with progress_bar(f"cache {suite.name}", len(suite.scenario_ids)) as (progress, task):
 
@@ -180,6 +211,8 @@ def cmd_cache(args: argparse.Namespace) -> int:
             def on_resume(scenarios_done: int, scenes_done: int) -> None:
                 stats["scenes"] = scenes_done
                 progress.update(task, completed=scenarios_done, info=info())
+                if args.resume:
+                    _print_above(progress, _resume_line(out, scenarios_done, len(suite.scenario_ids)))
 
             def on_result(scenario_id, status, value):
                 stats["failed"] += status != "ok"
@@ -192,6 +225,9 @@ def cmd_cache(args: argparse.Namespace) -> int:
     except (ValueError, OSError) as e:
         print(f"simbench cache: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("simbench cache: interrupted; the finished scenarios are kept: continue with --resume", file=sys.stderr)
+        return 130
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
@@ -206,6 +242,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
                 for record in records:
                     tally.add(record)
                 progress.update(task, completed=scenarios_done, info=tally.info())
+                if args.resume:
+                    _print_above(progress, _resume_line(out, scenarios_done, scenarios))
 
             def on_result(scenario_id, rows):
                 for row in rows:
@@ -218,11 +256,23 @@ def cmd_eval(args: argparse.Namespace) -> int:
     except (ValueError, OSError, TypeError) as e:
         print(f"simbench eval: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("simbench eval: interrupted; the finished scenarios are kept: continue with --resume", file=sys.stderr)
+        return 130
     eval_table(summary, f"{args.policy} on {args.cache} ({args.preset}) -> {out}")
+    print(f"EP reference: {json.loads((out / 'config.json').read_text())['references']}")
     _write_report(out)
     if "two_stage" in summary:
         print(two_stage_sentence(summary["two_stage"]))
     return 0
+
+
+POLICY_HELP = "a registered policy name, module:Class (the module on PYTHONPATH) or path/to/file.py:Class"
+SUITE_HELP = (
+    "smoke, test, train, a suite on the search path, or a suite .yaml file (its families: a families/ folder beside it, "
+    "then the search path). The search path: the folders of $SIMBENCH_SCENARIOS (separated by "
+    f"'{os.pathsep}', each with families/ and suites/), then the built-in scenarios; docs/scenario-format.md"
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -236,19 +286,27 @@ def build_parser() -> argparse.ArgumentParser:
     score.set_defaults(run=cmd_score)
 
     run = sub.add_parser("run", help="drive a policy through a scenario suite in SUMO and score every run")
-    run.add_argument("--policy", required=True, help="registered policy name, or module:Class")
-    run.add_argument("--suite", default="smoke", help="smoke, test, train or a suite .yaml file (default: smoke)")
+    run.add_argument("--policy", required=True, help=POLICY_HELP)
+    run.add_argument("--suite", default="smoke", help=SUITE_HELP + " (default: smoke)")
     run.add_argument("--scenario", help="run just this scenario id (FAMILY-SEED)")
     run.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: CPU count)")
-    run.add_argument("--out", help="output folder (default: runs/POLICY-SUITE, or .2, .3 ... beside earlier runs)")
+    run.add_argument(
+        "--out", help="output folder (default: runs/POLICY-SUITE, runs/POLICY-ID with --scenario; .2, .3 ... beside earlier runs)"
+    )
     run.add_argument("--seed", type=int, default=0, help="seed handed to the policy (scenarios keep their own seeds)")
-    run.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    run.add_argument("--resume", action="store_true", help="continue an interrupted run in --out (the same options only)")
     run.add_argument("--cache-dir", help="where built scenarios and reference runs are cached (default: ~/.cache/simbench)")
     run.add_argument(
         "--record",
         default="failures",
         choices=RECORD_MODES,
         help="write rerun replays (OUT/replays/ID.rrd) of the failed scenarios, of all, or of none (default: failures)",
+    )
+    run.add_argument(
+        "--no-plan-references",
+        action="store_true",
+        help="score each plan's EP against its own progress instead of PDM-Closed planned from the same observation "
+        "(faster; plan_pdms/plan_epdms then lose their EP, and the records say so)",
     )
     run.set_defaults(run=cmd_run)
 
@@ -276,9 +334,9 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("--json", action="store_true", help="print the comparison as JSON")
     compare.set_defaults(run=cmd_compare)
 
-    scen = sub.add_parser("scenarios", help="list, show or build the built-in scenarios")
+    scen = sub.add_parser("scenarios", help="list, show or build the scenarios (built in and on $SIMBENCH_SCENARIOS)")
     scen_sub = scen.add_subparsers(dest="action", required=True)
-    listing = scen_sub.add_parser("list", help="the scenario families")
+    listing = scen_sub.add_parser("list", help="the scenario families, a broken one with its error (exit 2)")
     listing.add_argument("--suite", help="also count the scenarios of this suite")
     for action in ("show", "build"):
         p = scen_sub.add_parser(action, help=f"{action} one scenario (FAMILY-SEED)")
@@ -288,11 +346,18 @@ def build_parser() -> argparse.ArgumentParser:
     cache = sub.add_parser("cache", help="build or inspect a scene cache (NAVSIM-style scenes from expert runs)")
     cache_sub = cache.add_subparsers(dest="action", required=True)
     cbuild = cache_sub.add_parser("build", help="run the expert through a suite and cache a scene every 0.5 s")
-    cbuild.add_argument("--suite", required=True, help="train, test, smoke or a suite .yaml file")
+    cbuild.add_argument("--suite", required=True, help=SUITE_HELP)
     cbuild.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     cbuild.add_argument("--out", help="cache folder (default: cache/SUITE)")
     cbuild.add_argument("--resume", action="store_true", help="continue an interrupted build")
     cbuild.add_argument("--native-10hz", action="store_true", help="keep SUMO's 10 Hz actor states (NAVSIM interpolates 2 Hz)")
+    cbuild.add_argument(
+        "--reference-preset",
+        default="navsim-v1.1",
+        choices=sorted(PRESETS),
+        help="the scorer PDM-Closed picks its reference plan with (NAVSIM's metric cache: the version's own); "
+        "an eval under another preset re-plans the references (default: navsim-v1.1)",
+    )
     cbuild.add_argument(
         "--two-stage-every",
         type=float,
@@ -305,7 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
     cache.set_defaults(run=cmd_cache)
 
     ev = sub.add_parser("eval", help="NAVSIM-style open-loop evaluation on a scene cache")
-    ev.add_argument("--policy", required=True)
+    ev.add_argument("--policy", required=True, help=POLICY_HELP)
     ev.add_argument("--cache", required=True, help="a folder built by 'simbench cache build'")
     ev.add_argument("--preset", default="navsim-v1.1", choices=sorted(PRESETS))
     ev.add_argument("--workers", type=int, default=os.cpu_count() or 1)

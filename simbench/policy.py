@@ -1,4 +1,4 @@
-"""The policy API: a small protocol, and a registry filled from entry points and ``module:Class``.
+"""The policy API: a small protocol, and a registry filled from entry points, ``module:Class`` and ``path/file.py:Class``.
 
 A policy plans from an :class:`~simbench.scene.observation.Observation` and returns a
 :class:`~simbench.trajectory.Trajectory` (rear axle, ego frame at t0, by default 8 poses at 0.5 s).
@@ -7,9 +7,13 @@ See ``docs/policy-api.md``.
 
 from __future__ import annotations
 
+import hashlib
 import importlib
+import importlib.util
+import sys
 from dataclasses import dataclass
 from importlib.metadata import entry_points
+from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 from simbench.scene.observation import Observation
@@ -66,18 +70,49 @@ def registered() -> dict[str, object]:
 
 
 def load_policy(name: str):
-    """The policy class for a registered ``name`` or a ``module:Class`` path; unknown names list the known ones."""
+    """The policy class for a registered ``name``, a ``module:Class`` path (the module importable, e.g. on
+    PYTHONPATH) or a ``path/to/file.py:Class`` file; unknown names list the known ones."""
     if ":" in name:
-        module, _, attr = name.partition(":")
-        try:
-            cls = getattr(importlib.import_module(module), attr)
-        except (ImportError, AttributeError) as e:
-            raise ValueError(f"policy {name!r}: cannot import ({e})") from None
-        return _check(cls, f"policy {name!r}")
+        module, _, attr = name.rpartition(":")
+        where = f"policy {name!r}"
+        if module.endswith(".py"):
+            loaded = _import_file(Path(module), where)
+        else:
+            try:
+                loaded = importlib.import_module(module)
+            except ModuleNotFoundError as e:
+                own = e.name is not None and (module + ".").startswith(e.name + ".")  # not a module that it imports
+                hint = "; put its folder on PYTHONPATH, or give the file as path/to/file.py:Class" if own else ""
+                raise ValueError(f"{where}: cannot import module {module!r} ({e}){hint}") from None
+            except Exception as e:
+                raise ValueError(f"{where}: cannot import module {module!r} ({type(e).__name__}: {e})") from None
+        if not hasattr(loaded, attr):
+            raise ValueError(f"{where}: cannot import: module {module!r} has no attribute {attr!r}")
+        return _check(getattr(loaded, attr), where)
     known = registered()
     if name not in known:
-        raise ValueError(f"unknown policy {name!r}; known: {', '.join(sorted(known)) or 'none'} (or give module:Class)")
+        listed = ", ".join(sorted(known)) or "none"
+        raise ValueError(f"unknown policy {name!r}; known: {listed} (or give module:Class or path/to/file.py:Class)")
     return _check(known[name].load(), f"policy {name!r}")
+
+
+def _import_file(path: Path, where: str):
+    """Import a policy file once per process under a name of its own (worker processes import it again, by path)."""
+    if not path.is_file():
+        raise ValueError(f"{where}: cannot import: no such file {str(path)!r}")
+    resolved = path.resolve()
+    module_name = f"simbench_policy_file_{resolved.stem}_{hashlib.sha256(str(resolved).encode()).hexdigest()[:8]}"
+    if module_name in sys.modules:
+        return sys.modules[module_name]
+    spec = importlib.util.spec_from_file_location(module_name, resolved)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[module_name] = module  # dataclasses and pickling look classes up by their module's name
+    try:
+        spec.loader.exec_module(module)
+    except Exception as e:
+        del sys.modules[module_name]
+        raise ValueError(f"{where}: cannot import {str(path)!r} ({type(e).__name__}: {e})") from None
+    return module
 
 
 def make_policy(name: str, **kwargs) -> Policy:

@@ -40,6 +40,6 @@ def test_bad_scene_file_exits_2_naming_the_field(tmp_path, capsys):
 def test_bad_trajectory_file_exits_2(tmp_path, capsys):
     (tmp_path / "t.json").write_text(json.dumps({"trajectories": [[[1, 2]]]}))
     assert main(["score", "--scene", SCENE, "--trajectories", str(tmp_path / "t.json")]) == 2
-    assert "trajectories[0]: expected a non-empty list of finite [x, y, heading] poses" in capsys.readouterr().err
+    assert "trajectories[0][0]: expected an [x, y, heading] pose, got [1, 2]" in capsys.readouterr().err
     assert main(["score", "--scene", str(tmp_path / "missing.json"), "--trajectories", PLANS]) == 2
     assert "no such file" in capsys.readouterr().err

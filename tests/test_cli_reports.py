@@ -55,8 +55,8 @@ def test_compare_prints_the_deltas_per_family(tmp_path, capsys, monkeypatch):
     assert err == ""
     assert "0.467 (-0.233)" in out  # f1 EPDMS: 1.4/3 − 0.7
     assert "0.767 (+0.067)" in out  # f1 EP: 2.3/3 − 0.7
-    assert "0.590 (-0.010)" in out  # overall EPDMS: 2.36/4 − 1.8/3
-    assert "f2 (only A)" in out and "f3 (only B)" in out and "2/3 → 3/3" in out
+    assert "compared on the 3 scenarios both runs hold (run A has 1 more, run B 1 more)" in out  # f1's: overall = f1
+    assert "│ f2" not in out and "│ f3" not in out and "0 → 1" in out and "1 → 0" in out  # no row of a family in one run
     assert "new failures (failed in B, not in A): 1: f1-1" in out and "fixed (failed in A, not in B): 1: f1-2" in out
 
 
@@ -64,7 +64,9 @@ def test_compare_json_is_the_comparison(tmp_path, capsys):
     a, b = compared_runs(tmp_path)
     assert main(["compare", str(a), str(b), "--json"]) == 0
     printed = json.loads(capsys.readouterr().out)
-    assert printed["overall"]["metrics"]["epdms"]["delta"] == pytest.approx(2.36 / 4 - 1.8 / 3)
+    assert printed["overall"]["metrics"]["epdms"]["delta"] == pytest.approx(1.4 / 3 - 0.7)  # over the 3 shared ids
+    assert printed["scenarios"] == {"shared": 3, "only_a": ["f2-1"], "only_b": ["f3-1"]}
+    assert printed["scope"] == "compared on the 3 scenarios both runs hold (run A has 1 more, run B 1 more)"
     assert printed["families"]["f1"]["metrics"]["ep"]["delta"] == pytest.approx(2.3 / 3 - 0.7)
     assert printed == json.loads(json.dumps(compare_runs(a, b)))
 

@@ -126,6 +126,7 @@ def test_resume_after_an_interruption_completes_with_the_same_results(tmp_path):
     (tmp_path / "part").mkdir()
     lines = (tmp_path / "full" / "results.jsonl").read_text().splitlines()
     (tmp_path / "part" / "results.jsonl").write_text(lines[0] + "\n" + lines[1][: len(lines[1]) // 2])
+    (tmp_path / "part" / "config.json").write_text((tmp_path / "full" / "config.json").read_text())  # written first
     with pytest.raises(FileExistsError, match="--resume"):
         run_suite(RunConfig("idm", "fixtures", ids, tmp_path / "part", workers=1))
     resumed, summary = run_suite(RunConfig("idm", "fixtures", ids, tmp_path / "part", workers=2, resume=True))

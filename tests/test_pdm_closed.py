@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from fixture_scenarios import built  # noqa: E402
 
-from policies.pdm_closed import LATERAL_OFFSETS, SPEED_FRACTIONS, PDMClosed
+from policies.pdm_closed import LATERAL_OFFSETS, SPEED_FRACTIONS, PDMClosed, PDMClosedCorrected
 from simbench.geometry import polyline_project, to_world
 from simbench.policy import make_policy
 from simbench.sim.episode import observe, run_episode
@@ -34,8 +34,6 @@ BUILTIN = Path(__file__).resolve().parent.parent / "scenarios"
 @pytest.fixture(autouse=True)
 def _fixture_scenarios(fixture_scenarios):
     pass
-
-
 
 
 def edge_speed(scenario_id: str) -> float:
@@ -78,6 +76,11 @@ def straight_proposals(tmp_path_factory):
         return obs, policy, policy.candidates(obs), policy.plan(obs)
 
 
+@pytest.fixture(scope="module")
+def corrected_candidates(straight_proposals):
+    return PDMClosedCorrected().candidates(straight_proposals[0])
+
+
 def test_the_proposal_constants():
     # NAVSIM's values, the centreline first as in tuplan_garage (so it wins ties).
     assert LATERAL_OFFSETS == (0.0, -1.0, 1.0)
@@ -98,12 +101,18 @@ def test_the_15_proposals_run_on_the_centreline_and_parallels_at_minus_and_plus_
     assert np.all(np.diff(candidates.poses[..., 0], axis=1) > 0)
 
 
-def test_the_speed_profiles_end_at_their_fraction_of_the_lane_speed_limit(straight_proposals):
-    obs, _, candidates, _ = straight_proposals
+def _speeds(candidates) -> np.ndarray:
+    """Speeds [m/s] between consecutive poses, ``(15, 40)``: the first from each proposal's own t0 pose."""
+    poses = np.concatenate([candidates.start[:, None], candidates.poses], axis=1)
+    return np.linalg.norm(np.diff(poses[..., :2], axis=1), axis=-1) / candidates.interval
+
+
+def test_the_corrected_speed_profiles_end_at_their_fraction_of_the_lane_speed_limit(straight_proposals, corrected_candidates):
+    obs = straight_proposals[0]
     limit = edge_speed("empty_straight-0001")
     assert obs.speed_limit == pytest.approx(limit)
     assert obs.ego.velocity[0] == pytest.approx(10.0)
-    spacing = np.linalg.norm(np.diff(candidates.poses[..., :2], axis=1), axis=-1) / candidates.interval  # (15, 39)
+    spacing = _speeds(corrected_candidates)
     final = spacing[:, -1].reshape(len(LATERAL_OFFSETS), len(SPEED_FRACTIONS))
     targets = np.array(SPEED_FRACTIONS) * limit  # 3, 6, 9, 12, 15 m/s
     for path in range(len(LATERAL_OFFSETS)):
@@ -115,8 +124,21 @@ def test_the_speed_profiles_end_at_their_fraction_of_the_lane_speed_limit(straig
         assert np.all(final[path] <= targets * 1.001), (final[path], targets)
     assert spacing.max() <= limit + 1e-6  # no proposal ever exceeds the limit
     # The slow profiles brake from 10 m/s (at most 3 m/s^2), the fast ones accelerate (at most 1.5 m/s^2).
-    accel = np.diff(spacing, axis=1) / candidates.interval
+    accel = np.diff(spacing, axis=1) / corrected_candidates.interval
     assert accel.min() >= -3.0 - 1e-6 and accel.max() <= 1.5 + 1e-6
+
+
+def test_navsims_profiles_brake_at_the_first_step_and_slow_for_the_end_of_the_path(straight_proposals, corrected_candidates):
+    """NAVSIM's first step reads a leader row it never filled (gap clamped to 1 m: -3 m/s^2 for 0.1 s), and with
+    nothing ahead it stops for the end of the path: both are reproduced by default."""
+    _, _, candidates, _ = straight_proposals
+    navsim, corrected = _speeds(candidates), _speeds(corrected_candidates)
+    np.testing.assert_allclose(navsim[:, 0], 10.0, atol=1e-9)  # forward Euler: the first step moves at v0
+    np.testing.assert_allclose(navsim[:, 1], 10.0 - 3.0 * 0.1, atol=1e-9)  # every profile braked at -3 m/s^2
+    assert np.all(corrected[4::5, 1] > 10.0)  # corrected, the fastest profile accelerates from the start
+    # The stopped virtual leader at the end of the path costs the fast profiles speed, never the slow ones much.
+    assert np.all(navsim[4::5, -1] < corrected[4::5, -1] - 0.1)
+    assert np.all(navsim[:, -1] <= corrected[:, -1] + 1e-9)
 
 
 def test_plan_returns_the_best_scored_proposal(straight_proposals):

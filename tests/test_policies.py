@@ -63,8 +63,9 @@ def planner_server():
 
 
 def test_registry_holds_the_baselines_and_unknown_names_list_them():
-    assert {"constant_velocity", "idm", "expert", "remote", "pdm_closed"} <= set(registered())
-    with pytest.raises(ValueError, match="unknown policy 'pdm_open'; known: constant_velocity, expert, idm, pdm_closed, remote"):
+    assert {"constant_velocity", "idm", "expert", "remote", "pdm_closed", "pdm_closed_corrected"} <= set(registered())
+    known = "constant_velocity, expert, idm, pdm_closed, pdm_closed_corrected, remote"
+    with pytest.raises(ValueError, match=f"unknown policy 'pdm_open'; known: {known}"):
         load_policy("pdm_open")
 
 
@@ -96,7 +97,7 @@ def test_remote_policy_reports_timeouts_and_bad_answers(planner_server):
         with pytest.raises(RuntimeError, match="no answer within 0.3 s"):
             policy.plan(obs)
         handler.delay, handler.answer = 0.0, {"poses": [[1, 2]]}
-        with pytest.raises(RuntimeError, match=r"poses: expected a non-empty list of finite \[x, y, heading\]"):
+        with pytest.raises(RuntimeError, match=r"poses\[0\]: expected an \[x, y, heading\] pose, got \[1, 2\]"):
             policy.plan(obs)
     with pytest.raises(ValueError, match="expected an http"):
         make_policy("remote", url="localhost:8000")
@@ -115,3 +116,51 @@ def test_observation_raster_shows_road_route_and_agents():
     # The follower is 30 m behind: ego-frame x = -30 -> row 50 + 30.
     assert raster[3, 78:83, 48:53].max() == 1.0 and raster[3, :40].max() == 0.0
     assert obs.agents.num_frames == 4 and obs.command.name == "STRAIGHT"
+
+
+POLICY_FILE = '''
+from dataclasses import dataclass
+
+import numpy as np
+
+from simbench.trajectory import Trajectory
+
+
+@dataclass
+class Gains:  # a dataclass needs its module in sys.modules: the file is imported under a name of its own
+    speed: float = 2.0
+
+
+class Crawl:
+    name = "crawl"
+    version = "7"
+
+    def reset(self, scenario):
+        self.gains = Gains()
+
+    def plan(self, observation):
+        x = self.gains.speed * 0.5 * np.arange(1, 9)
+        return Trajectory(np.stack([x, np.zeros(8), np.zeros(8)], axis=-1))
+'''
+
+
+def test_a_policy_file_given_by_path_loads_here_and_in_workers(tmp_path, monkeypatch):
+    from simbench.eval.closed_loop import RunConfig, run_suite
+
+    (tmp_path / "mypol.py").write_text(POLICY_FILE)
+    monkeypatch.chdir(tmp_path)  # a relative path, as typed on the command line
+    cls = load_policy("mypol.py:Crawl")
+    assert cls.name == "crawl" and load_policy(f"{tmp_path}/mypol.py:Crawl") is cls  # one module per file
+    records, _ = run_suite(RunConfig("mypol.py:Crawl", "fixtures", ("follow_stop-0001",), tmp_path / "run", workers=1,
+                                     cache_dir=tmp_path / "cache", record="none"))
+    assert records[0]["status"] == "ok", records[0].get("error")
+    with pytest.raises(ValueError, match=r"policy 'nosuch\.py:Crawl': cannot import: no such file 'nosuch\.py'"):
+        load_policy("nosuch.py:Crawl")
+    with pytest.raises(ValueError, match=r"module '.*mypol\.py' has no attribute 'Walk'"):
+        load_policy("mypol.py:Walk")
+
+
+def test_a_module_that_cannot_be_imported_hints_at_pythonpath():
+    hint = r"cannot import module 'mypol' \(No module named 'mypol'\); put its folder on PYTHONPATH, or give the file as"
+    with pytest.raises(ValueError, match=hint):
+        load_policy("mypol:Crawl")

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
-from simbench.eval.closed_loop import RunConfig, run_suite
+from simbench.eval.closed_loop import RunConfig, run_config_record, run_suite
 from simbench.report.progress import Tally
 from simbench.sim.suites import load_suite
 
@@ -33,8 +35,11 @@ def test_tally_of_eval_rows_leaves_two_stage_groups_out():
 def test_a_resumed_run_reports_what_it_already_has_before_the_rest(tmp_path):
     ids = load_suite("fixtures").scenario_ids
     run_suite(RunConfig("constant_velocity", "fixtures", ids[:1], tmp_path / "run", workers=1, record="none"))
+    resumed = RunConfig("constant_velocity", "fixtures", ids, tmp_path / "run", workers=1, resume=True, record="none")
+    # As if the whole suite's run had stopped after its first scenario (a resume continues only that run).
+    (tmp_path / "run" / "config.json").write_text(json.dumps(run_config_record(resumed, "1")))
     seen: list[tuple[str, object]] = []
-    run_suite(RunConfig("constant_velocity", "fixtures", ids, tmp_path / "run", workers=1, resume=True, record="none"),
+    run_suite(resumed,
             on_result=lambda r: seen.append(("result", r["scenario_id"])),
             on_resume=lambda records: seen.append(("resume", [r["scenario_id"] for r in records])))
     assert seen[0] == ("resume", [ids[0]])

@@ -7,6 +7,7 @@ import os
 import re
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 from urllib.parse import unquote
 
@@ -18,13 +19,32 @@ from PIL import Image
 from simbench.cli import main
 from simbench.eval.closed_loop import RunConfig, run_suite
 from simbench.media.events import episode_events
-from simbench.media.palette import AGENT_COLORS, EGO
+from simbench.media.palette import (
+    AGENT_COLORS,
+    EGO,
+    FUTURE_COLORS,
+    HIGHLIGHT,
+    LEGEND_BACKGROUND,
+    LEGEND_TEXT,
+    PATH,
+    PLAN,
+    RED_LIGHT,
+    ROUTE,
+)
 from simbench.media.replay import write_replay, yaw_quaternions
-from simbench.media.top_view import PIXELS_PER_METRE, draw_top_view
+from simbench.media.top_view import (
+    LEGEND_MARGIN,
+    LEGEND_PAD,
+    LEGEND_ROW,
+    PIXELS_PER_METRE,
+    SWATCH,
+    draw_top_view,
+    legend_swatches,
+)
 from simbench.policy import make_policy
 from simbench.records import is_failure
 from simbench.report.pages import write_report
-from simbench.scene.record import AgentType
+from simbench.scene.record import AgentType, Ragged, RedLights
 from simbench.sim.episode import run_episode
 from simbench.sim.episode_scoring import episode_metrics, score_episode
 from simbench.sim.suites import load_suite
@@ -379,3 +399,47 @@ def test_file_stems_keep_distinct_ids_distinct():
 
     assert file_stem("free_lane-1000@0035") == "free_lane-1000@0035"
     assert file_stem("a b-1") != file_stem("a_b-1") and "/" not in file_stem("../x/y-1")
+
+
+def _legend_box(image: np.ndarray) -> np.ndarray:
+    """The legend box: the run of legend background up from its bottom edge and right from its left edge."""
+    bottom, left = image.shape[0] - LEGEND_MARGIN, LEGEND_MARGIN
+
+    def run(pixels: np.ndarray) -> int:
+        inside = np.all(pixels == LEGEND_BACKGROUND, axis=-1)
+        return len(inside) if inside.all() else int(np.argmin(inside))
+
+    height = run(image[bottom::-1, left + 1])
+    width = run(image[bottom, left:])
+    return image[bottom - height + 1 : bottom + 1, left : left + width]
+
+
+def test_failure_picture_has_a_legend_of_the_lines_it_draws_and_no_others(collision, tmp_path):
+    def legend_of(image: np.ndarray, expected: list[tuple[str, tuple]], absent: list[tuple]) -> None:
+        box = _legend_box(image)
+        assert box.shape[0] == len(expected) * LEGEND_ROW + 2 * LEGEND_PAD + 1, "one legend row per entry"
+        labels = box[:, LEGEND_PAD + SWATCH[0] + LEGEND_PAD :]  # right of the swatches: only the labels' grey text
+        assert np.all(labels > np.array(LEGEND_TEXT) // 2, axis=-1).sum() > 20 * len(expected), "the labels are not written"
+        for (name, colour), (x0, y0, x1, y1) in zip(expected, legend_swatches(len(expected))):
+            swatch = image[y0 : y1 + 1, x0 : x1 + 1]
+            assert np.all(swatch == colour, axis=-1).sum() >= 2 * SWATCH[0], f"no {name} swatch in row {name!r}"
+        for colour in absent:
+            assert not np.all(box == colour, axis=-1).any(), f"the legend shows {colour}, which the picture does not draw"
+
+    log, _, result, _ = collision
+    step = int(round(result["first_violation_s"]["nc"] / 0.1))
+    hit = np.asarray(Image.open(draw_top_view(log, step, tmp_path / "hit.png", "NC dropped", highlight="parked")).convert("RGB"))
+    legend_of(hit, [("plan", PLAN), ("executed path", PATH), ("route", ROUTE), ("agent hit", HIGHLIGHT)],
+              absent=[RED_LIGHT, *FUTURE_COLORS])
+
+    # At the first step: no executed path yet and no agent outlined; a red light 5 m ahead and two futures drawn.
+    ego = log.ego_states[0, :2]
+    square = ego + np.array([[5.0, -2.0], [7.0, -2.0], [7.0, 2.0], [5.0, 2.0]])
+    always_red = np.ones((log.red_lights.active.shape[0], 1), bool)
+    lit = replace(log, red_lights=RedLights(("tl",), Ragged.from_rows([square]), always_red))
+    ahead = np.c_[np.linspace(0, 20, 9), np.zeros(9)]
+    futures = {"human": ego + ahead + [0.0, 3.0], "pdm_closed": ego + ahead - [0.0, 3.0]}
+    first = np.asarray(Image.open(draw_top_view(lit, 0, tmp_path / "first.png", paths=futures)).convert("RGB"))
+    expected = [("plan", PLAN), ("route", ROUTE), ("human future", FUTURE_COLORS[0]), ("PDM-Closed future", FUTURE_COLORS[1]),
+                ("red light", RED_LIGHT)]
+    legend_of(first, expected, absent=[PATH, HIGHLIGHT])

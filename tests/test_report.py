@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import shutil
 import subprocess
@@ -12,10 +13,13 @@ from urllib.parse import unquote, urlparse
 import numpy as np
 import pytest
 from PIL import Image
-from report_fixtures import CONFIG, ODD_ID, SUB, closed_loop_records, make_run, run_record, write_png
+from report_fixtures import CONFIG, ODD_ID, SUB, closed_loop_records, error_record, make_run, run_record, write_png
+from rich.console import Console
 
 from simbench.report.html import SUMMARY_HEADER_COLOUR, score_colour
 from simbench.report.pages import write_report
+from simbench.report.summary import summarise, summarise_eval
+from simbench.report.table import eval_table, summary_table
 from simbench.util import atomic_files
 from simbench.util.jsonl import append_record
 
@@ -97,7 +101,9 @@ def test_summary_has_one_row_per_family_and_one_overall_row_with_the_means(run_d
     assert len(overall) == 1 and len(rows) == len(families) + 1
     for row, family in list(zip(family_rows, families)) + [(overall[0], None)]:
         mine = [r for r in records if family is None or r["family"] == family]
-        assert row["ok/all"] == f"{sum(r['status'] == 'ok' for r in mine)}/{len(mine)}"
+        failed = sum(r["status"] == "ok" and min(r["scores"][m] for m in ("nc", "dac", "ddc", "tlc")) < 1 for r in mine)
+        errors = sum(r["status"] != "ok" for r in mine)
+        assert (row["scenarios"], row["failed"], row["errors"]) == (str(len(mine)), str(failed), str(errors))
         for metric, heading in [("epdms", "EPDMS"), ("pdms", "PDMS"), ("plan_pdms", "plan PDMS")] + [(m, m.upper()) for m in SUB]:
             assert float(row[heading]) == pytest.approx(expected_means(mine, metric), abs=5e-4), (family, metric)
     assert overall[0]["EPDMS"] == f"{expected_means(records, 'epdms'):.3f}"
@@ -152,7 +158,7 @@ def test_failures_counted_and_errors_listed_with_their_first_line(run_dir):
     assert errors["odd lane#1 ?%&-9006"]["family"] == "odd lane#1 ?%&"
     assert "bad &lt;route&gt; &amp; lane" in text and "<route>" not in text  # escaped
     # 2 errors + NC, DAC, TLC below 1 in three ok records
-    assert "5 of 15 failed (2 errors, multipliers below 1: NC 1, DAC 1, TLC 1)" in text
+    assert "5 of 15 are failures: 3 failed (multipliers below 1: NC 1, DAC 1, TLC 1) and 2 errors." in text
 
 
 def test_failed_table_lists_every_failed_record_lowest_first_with_its_files(run_dir):
@@ -321,16 +327,19 @@ def test_eval_run_report(tmp_path):
     text = (folder / "report.html").read_text()
     rows = {r["_attrs"].get("data-family", "overall"): r for r in page.rows("summary")}
     assert set(rows) == {"cut_in", "free_lane", "overall"}
-    assert rows["free_lane"]["ok/all"] == "2/2" and rows["free_lane"]["score"] == "0.800" and rows["free_lane"]["EP"] == "0.700"
-    assert rows["cut_in"]["ok/all"] == "1/2" and rows["cut_in"]["NC"] == "0.000"
-    assert rows["overall"]["ok/all"] == "3/4" and float(rows["overall"]["score"]) == pytest.approx(1.6 / 3, abs=5e-4)
+    assert (rows["free_lane"]["scenes"], rows["free_lane"]["failed"], rows["free_lane"]["errors"]) == ("2", "0", "0")
+    assert rows["free_lane"]["score"] == "0.800" and rows["free_lane"]["EP"] == "0.700"
+    assert (rows["cut_in"]["scenes"], rows["cut_in"]["failed"], rows["cut_in"]["errors"]) == ("2", "1", "1")
+    assert rows["cut_in"]["NC"] == "0.000"
+    assert (rows["overall"]["scenes"], rows["overall"]["failed"], rows["overall"]["errors"]) == ("4", "1", "1")
+    assert float(rows["overall"]["score"]) == pytest.approx(1.6 / 3, abs=5e-4)
     assert "pdm_closed on cache/test (navsim-v2.2)" in text
     assert "two-stage EPDMS 0.050 over 1/1 groups (stage one 0.800, stage two 0.150)" in text
     worst = page.rows("worst")
     assert [r["id"] for r in worst] == ["cut_in-1000-t0025", "cut_in-1000-t0020", "free_lane-1000-t0025", "free_lane-1000-t0020"]
     assert worst[1]["what failed"] == "NC below 1"
     assert [v for _, _, v in worst[2]["_links"]] == ["pictures/free_lane-1000-t0025.png"] * 2
-    assert "2 of 4 failed (1 error, multipliers below 1: NC 1)" in text
+    assert "2 of 4 are failures: 1 failed (multipliers below 1: NC 1) and 1 error." in text
     md = (folder / "report.md").read_text()
     assert sum(line.startswith(("| cut_in |", "| free_lane |", "| **overall** |")) for line in md.splitlines()) == 3
 
@@ -389,3 +398,52 @@ def test_chromium_renders_the_summary_table(tmp_path):
     assert _count(full, SUMMARY_HEADER_COLOUR) > 5000, "the summary table's header row is not on the screenshot"
     assert _count(full, amber) > 400, "the 0.5 score cell is not on the screenshot"
     assert _count(bare, SUMMARY_HEADER_COLOUR) < 50 and _count(bare, amber) < 50
+
+
+def _terminal_rows(text: str) -> dict[str, list[str]]:
+    """The body rows of a rich table printed as text: first cell -> the cells (one line per row)."""
+    rows = [[c.strip() for c in line.strip().strip("│").split("│")] for line in text.splitlines() if line.startswith("│")]
+    return {r[0]: r[1:] for r in rows}
+
+
+def test_summary_tables_count_a_scenario_that_scored_zero_as_failed_not_ok(tmp_path):
+    """One scenario scored 0 (NC 0): every summary table reads scenarios 1, failed 1, errors 0 for it (it read 1/1)."""
+    records = [
+        run_record("cut_in-1000", "cut_in", 0.0, nc=0.0),
+        run_record("free_lane-1000", "free_lane", 0.95),
+        error_record("free_lane-1001", "free_lane", "RuntimeError: boom"),
+    ]
+    want = {"cut_in": ["1", "1", "0"], "free_lane": ["2", "0", "1"], "overall": ["3", "1", "1"]}  # scenarios, failed, errors
+
+    console = Console(width=200, record=True, file=io.StringIO())
+    summary_table(summarise(records), "idm on smoke", console=console)
+    text = console.export_text()
+    assert "scenarios ┃ failed ┃ errors" in text and "ok/all" not in text and "1/1" not in text
+    assert {name: cells[:3] for name, cells in _terminal_rows(text).items()} == want
+    assert "failed: scored, with NC, DAC, DDC or TLC below 1; errors: raised, not scored" in text
+
+    folder = make_run(tmp_path / "run", records)
+    page = page_of(folder)
+    counts = ("scenarios", "failed", "errors")
+    assert {r["_attrs"].get("data-family", "overall"): [r[k] for k in counts] for r in page.rows("summary")} == want
+    markdown = (folder / "report.md").read_text()
+    assert "| family | scenarios | failed | errors | EPDMS |" in markdown
+    assert "| cut_in | 1 | 1 | 0 | 0.000 |" in markdown and "| **overall** | 3 | 1 | 1 |" in markdown
+    assert "scenarios: 3 · failed: 1 · errors: 1" in markdown  # the headline, the same counts
+
+
+def test_eval_table_counts_failed_scenes_apart_from_errors():
+    def scene(sid: str, family: str, score: float, **filtered) -> dict:
+        values = {"nc": 1.0, "dac": 1.0, "ep": 1.0} | filtered
+        return {"scene_id": sid, "family": family, "status": "ok", "score": score, "filtered": values, "raw": values}
+
+    records = [
+        scene("cut_in-1000-t0020", "cut_in", 0.0, nc=0.0),
+        scene("cut_in-1000-t0025", "cut_in", 0.8, ep=0.8),
+        {"scene_id": "cut_in-1000-t0030", "family": "cut_in", "status": "error", "error": "RuntimeError: boom"},
+    ]
+    console = Console(width=200, record=True, file=io.StringIO())
+    eval_table(summarise_eval(records, "navsim-v2.2"), "eval", console=console)
+    rows = _terminal_rows(console.export_text())
+    assert rows["cut_in"][:4] == ["3", "1", "1", "0.4000"] and rows["overall"][:3] == ["3", "1", "1"]  # scenes, failed, errors
+

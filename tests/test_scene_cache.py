@@ -10,11 +10,13 @@ from __future__ import annotations
 import json
 import mmap
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from policies.pdm_closed import PDMClosed
 from simbench.eval.cache_build import build_cache
 from simbench.eval.open_loop import evaluate
 from simbench.policy import make_policy
@@ -93,7 +95,7 @@ def _mapping(a: np.ndarray):
 def test_the_cache_holds_exactly_the_scenes_of_the_expert_logs(cache_dir, expert_logs):
     cache = SceneCache(cache_dir)
     options = cache.options
-    assert options == CacheOptions()
+    assert options == replace(CacheOptions(), reference_version=PDMClosed.version)  # the build records the planner's version
     expected = {f"{s}@{k:04d}" for s, log in expert_logs.items() for k in scene_steps(log, options.warmup, options.interval)}
     assert {e.scene_id for e in cache.entries} == expected and len(cache) == len(expected)
     for e in cache.entries:
@@ -247,7 +249,7 @@ def test_an_interrupted_build_resumes_to_the_same_index_and_scenes(cache_dir, tm
 
     with pytest.raises(FileExistsError, match="--resume"):
         build_cache(SCENARIOS, "test", part, CacheOptions())
-    with pytest.raises(CacheError, match="other options"):
+    with pytest.raises(CacheError, match="native_10hz False, not True"):
         build_cache(SCENARIOS, "test", part, CacheOptions(native_10hz=True), resume=True)
     rebuilt = []
     summary = build_cache(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +28,8 @@ from simbench.scene.json_form import (
     scene_to_json,
 )
 from simbench.scene.record import AgentType, Ragged, RedLights
+from simbench.scene.trajectory_json import TrajectoryFormatError, load_trajectories, parse_trajectories
+from simbench.trajectory import Trajectory
 from simbench.util.arrayfile import read_arrays, write_arrays
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
@@ -152,3 +155,87 @@ def test_the_documented_example_is_a_valid_scene():
     assert scene.agents.ids == ("lead", "cone")
     assert scene.red_lights.active[:20, 0].all() and not scene.red_lights.active[20:, 0].any()
     assert len(scene.map.lanes.polygons[0]) == 4  # derived from the centreline and width
+
+
+# ---------------------------------------------------------------- trajectory files (issue 10, bug 7)
+
+PLANS = Path(__file__).resolve().parents[1] / "scenarios" / "examples" / "lead_vehicle_plans.json"
+
+
+def _plans(edit) -> dict:
+    data = json.loads(PLANS.read_text())
+    edit(data)
+    return data
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        # Only the first plan is short: the error blames it, not the second.
+        (
+            lambda d: d["trajectories"][0]["poses"].pop(),
+            r"plans\.json: trajectories\[0\] \('keep_speed'\)\.poses: expected 8 poses \(4 s at 0\.5 s\), got 7$",
+        ),
+        # Every plan is short: refused, not scored silently.
+        (
+            lambda d: [t["poses"].pop() for t in d["trajectories"]],
+            r"trajectories\[0\] \('keep_speed'\)\.poses: expected 8 poses \(4 s at 0\.5 s\), got 7$",
+        ),
+        (
+            lambda d: d["trajectories"][1]["poses"].append([45.0, 0.0, 0.0]),
+            r"trajectories\[1\] \('follow'\)\.poses: expected 8 poses \(4 s at 0\.5 s\), got 9$",
+        ),
+        # The rule follows the file's interval.
+        (
+            lambda d: d.__setitem__("interval", 0.1),
+            r"trajectories\[0\] \('keep_speed'\)\.poses: expected 40 poses \(4 s at 0\.1 s\), got 8$",
+        ),
+        (
+            lambda d: d["trajectories"][2]["poses"][3].__setitem__(1, float("nan")),
+            r"trajectories\[2\] \('stop'\)\.poses\[3\]\[1\]: expected a finite number, got NaN$",
+        ),
+        (
+            lambda d: d["trajectories"][3]["poses"][0].__setitem__(2, float("-inf")),
+            r"trajectories\[3\] \('swerve_left'\)\.poses\[0\]\[2\]: expected a finite number, got -Infinity$",
+        ),
+        (
+            lambda d: d["trajectories"][0]["poses"][5].pop(),
+            r"trajectories\[0\] \('keep_speed'\)\.poses\[5\]: expected an \[x, y, heading\] pose",
+        ),
+        (lambda d: d["trajectories"][1].__setitem__("name", 7), r"trajectories\[1\]\.name: expected a string, got 7$"),
+        (lambda d: d["trajectories"][1].__setitem__("nmae", "x"), r"trajectories\[1\]\.nmae: .*did you mean 'name'"),
+        (lambda d: d.__setitem__("interval", 10**400), r"interval: expected a number of seconds from 0\.01 to 4"),
+    ],
+)
+def test_trajectory_file_names_the_plan_that_breaks_the_rule(edit, message):
+    with pytest.raises(TrajectoryFormatError, match=message):
+        parse_trajectories(_plans(edit), "plans.json")
+
+
+def test_trajectory_files_that_follow_the_rule_load(tmp_path):
+    names, plans = load_trajectories(PLANS)
+    assert names == ["keep_speed", "follow", "stop", "swerve_left"] and plans.poses.shape == (4, 8, 3)
+    fine = {"interval": 0.1, "trajectories": [{"poses": constant_speed_plan(3.0, num=40, interval=0.1).poses[0].tolist()}]}
+    (tmp_path / "fine.json").write_text(json.dumps(fine))
+    names, plans = load_trajectories(tmp_path / "fine.json")
+    assert names == ["plan_0"] and plans.poses.shape == (1, 40, 3) and plans.interval == 0.1
+    bare = [[[5.0 * k, 0.0, 0.0] for k in range(1, 8)]]  # a bare list is at 0.5 s: 7 poses are too few
+    with pytest.raises(TrajectoryFormatError, match=r"trajectories\[0\]: expected 8 poses \(4 s at 0\.5 s\), got 7$"):
+        parse_trajectories(bare, "bare.json")
+
+
+def test_trajectory_record_names_the_pose_that_is_not_finite():
+    poses = constant_speed_plan(5.0).poses.copy()
+    poses[0, 3, 1] = np.nan
+    with pytest.raises(ValueError, match=r"Trajectory\.poses\[0, 3, 1\]: expected a finite number, got nan"):
+        Trajectory(poses)
+    with pytest.raises(TypeError, match=r"Trajectory\.interval: expected a number of seconds, got '0\.5'"):
+        Trajectory(poses[:, :3].clip(0), "0.5")
+
+
+def test_history_times_are_compared_without_overflow(scene):
+    huge = dataclasses.replace(scene.history, t=np.array([-1.7e308, 1.7e308]), states=scene.history.states[:2])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a RuntimeWarning (overflow in a difference) would be an error
+        with pytest.raises(ValueError, match=r"history\.t: expected strictly increasing times <= 0 s"):
+            dataclasses.replace(scene, history=huge).validate()

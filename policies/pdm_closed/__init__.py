@@ -1,7 +1,9 @@
 """PDM-Closed (Dauner et al., as NAVSIM runs it): 15 IDM proposals along the route, each simulated with
 the tracker and scored by the preset's own scorer against a constant-velocity forecast; the best wins.
 
-It is the EP reference NAVSIM normalises against, and a strong rule-based baseline.
+It is the EP reference NAVSIM normalises against, and a strong rule-based baseline. It follows NAVSIM's
+``AbstractPDMClosedPlanner._get_closed_loop_trajectory``, quirks included (``proposals.NAVSIM``);
+``pdm_closed_corrected`` is the same planner with the three quirks that look like bugs corrected.
 """
 
 from __future__ import annotations
@@ -9,10 +11,10 @@ from __future__ import annotations
 import numpy as np
 
 from policies.pdm_closed.forecast import forecast_scene
-from policies.pdm_closed.proposals import LATERAL_OFFSETS, SPEED_FRACTIONS, STEP, proposals
-from simbench import Observation, ScenarioInfo, Trajectory, polyline_project, score_trajectories
+from policies.pdm_closed.proposals import CORRECTED, LATERAL_OFFSETS, NAVSIM, SPEED_FRACTIONS, Quirks, proposals
+from simbench import STEP, Observation, ScenarioInfo, Trajectory, polyline_project, score_trajectories
 
-__all__ = ["LATERAL_OFFSETS", "PDMClosed", "SPEED_FRACTIONS", "current_speed_limit"]
+__all__ = ["LATERAL_OFFSETS", "PDMClosed", "PDMClosedCorrected", "SPEED_FRACTIONS", "current_speed_limit"]
 
 
 def current_speed_limit(obs: Observation) -> float:
@@ -27,25 +29,47 @@ def current_speed_limit(obs: Observation) -> float:
 
 
 class PDMClosed:
-    name = "pdm_closed"
-    version = "1"
+    """``preset``: the scorer that picks among the proposals (NAVSIM's metric cache uses the version's own:
+    navsim-v1.1 for PDMS, navsim-v2.2 for EPDMS). ``quirks``: which NAVSIM bugs to reproduce."""
 
-    def __init__(self, preset: str = "navsim-v1.1", num_poses: int = 40):
-        self.preset, self.num_poses = preset, num_poses
+    name = "pdm_closed"
+    version = "2"
+
+    def __init__(self, preset: str = "navsim-v1.1", num_poses: int = 40, quirks: Quirks = NAVSIM):
+        self.preset, self.num_poses, self.quirks = preset, num_poses, quirks
         self.last_scores = None  # the Scores of the latest call, for inspection
 
     def reset(self, scenario: ScenarioInfo) -> None:
         self.last_scores = None
 
     def candidates(self, observation: Observation) -> Trajectory:
-        """All 15 proposals ``(15, num_poses, 3)`` at 0.1 s: path-major (offsets 0, -1, +1 m) x speed fractions."""
+        """All 15 proposals ``(15, num_poses, 3)`` at 0.1 s, each with its own t0 pose (``Trajectory.start``):
+        path-major (offsets 0, -1, +1 m) x speed fractions."""
         scene = forecast_scene(observation)
-        poses, _ = proposals(scene, current_speed_limit(observation), self.num_poses)
-        return Trajectory(poses, STEP)
+        local = proposals(scene, current_speed_limit(observation), self.num_poses, self.quirks).in_ego_frame(scene.ego.pose)
+        return Trajectory(local[:, 1:], STEP, start=local[:, 0])
 
     def plan(self, observation: Observation) -> Trajectory:
+        return self.plan_under(observation, (self.preset,))[self.preset]
+
+    def plan_under(self, observation: Observation, presets: tuple[str, ...]) -> dict[str, Trajectory]:
+        """The plan each preset's scorer picks among the same 15 proposals (they do not depend on the preset), so
+        that references for several presets cost one proposal generation."""
         scene = forecast_scene(observation)
-        poses, _ = proposals(scene, current_speed_limit(observation), self.num_poses)
-        scores = score_trajectories(scene, Trajectory(poses, STEP), self.preset, ep_normalisation="batch")
-        self.last_scores = scores
-        return Trajectory(poses[int(np.argmax(scores.score))], STEP)
+        local = proposals(scene, current_speed_limit(observation), self.num_poses, self.quirks).in_ego_frame(scene.ego.pose)
+        candidates = Trajectory(local[:, 1:], STEP, start=local[:, 0])
+        out = {}
+        for preset in presets:
+            self.last_scores = score_trajectories(scene, candidates, preset, ep_normalisation="batch")
+            best = int(np.argmax(self.last_scores.score))
+            out[preset] = Trajectory(local[best, 1:], STEP, start=local[best, :1])
+        return out
+
+
+class PDMClosedCorrected(PDMClosed):
+    """PDM-Closed with NAVSIM's three bug-like behaviours corrected (``proposals.CORRECTED``)."""
+
+    name = "pdm_closed_corrected"
+
+    def __init__(self, preset: str = "navsim-v1.1", num_poses: int = 40):
+        super().__init__(preset, num_poses, CORRECTED)

@@ -1,165 +1,235 @@
-"""PDM-Closed's proposals: three paths (the centreline and parallels at +-1 m) x five IDM speed profiles.
+"""PDM-Closed's proposals (NAVSIM's ``PDMGenerator``): three paths x five IDM speed profiles, unrolled at 0.1 s.
 
-IDM with NAVSIM's constants (gap 1 m, headway 1.5 s, 1.5 / 3.0 m/s^2, exponent 10, acceleration
-clipped, forward Euler at 0.1 s, speed not clipped at 0), the leader searched every 2 steps among
-obstacles in the driving corridor (the path ahead, half the ego's width to each side, as long as the
-fastest target speed covers in 5 s): forecast agents and red lights (stopped).
+Each proposal advances along its path with IDM (NAVSIM's ``BatchIDMPolicy.propagate``): the desired gap
+s* = g0 + v T + v (v - v_l) / (2 sqrt(a b)), the gap s = max(x_l - x - l_r, g0) (g0 = 1 m also clamps it),
+a = a_max (1 - (v / v0)^10 - (s* / s)^2) clipped to [-b, a_max], then forward Euler: x += v dt, v += a dt (speed
+not clipped at 0). The leader row (x_l its arc length, v_l its speed along the ego, l_r its rear length) comes
+from ``PDMGenerator._update_leading_agents``:
+
+- it is searched at even steps only, among the obstacles of that step's forecast that intersect the path's
+  driving corridor (the path ahead of the ego's start, as long as the fastest target speed covers in 5 s,
+  buffered by half the ego's width with square caps), from each proposal's previous state; odd steps keep the
+  row before, so the leader holds still between searches;
+- an obstacle leads once its centroid's arc length passes the ego's rear axle; the nearest by the distance
+  between the ego's box and the obstacle's polygon wins (0 while the ego is inside a red light's polygon, so it
+  stops there), and x_l is the ego's arc length plus that distance;
+- v_l is an agent's speed projected on the ego's heading, 0 for static objects; a red light sets none.
+
+Three of NAVSIM's behaviours look like bugs. They are reproduced by default (:data:`NAVSIM`) and corrected by
+:data:`CORRECTED`; docs/metrics.md (PDM-Closed) measures what each changes.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from simbench import (
-    PACIFICA,
-    STEP,
-    BoxCollider,
-    PolygonIndex,
-    Ragged,
-    Scene,
-    box_corners,
-    polyline_poses,
-    polyline_project,
-    rear_axle_to_center,
-    to_local,
-)
+from policies.pdm_closed.obstacles import Polygons, corridor_hits
+from policies.pdm_closed.path import PDMPath
+from simbench import PACIFICA, STEP, AgentType, Scene, box_corners, rear_axle_to_center, to_local
 
 SPEED_FRACTIONS = (0.2, 0.4, 0.6, 0.8, 1.0)
-LATERAL_OFFSETS = (0.0, -1.0, 1.0)  # [m], positive to the left; the centreline first, as tuplan_garage (it wins ties)
+LATERAL_OFFSETS = (0.0, -1.0, 1.0)  # [m], positive to the left; the centreline first, as NAVSIM (it wins ties)
 MIN_GAP, HEADWAY, ACCEL, DECEL, EXPONENT = 1.0, 1.5, 1.5, 3.0, 10.0
 LEADER_UPDATE_STEPS = 2
-FALLBACK_SPEED = 15.0  # [m/s] when the lane has no speed limit
+FALLBACK_SPEED = 15.0  # [m/s] target speed when the lane has no speed limit
+CORRIDOR_HORIZON = 5.0  # [s] at the fastest target speed: NAVSIM's 50-pose output trajectory
+PROGRESS, SPEED, REAR = 0, 1, 2  # the leader row (NAVSIM's LeadingAgentIndex)
 
 
-def offset_path(line: np.ndarray, offset: float) -> np.ndarray:
-    """``line`` ``(C, 2)`` moved ``offset`` metres to its left (along heading + pi/2)."""
-    tangent = np.gradient(line, axis=0)
-    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-9)
-    return line + offset * np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
+@dataclass(frozen=True, slots=True)
+class Quirks:
+    """NAVSIM behaviours that look like bugs; True reproduces each.
 
-
-def idm_acceleration(speed, target, gap, leader_speed):
-    """IDM with PDM-Closed's constants; ``gap`` [m] bumper to bumper (inf: no leader). Clipped to [-DECEL, ACCEL]."""
-    free = 1.0 - (np.maximum(speed, 0.0) / np.maximum(target, 0.1)) ** EXPONENT
-    desired = MIN_GAP + speed * HEADWAY + speed * (speed - leader_speed) / (2.0 * np.sqrt(ACCEL * DECEL))
-    interaction = np.where(np.isfinite(gap), (np.maximum(desired, 0.0) / np.maximum(gap, 0.01)) ** 2, 0.0)
-    return np.clip(ACCEL * (free - interaction), -DECEL, ACCEL)
-
-
-def _obstacle_points(scene: Scene, frame: int):
-    """Corners ``(M, 4, 2)`` and world velocities ``(M, 2)`` of the agents and red lights in ``frame``."""
-    a = scene.agents
-    f = min(frame, a.num_frames - 1)
-    valid = a.valid[f]
-    corners = box_corners(a.center[f, valid], a.heading[f, valid], a.length[valid], a.width[valid])
-    velocity = a.velocity[f, valid]
-    lights = scene.red_lights
-    rings = (
-        [lights.polygons[r] for r in np.flatnonzero(lights.active[min(f, len(lights.active) - 1)])] if lights.active.size else []
-    )
-    points = [c for c in corners] + [np.asarray(r) for r in rings]
-    speeds = list(velocity) + [np.zeros(2)] * len(rings)
-    return points, speeds
-
-
-def densify(ring: np.ndarray, spacing: float = 0.25) -> np.ndarray:
-    """Points along a closed ring's edges at most ``spacing`` metres apart (vertices included)."""
-    ring = np.asarray(ring, dtype=np.float64)
-    closed = np.vstack([ring, ring[:1]])
-    pieces = []
-    for a, b in zip(closed[:-1], closed[1:]):
-        n = max(int(np.ceil(np.linalg.norm(b - a) / spacing)), 1)
-        pieces.append(a + (b - a) * (np.arange(n)[:, None] / n))
-    return np.concatenate(pieces)
-
-
-def leaders(scene: Scene, paths: list[np.ndarray], ego_arc: np.ndarray, frame: int, length: float, ignore: set[int]):
-    """The gap [m] from the ego's front to the nearest obstacle in each corridor ahead, and that obstacle's speed along the path.
-
-    ``ego_arc`` ``(P, J)``: rear-axle arc of proposal j on path p. An obstacle is in the corridor when
-    its outline (edges sampled every 0.25 m, so that a red-light polygon spanning the lane is seen)
-    comes within half the ego's width of the path. Returns ``(gap, speed)``, each ``(P, J)``.
+    ``unfilled_first_leader``: step 1 copies the never-filled row of step 0 (a leader at arc length 0), so the
+    gap clamps to 1 m and the ego brakes hard for 0.1 s; corrected, step 1 searches for the real leader.
+    ``leader_at_path_end``: with nothing ahead, a stopped leader at the end of the path, half an ego length
+    behind it; corrected, no leader (an open road).
+    ``shared_leader_row``: one row is filled for the five proposals of a path in turn, so a field one proposal
+    does not set (a red light's speed, a leader's rear length) keeps the previous proposal's value; corrected,
+    each proposal gets a fresh row.
     """
-    points, speeds = _obstacle_points(scene, frame)
-    half_width = PACIFICA.width / 2
-    gap = np.full(ego_arc.shape, np.inf)
-    speed = np.zeros(ego_arc.shape)
-    outlines = [densify(pts) if m not in ignore else None for m, pts in enumerate(points)]
-    for p, line in enumerate(paths):
-        front = ego_arc[p] + PACIFICA.front  # (J,)
-        for m, outline in enumerate(outlines):
-            if outline is None:
-                continue
-            arc, lateral = polyline_project(outline, line)
-            arc = arc[lateral <= half_width]
-            if len(arc) == 0:
-                continue
-            ahead = (arc[None, :] >= ego_arc[p][:, None]) & (arc[None, :] <= (front + length)[:, None])  # (J, K)
-            nearest = np.where(ahead, arc[None, :], np.inf).min(axis=1)  # (J,)
-            closer = nearest - front < gap[p]
-            if not closer.any():
-                continue
-            heading = polyline_poses(line, np.array([float(nearest[closer].min())]))[0, 2]
-            along = float(speeds[m] @ np.array([np.cos(heading), np.sin(heading)]))
-            gap[p] = np.where(closer, np.maximum(nearest - front, 0.0), gap[p])
-            speed[p] = np.where(closer, along, speed[p])
-    return gap, speed
+
+    unfilled_first_leader: bool = True
+    leader_at_path_end: bool = True
+    shared_leader_row: bool = True
 
 
-def proposals(scene: Scene, speed_limit: float, num_poses: int = 40) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Rear-axle proposal poses ``(15, num_poses, 3)`` in the ego frame at 0.1 s, path-major
-    (paths in LATERAL_OFFSETS order x 5 speeds)."""
-    ego = scene.ego
-    centre = scene.map.centerline
-    paths = [offset_path(centre, o) for o in LATERAL_OFFSETS]
-    start_arc = np.array([polyline_project(ego.pose[:2], line)[0] for line in paths])
-    limit = speed_limit if np.isfinite(speed_limit) and speed_limit > 0 else FALLBACK_SPEED
-    targets = np.array(SPEED_FRACTIONS) * limit
-    corridor = targets.max() * 5.0
-    ignore = _initially_overlapping(scene)
-    n_paths, n_speeds = len(paths), len(targets)
-    arc = np.repeat(start_arc[:, None], n_speeds, axis=1)  # (3, 5) rear-axle arc
-    v = np.full((n_paths, n_speeds), max(float(ego.velocity[0]), 0.0))
-    out = np.zeros((n_paths, n_speeds, num_poses))
-    gap = speed = None
-    for k in range(num_poses):
-        if k % LEADER_UPDATE_STEPS == 0:
-            gap, speed = leaders(scene, paths, arc, k, corridor, ignore)
-        a = idm_acceleration(v, targets[None], gap, speed)
-        advance = v * STEP + 0.5 * a * STEP**2
-        gap = gap - advance + speed * STEP
-        v = v + a * STEP
-        arc = arc + advance
-        out[:, :, k] = arc
-    poses = np.stack([polyline_poses(paths[p], out[p]) for p in range(n_paths)])  # (3, 5, K, 3)
-    return to_local(poses.reshape(-1, num_poses, 3), ego.pose), paths
+NAVSIM = Quirks()
+CORRECTED = Quirks(unfilled_first_leader=False, leader_at_path_end=False, shared_leader_row=False)
 
 
-def _initially_overlapping(scene: Scene) -> set[int]:
-    """Obstacles NAVSIM ignores: agents whose box overlaps the ego at t0, red lights the ego is fully inside."""
+@dataclass(frozen=True, slots=True)
+class Proposals:
+    """World-frame rear-axle poses ``(15, K + 1, 3)`` at t = 0, 0.1, ... s, path-major (LATERAL_OFFSETS order x
+    SPEED_FRACTIONS): pose 0 is each path's point beside the ego, where NAVSIM's tracker reference starts."""
 
-    points, _ = _obstacle_points(scene, 0)
-    if not points:
-        return set()
-    a = scene.agents
-    valid = a.valid[0]
-    num_agents = int(valid.sum())
-    center = rear_axle_to_center(scene.ego.pose, PACIFICA)
-    ignore = set()
-    if num_agents:
-        hit = BoxCollider().overlaps(
-            np.broadcast_to(center[:2], (num_agents, 2)),
-            np.full(num_agents, center[2]),
-            np.broadcast_to([PACIFICA.length, PACIFICA.width], (num_agents, 2)),
-            a.center[0, valid],
-            a.heading[0, valid],
-            np.column_stack([a.length[valid], a.width[valid]]),
+    poses: np.ndarray
+    paths: tuple[PDMPath, ...]
+
+    def in_ego_frame(self, ego_pose: np.ndarray) -> np.ndarray:
+        return to_local(self.poses, ego_pose)
+
+
+def idm_step(x, v, leader: np.ndarray, target, dt: float = STEP) -> tuple[np.ndarray, np.ndarray]:
+    """One IDM step for arc lengths ``x`` and speeds ``v`` ``(J,)`` behind leader rows ``(J, 3)``."""
+    s_star = MIN_GAP + v * HEADWAY + v * (v - leader[:, SPEED]) / (2.0 * np.sqrt(ACCEL * DECEL))
+    gap = np.maximum(leader[:, PROGRESS] - x - leader[:, REAR], MIN_GAP)
+    a = np.clip(ACCEL * (1.0 - (v / target) ** EXPONENT - (s_star / gap) ** 2), -DECEL, ACCEL)
+    return x + dt * v, v + dt * a
+
+
+@dataclass(frozen=True, slots=True)
+class Obstacles:
+    """The forecast's agents and the red lights at the search steps: polygons per step, and per obstacle whether it is a
+    light, its t0 speed [m/s] (0 for static objects and lights) and box heading [rad]. Agents come first, then lights."""
+
+    frames: tuple[int, ...]
+    polygons: tuple[Polygons, ...]  # one per frame, the same N obstacles in the same order
+    centroids: np.ndarray  # (F, N, 2)
+    light: np.ndarray  # (N,)
+    speed: np.ndarray  # (N,)
+    heading: np.ndarray  # (N,)
+
+    @classmethod
+    def of(cls, scene: Scene, frames: tuple[int, ...]) -> Obstacles:
+        a = scene.agents
+        valid = a.valid[0]  # the forecast holds every agent in every frame
+        f = np.minimum(np.asarray(frames), a.num_frames - 1)
+        boxes = box_corners(a.center[f][:, valid], a.heading[f][:, valid], a.length[valid], a.width[valid])  # (F, n, 4, 2)
+        lights = scene.red_lights
+        red = np.flatnonzero(lights.active[0]) if lights.active.size else np.zeros(0, int)
+        rings = Polygons.from_rings([np.asarray(lights.polygons[k]) for k in red] or [np.zeros((4, 2))])
+        m = max(4, rings.vertices.shape[1])
+        vertices = np.zeros((len(frames), int(valid.sum()) + len(red), m, 2))
+        vertices[:, : boxes.shape[1], :4], vertices[:, : boxes.shape[1], 4:] = boxes, boxes[:, :, :1]
+        padding = np.repeat(rings.vertices[:, :1], m - rings.vertices.shape[1], 1)
+        vertices[:, boxes.shape[1] :] = np.concatenate([rings.vertices, padding], 1)[: len(red)]
+        mask = np.zeros(vertices.shape[1:3], bool)
+        mask[: boxes.shape[1], :4] = True
+        mask[boxes.shape[1] :, : rings.mask.shape[1]] = rings.mask[: len(red)]
+        polygons = tuple(Polygons(v, mask) for v in vertices)
+        speed = np.linalg.norm(a.velocity[0, valid], axis=1)
+        speed[a.kind[valid] == AgentType.STATIC] = 0.0
+        return cls(
+            tuple(frames), polygons, np.stack([p.centroids() for p in polygons]),
+            np.concatenate([np.zeros(boxes.shape[1], bool), np.ones(len(red), bool)]),
+            np.concatenate([speed, np.zeros(len(red))]), np.concatenate([a.heading[0, valid], np.zeros(len(red))]),
         )
-        ignore |= set(np.flatnonzero(hit).tolist())
-    if len(points) > num_agents:
-        ego_box = box_corners(center[:2], center[2], PACIFICA.length, PACIFICA.width)
-        index = PolygonIndex.build(Ragged.from_rows(points[num_agents:]))
-        corner, light = index.contains(ego_box)
-        counts = np.bincount(light, minlength=index.num_polygons)
-        ignore |= {num_agents + int(k) for k in np.flatnonzero(counts == 4)}
-    return ignore
+
+    def in_corridor(self, line: np.ndarray, half_width: float) -> np.ndarray:
+        """``(F, N)`` which obstacles of each frame meet the corridor along ``line`` (one query for every frame)."""
+        n = len(self.light)
+        mask = np.tile(self.polygons[0].mask, (len(self.frames), 1))
+        stacked = Polygons(np.concatenate([p.vertices for p in self.polygons]), mask)
+        return corridor_hits(stacked, line, half_width).reshape(len(self.frames), n)
+
+
+def ego_box(pose: np.ndarray) -> np.ndarray:
+    """The ego's box ``(..., 4, 2)`` at rear-axle poses ``(..., 3)`` (nuPlan's ``CarFootprint.build_from_rear_axle``)."""
+    center = rear_axle_to_center(pose, PACIFICA)
+    return box_corners(center[..., :2], center[..., 2], PACIFICA.length, PACIFICA.width)
+
+
+def initially_ignored(scene: Scene, obstacles: Obstacles) -> np.ndarray:
+    """Obstacles NAVSIM drops (``PDMObservation.collided_track_ids``): agents whose box meets the ego's at t0, and red
+    lights whose polygon holds the whole ego box. ``(N,)`` bool; ``obstacles`` must start at frame 0."""
+    polygons = obstacles.polygons[0]
+    box = ego_box(scene.ego.pose)
+    touching = polygons.distance_to_ring(box) == 0.0
+    within = polygons.contains(box).all(axis=1)
+    return np.where(obstacles.light, within, touching)
+
+
+def _leader_rows(obstacles: Obstacles, k: int, candidates: np.ndarray, path: PDMPath, x: np.ndarray, poses: np.ndarray,
+                 quirks: Quirks) -> np.ndarray:
+    """Leader rows ``(J, 3)`` at search frame index ``k`` for proposals at arc lengths ``x`` and rear-axle poses ``(J, 3)``."""
+    idx = np.flatnonzero(candidates)
+    progress = path.project(obstacles.centroids[k, idx]) if len(idx) else np.zeros(0)
+    polygons = obstacles.polygons[k]
+    distance = Polygons(polygons.vertices[idx], polygons.mask[idx]).distance_to_rings(ego_box(poses))  # (n, J)
+    out = np.zeros((len(x), 3))
+    row = np.zeros(3)
+    for j in range(len(x)):
+        if not quirks.shared_leader_row:
+            row = np.zeros(3)
+        ahead = np.flatnonzero(progress > x[j])
+        if len(ahead):
+            nearest = ahead[int(np.argmin(distance[ahead, j]))]
+            row[PROGRESS] = x[j] + distance[nearest, j]
+            obstacle = idx[nearest]
+            if not obstacles.light[obstacle]:
+                row[SPEED] = obstacles.speed[obstacle] * np.cos(obstacles.heading[obstacle] - poses[j, 2])
+        elif quirks.leader_at_path_end:
+            row[PROGRESS], row[REAR] = path.length, PACIFICA.length / 2
+        else:
+            row[:] = (np.inf, 0.0, 0.0)
+        out[j] = row
+    return out
+
+
+def search_frames(num_poses: int, quirks: Quirks) -> tuple[int, ...]:
+    """The steps at which the leader is searched: every LEADER_UPDATE_STEPS-th, and step 1 when corrected."""
+    first = 1 if not quirks.unfilled_first_leader else LEADER_UPDATE_STEPS
+    return tuple(t for t in range(first, num_poses + 1) if t % LEADER_UPDATE_STEPS == 0 or t == 1)
+
+
+def unroll_path(
+    scene: Scene, path: PDMPath, targets: np.ndarray, num_poses: int, obstacles: Obstacles, ignored: np.ndarray,
+    quirks: Quirks = NAVSIM,
+) -> np.ndarray:
+    """Rear-axle poses ``(J, num_poses + 1, 3)`` of the IDM profiles ``targets`` [m/s] ``(J,)`` along ``path``.
+
+    ``obstacles`` at :func:`search_frames`; ``ignored`` ``(N,)`` the obstacles NAVSIM drops."""
+    j = len(targets)
+    x = np.full(j, path.project(scene.ego.pose[:2]))
+    v = np.full(j, float(scene.ego.velocity[0]))
+    poses = np.zeros((j, num_poses + 1, 3))
+    poses[:, 0] = path.interpolate(x)
+    leader = np.zeros((j, 3))  # row 0: never filled
+    ahead_line = path.substring(x[0], x[0] + abs(float(np.max(targets))) * CORRIDOR_HORIZON)
+    candidates = obstacles.in_corridor(ahead_line, PACIFICA.width / 2) & ~ignored  # (F, N)
+    search = {t: k for k, t in enumerate(obstacles.frames)}
+    for t in range(1, num_poses + 1):
+        if t in search:
+            leader = _leader_rows(obstacles, search[t], candidates[search[t]], path, x, poses[:, t - 1], quirks)
+        x, v = idm_step(x, v, leader, targets)
+        poses[:, t] = path.interpolate(x)
+    return poses
+
+
+def target_speeds(speed_limit: float) -> np.ndarray:
+    """The five IDM target speeds [m/s]: fractions of the lane's limit, or of FALLBACK_SPEED without one."""
+    limit = speed_limit if np.isfinite(speed_limit) else FALLBACK_SPEED
+    return np.array(SPEED_FRACTIONS) * limit
+
+
+def proposals(scene: Scene, speed_limit: float, num_poses: int = 40, quirks: Quirks = NAVSIM) -> Proposals:
+    """PDM-Closed's 15 proposals in ``scene`` (its forecast) for the lane's ``speed_limit`` [m/s] (NaN: none known)."""
+    centre = PDMPath.from_points(scene.map.centerline)
+    paths = tuple(centre if offset == 0.0 else centre.parallel(offset) for offset in LATERAL_OFFSETS)
+    targets = target_speeds(speed_limit)
+    frames = search_frames(num_poses, quirks)
+    obstacles = Obstacles.of(scene, frames)
+    ignored = initially_ignored(scene, Obstacles.of(scene, (0,)))
+    poses = np.concatenate([unroll_path(scene, path, targets, num_poses, obstacles, ignored, quirks) for path in paths])
+    return Proposals(poses, paths)
+
+
+__all__ = [
+    "CORRECTED",
+    "LATERAL_OFFSETS",
+    "NAVSIM",
+    "Obstacles",
+    "SPEED_FRACTIONS",
+    "Proposals",
+    "Quirks",
+    "ego_box",
+    "idm_step",
+    "initially_ignored",
+    "proposals",
+    "search_frames",
+    "target_speeds",
+    "unroll_path",
+]

@@ -12,7 +12,7 @@ network:
 parameters:
   limit: {uniform: [11.0, 13.9]}          # [m/s] urban
   ego_speed: {uniform: [8.0, 11.0]}
-  ego_start: {uniform: [40.0, 60.0]}
+  ego_start: {uniform: [60.0, 80.0]}    # >= 2 * spacing - first: the platoon's last car starts on the edge (SUMO reads a negative position from its end)
   gap: {uniform: [50.0, 85.0]}            # [m] ego rear axle to the van's centre
   stream_speed: {uniform: [7.0, 10.0]}    # [m/s] the left-lane platoon
   first: {uniform: [2.0, 15.0]}           # [m] the platoon's first car, ahead of the ego's rear axle at t = 0

@@ -8,11 +8,13 @@ appended atomically as each scenario finishes (see :mod:`simbench.util.jsonl`).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import asdict
 from pathlib import Path
 
+from simbench.eval.closed_loop import check_scenarios
 from simbench.eval.two_stage import PERTURBATIONS, SECOND_STAGE_DELAY, perturbed_scene
-from simbench.policy import make_policy
+from simbench.policy import load_policy, make_policy
 from simbench.scene.binary_form import save_scene_binary
 from simbench.scene.cache import CacheEntry, CacheOptions, finished_scenarios, init_cache, read_index, record_scenario
 from simbench.sim.episode import run_episode
@@ -98,9 +100,12 @@ def build_cache(
     """Build (or resume building) a cache of ``scenario_ids``; returns the counts of finished scenarios and scenes.
 
     ``on_result(scenario_id, status, entries or error)`` as each scenario finishes; ``on_resume(scenarios_done,
-    scenes_done)`` once, first, with what a resumed build already has.
+    scenes_done)`` once, first, with what a resumed build already has. The reference policy's version is recorded
+    in the options, so that an evaluation refuses references an older planner made.
     """
-    init_cache(folder, options, resume)
+    options = dataclasses.replace(options, reference_version=load_policy(options.reference_policy).version)
+    check_scenarios(scenario_ids)
+    init_cache(folder, options, resume, split, scenario_ids)
     done = finished_scenarios(folder)
     todo = [s for s in scenario_ids if s not in done]
     if on_resume:

@@ -23,29 +23,33 @@ from simbench.metrics.base import violation_times
 from simbench.policy import load_policy, make_policy, plan_batch
 from simbench.presets import preset as get_preset
 from simbench.report.summary import summarise_eval
-from simbench.scene.cache import SceneCache
+from simbench.scene.cache import GIVEN_REFERENCES, CacheError, CacheOptions, SceneCache
 from simbench.scene.index import SceneIndex
 from simbench.scene.observation import observation_from_scene
 from simbench.scoring import combine, score_trajectories
+from simbench.sim.log_scenes import with_reference
 from simbench.states import STEP
 from simbench.util.atomic_files import write_json_atomic
 from simbench.util.jsonl import append_record, drop_torn_tail, read_records
-from simbench.util.provenance import provenance
+from simbench.util.provenance import provenance, read_recorded_settings, refuse_other_run, setting_differences
 from simbench.util.workers import WorkerPool
 
 
 def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, preset: str, two_stage: bool = False,
-                      out_dir: str | None = None, record_mode: str = "none", already_done: tuple[str, ...] = ()) -> list[dict]:
+                      out_dir: str | None = None, record_mode: str = "none", already_done: tuple[str, ...] = (),
+                      replan_references: bool = False) -> list[dict]:
     """Worker side: every scene of one scenario in time order (so EC can see the previous plan);
     with ``two_stage``, then the scenario's two-stage groups (records with a ``group`` key).
     Replays and failure pictures (``record_mode``, see :mod:`simbench.media.scene_episode`) go under ``out_dir``, except for
-    ``already_done`` scenes (a resumed evaluation re-scores them only so that EC sees their plans)."""
+    ``already_done`` scenes (a resumed evaluation re-scores them only so that EC sees their plans).
+    ``replan_references``: plan each scene's reference again under ``preset`` (see :func:`references_needed`)."""
     cache = SceneCache(cache_dir)
     policy = make_policy(policy_name)
+    reference = make_policy(cache.options.reference_policy, preset=preset) if replan_references else None
     records, previous, previous_step = [], None, None
     plans = {}
     shift = round(cache.options.interval / STEP)
-    planned = _plan_scenes(cache, scene_ids, policy)
+    planned = _plan_scenes(cache, scene_ids, policy, reference)
     for scene_id in scene_ids:
         entry = cache._by_id[scene_id]
         record = {"scene_id": scene_id, "scenario_id": entry.scenario_id, "family": entry.family, "split": entry.split}
@@ -74,12 +78,13 @@ def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, pr
             previous = None
         records.append(record)
     if two_stage:
-        records += _two_stage_groups(cache, scene_ids, plans, policy, preset)
+        records += _two_stage_groups(cache, scene_ids, plans, policy, preset, reference)
     return records
 
 
-def _plan_scenes(cache: SceneCache, scene_ids: list[str], policy) -> dict:
-    """Each scene's ``(scene, plan)``, or the exception that loading or planning it raised.
+def _plan_scenes(cache: SceneCache, scene_ids: list[str], policy, reference=None) -> dict:
+    """Each scene's ``(scene, plan)``, or the exception that loading or planning it raised; with a ``reference``
+    policy, each scene's reference plan is made anew by it.
 
     Every observation of a scenario is known up front, so they go to the policy in one
     :func:`~simbench.policy.plan_batch` call (a learned planner batches them on its device); if that
@@ -89,6 +94,7 @@ def _plan_scenes(cache: SceneCache, scene_ids: list[str], policy) -> dict:
     for scene_id in scene_ids:
         try:
             scene = cache.load(scene_id)
+            scene = with_reference(scene, reference) if reference is not None else scene
             out[scene_id] = (scene, observation_from_scene(scene))
         except Exception as e:  # noqa: BLE001 - recorded as that scene's error
             out[scene_id] = e
@@ -109,7 +115,7 @@ def _plan_scenes(cache: SceneCache, scene_ids: list[str], policy) -> dict:
     return out
 
 
-def _two_stage_groups(cache: SceneCache, scene_ids: list[str], plans: dict, policy, preset: str) -> list[dict]:
+def _two_stage_groups(cache: SceneCache, scene_ids: list[str], plans: dict, policy, preset: str, reference=None) -> list[dict]:
     """One record per group: 1/2 [S1(orig) sum w S2(now) + S1(prev) sum w' S2(prev)] (simbench.eval.two_stage)."""
     p = get_preset(preset)
     shift = round(cache.options.interval / STEP)
@@ -125,7 +131,7 @@ def _two_stage_groups(cache: SceneCache, scene_ids: list[str], plans: dict, poli
         for role in ("now", "prev")
         if role in pairs[i]
     ]
-    planned = _plan_scenes(cache, order, policy)
+    planned = _plan_scenes(cache, order, policy, reference)
     out = []
     for group, pairs in sorted(second.items()):
         entry = cache._by_id[group]
@@ -182,6 +188,30 @@ def _two_stage_groups(cache: SceneCache, scene_ids: list[str], plans: dict, poli
     return out
 
 
+def references_needed(options: CacheOptions, preset: str, cache_dir: Path) -> bool:
+    """Whether the cache's reference plans must be planned again for ``preset``: NAVSIM's metric cache picks PDM-Closed's
+    proposal with the version's own scorer, so a navsim-v2.2 eval of a cache built under navsim-v1.1 re-plans them.
+    A cache whose references an older reference planner made is refused (a CacheError): rebuild it. References that
+    came with the scenes (:func:`~simbench.scene.cache.write_scene_cache`) are used as they are."""
+    if options.reference_policy == GIVEN_REFERENCES:
+        return False
+    current = load_policy(options.reference_policy).version
+    if options.reference_version != current:
+        made = f"version {options.reference_version}" if options.reference_version else "an unrecorded version"
+        raise CacheError(f"{cache_dir}: its references were planned by {options.reference_policy} {made}; this simbench's is "
+                         f"version {current}: rebuild the cache with 'simbench cache build'")
+    return options.reference_policy == "pdm_closed" and options.reference_preset != preset
+
+
+def reference_note(options: CacheOptions, preset: str, replan: bool) -> str:
+    """What EP is normalised by, for config.json and the report."""
+    if options.reference_policy == GIVEN_REFERENCES:
+        return "the scenes' own reference plans"
+    if replan:
+        return f"{options.reference_policy} re-planned under {preset} (the cache's were planned under {options.reference_preset})"
+    return f"{options.reference_policy} from the cache (planned under {options.reference_preset})"
+
+
 def evaluate(
     policy_name: str,
     cache_dir: Path,
@@ -204,35 +234,37 @@ def evaluate(
     check_record_mode(record)
     cls = load_policy(policy_name)
     cache = SceneCache(cache_dir)
-    out.mkdir(parents=True, exist_ok=True)
     results = out / "results.jsonl"
     if results.exists() and not resume:
         raise FileExistsError(f"{results} exists; pass --resume to continue that evaluation, or choose another --out")
+    two_stage = preset == "navsim-v2.2" and any(e.stage == 2 for e in cache.entries)
+    replan = references_needed(cache.options, preset, cache_dir)
+    config = {
+        "kind": "eval",
+        "policy": policy_name,
+        "policy_version": getattr(cls, "version", ""),
+        "preset": preset,
+        "cache": str(cache_dir),
+        "scenes": len(cache.entries),
+        "two_stage": two_stage,
+        "workers": workers,
+        "record": record,
+        "references": reference_note(cache.options, preset, replan),
+        **provenance(),
+    }
+    if resume:
+        _check_resume(out, config)
+    out.mkdir(parents=True, exist_ok=True)
     drop_torn_tail(results)
     finished = read_records(results, "scene_id")
     done = {r["scene_id"] for r in finished}
-    two_stage = preset == "navsim-v2.2" and any(e.stage == 2 for e in cache.entries)
-    write_json_atomic(
-        out / "config.json",
-        {
-            "kind": "eval",
-            "policy": policy_name,
-            "policy_version": getattr(cls, "version", ""),
-            "preset": preset,
-            "cache": str(cache_dir),
-            "scenes": len(cache.entries),
-            "two_stage": two_stage,
-            "workers": workers,
-            "record": record,
-            **provenance(),
-        },
-    )
+    write_json_atomic(out / "config.json", config)
     by_scenario: dict[str, list] = {}
     for e in sorted(cache.entries, key=lambda e: (e.scenario_id, e.step)):
         if e.stage == 1:
             by_scenario.setdefault(e.scenario_id, []).append(e.scene_id)
     tasks = [
-        (s, (str(cache_dir), ids, policy_name, preset, two_stage, str(out), record, tuple(i for i in ids if i in done)))
+        (s, (str(cache_dir), ids, policy_name, preset, two_stage, str(out), record, tuple(i for i in ids if i in done), replan))
         for s, ids in by_scenario.items()
         if not set(ids) <= done
     ]
@@ -265,4 +297,27 @@ def evaluate(
     return records, summary
 
 
-__all__ = ["evaluate", "evaluate_scenario"]
+def _result_settings(config: dict) -> dict:
+    """The settings of an eval's config.json record that shape its results, by the name a refused resume shows."""
+    settings = {
+        "kind": config.get("kind"),
+        "policy": config.get("policy"),
+        "policy version": config.get("policy_version"),
+        "preset": config.get("preset"),
+        # The cache by where it is (however the path is written) and by its size (a cache built further since).
+        "cache": str(Path(config["cache"]).resolve()) if isinstance(config.get("cache"), str) else None,
+        "scenes": config.get("scenes"),
+        "two-stage": config.get("two_stage"),
+        "record mode": config.get("record"),
+        "references": config.get("references"),  # not in the config.json of older evaluations
+    }
+    return {k: v for k, v in settings.items() if v is not None}
+
+
+def _check_resume(out: Path, config: dict) -> None:
+    """Refuse (ValueError naming each difference) to resume into a folder that holds another evaluation. Workers may differ."""
+    recorded = _result_settings(read_recorded_settings(out / "config.json"))
+    refuse_other_run(out, setting_differences(recorded, _result_settings(config)))
+
+
+__all__ = ["evaluate", "evaluate_scenario", "reference_note", "references_needed"]

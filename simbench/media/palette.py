@@ -11,3 +11,5 @@ AGENT_COLORS = {AgentType.VEHICLE: (70, 130, 230), AgentType.PEDESTRIAN: (240, 2
                 AgentType.STATIC: (160, 160, 160)}
 RED_LIGHT, GREEN_LIGHT = (230, 30, 30), (40, 200, 60)
 FUTURE_COLORS = [(120, 230, 120), (0, 200, 230), (200, 200, 255)]  # an eval scene's human and PDM-Closed futures
+HIGHLIGHT = (255, 255, 255)  # the outline of the agent the ego hit, in the failure pictures
+LEGEND_BACKGROUND, LEGEND_TEXT = (0, 0, 0), (235, 235, 235)  # the failure pictures' legend box and its text

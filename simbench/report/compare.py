@@ -1,9 +1,12 @@
 """``simbench compare RUN_A RUN_B``: B − A of every metric's mean, per family and overall, and the scenarios that changed.
 
-Both folders are read with :func:`simbench.report.folder.load_results_folder` (means from ``summarise`` / ``summarise_eval``).
-Every metric is in [0, 1] and higher is better, so a positive delta is an improvement. Families and
-metrics present in only one run are reported with a ``None`` delta, not dropped. A failure is
-:func:`simbench.records.is_failure` (an error, or NC, DAC, DDC or TLC below 1).
+Both folders are read with :func:`simbench.report.folder.load_results_folder`. Where the two runs hold
+different scenario (or scene) sets, both are cut to the ids they share before any mean is taken
+(:func:`simbench.report.folder.restricted`), so every delta compares the same scenarios; the ids left
+out are counted in one sentence (``scope``) and listed under ``scenarios``. Every metric is in [0, 1] and
+higher is better, so a positive delta is an improvement. A metric present in only one run is reported
+with a ``None`` delta, not dropped. ``failed`` counts the scored records with a multiplier below 1,
+``errors`` the records that raised; a failure (:func:`simbench.records.is_failure`) is either.
 """
 
 from __future__ import annotations
@@ -11,54 +14,82 @@ from __future__ import annotations
 from pathlib import Path
 
 from simbench.records import is_failure
-from simbench.report.folder import Group, ResultsFolder, columns, groups, load_results_folder, ordered
+from simbench.report.folder import Group, ResultsFolder, columns, groups, load_results_folder, ordered, restricted
 
 
 def compare_runs(run_a: Path, run_b: Path) -> dict:
     """The comparison of two run folders of the same kind (and, for evals, the same preset), JSON-serialisable.
 
-    Keys: ``kind``; ``a`` and ``b`` (path, policy, suite or cache, preset); ``metrics`` (the union, in
-    column order); ``families`` and ``overall``: per group ``ok_a``/``total_a``/``ok_b``/``total_b`` (None
-    where the group is absent) and ``metrics``: metric -> ``{"a", "b", "delta"}`` (delta = b − a, None
-    unless both are present); ``only_in``: the families and metrics found in only ``a`` or ``b``;
-    ``new_failures`` (failed in B, not in A) and ``fixed`` (the reverse), over the ids both runs have;
-    ``scenarios``: the count of shared ids and the ids found in only one run.
+    Keys: ``kind``; ``a`` and ``b`` (path, policy, suite or cache, preset); ``scope``: the sentence saying
+    which scenarios were compared; ``scenarios``: ``shared`` (how many ids both runs hold, the ones compared)
+    and ``only_a``/``only_b`` (the ids left out); ``metrics`` (the union, in column order); ``families`` and
+    ``overall``, over the shared ids: per group ``scenarios`` and ``failed_a``/``failed_b``/``errors_a``/
+    ``errors_b`` (None where the group is absent from one run) and ``metrics``: metric -> ``{"a", "b", "delta"}``
+    (delta = b − a, None unless both are present); ``only_in``: per run the ``families`` with no shared id
+    and the ``metrics`` the other run lacks; ``new_failures`` (failed in B, not in A) and ``fixed`` (the reverse).
+    Raises ValueError where the kinds or presets differ or the runs share no id.
     """
-    a, b = load_results_folder(Path(run_a)), load_results_folder(Path(run_b))
-    if a.kind != b.kind:
-        raise ValueError(f"cannot compare {a.path} (kind {a.kind!r}) with {b.path} (kind {b.kind!r}): "
+    full_a, full_b = load_results_folder(Path(run_a)), load_results_folder(Path(run_b))
+    if full_a.kind != full_b.kind:
+        raise ValueError(f"cannot compare {full_a.path} (kind {full_a.kind!r}) with {full_b.path} (kind {full_b.kind!r}): "
                          "closed-loop runs compare only with closed-loop runs, evals only with evals")
-    if a.kind == "eval" and a.preset is not None and b.preset is not None and a.preset != b.preset:
-        raise ValueError(f"cannot compare {a.path} (preset {a.preset!r}) with {b.path} (preset {b.preset!r}): "
-                         "eval scores are comparable only under the same preset")
+    if full_a.kind == "eval" and full_a.preset is not None and full_b.preset is not None and full_a.preset != full_b.preset:
+        raise ValueError(f"cannot compare {full_a.path} (preset {full_a.preset!r}) with {full_b.path} "
+                         f"(preset {full_b.preset!r}): eval scores are comparable only under the same preset")
+    key, unit = full_a.key, _unit(full_a)
+    ids_a, ids_b = {r[key] for r in full_a.scenes}, {r[key] for r in full_b.scenes}
+    shared = sorted(ids_a & ids_b, key=str)
+    if not shared:
+        raise ValueError(f"cannot compare {full_a.path} ({len(ids_a)} {unit}s) with {full_b.path} ({len(ids_b)} {unit}s): "
+                         f"they hold no {unit} in common")
+    # Two-stage group records (evals) have ids of their own: keep those both runs hold too.
+    kept = set(shared) | ({r[key] for r in full_a.records} & {r[key] for r in full_b.records})
+    a, b = restricted(full_a, kept), restricted(full_b, kept)
     metrics = ordered(set(columns(a)) | set(columns(b)))
     groups_a, groups_b = groups(a), groups(b)
     fam_a = {g.name: g for g in groups_a if not g.overall}
     fam_b = {g.name: g for g in groups_b if not g.overall}
-    records_a = {r[a.key]: r for r in a.scenes}
-    records_b = {r[b.key]: r for r in b.scenes}
-    shared = sorted(set(records_a) & set(records_b), key=str)
+    records_a = {r[key]: r for r in a.scenes}
+    records_b = {r[key]: r for r in b.scenes}
+    only_a, only_b = sorted(ids_a - ids_b, key=str), sorted(ids_b - ids_a, key=str)
     return {
         "kind": a.kind,
-        "a": _describe(a),
-        "b": _describe(b),
+        "a": _describe(full_a),
+        "b": _describe(full_b),
+        "scope": scope_sentence(len(shared), len(only_a), len(only_b), unit),
+        "scenarios": {"shared": len(shared), "only_a": only_a, "only_b": only_b},
         "metrics": metrics,
         "families": {
             name: _compare_group(fam_a.get(name), fam_b.get(name), metrics) for name in sorted(fam_a.keys() | fam_b.keys())
         },
         "overall": _compare_group(groups_a[-1], groups_b[-1], metrics),
         "only_in": {
-            "a": {"families": sorted(fam_a.keys() - fam_b.keys()), "metrics": [m for m in columns(a) if m not in columns(b)]},
-            "b": {"families": sorted(fam_b.keys() - fam_a.keys()), "metrics": [m for m in columns(b) if m not in columns(a)]},
+            "a": {"families": _families_left_out(full_a, fam_a), "metrics": [m for m in columns(a) if m not in columns(b)]},
+            "b": {"families": _families_left_out(full_b, fam_b), "metrics": [m for m in columns(b) if m not in columns(a)]},
         },
         "new_failures": [i for i in shared if is_failure(records_b[i]) and not is_failure(records_a[i])],
         "fixed": [i for i in shared if is_failure(records_a[i]) and not is_failure(records_b[i])],
-        "scenarios": {
-            "shared": len(shared),
-            "only_a": sorted(records_a.keys() - records_b.keys(), key=str),
-            "only_b": sorted(records_b.keys() - records_a.keys(), key=str),
-        },
     }
+
+
+def scope_sentence(shared: int, only_a: int, only_b: int, unit: str = "scenario") -> str:
+    """Which ids were compared, e.g. ``compared on the 10 scenarios both runs hold (run A has 2 more, run B 1 more)``."""
+    noun = unit if shared == 1 else unit + "s"
+    if not only_a and not only_b:
+        return f"compared on the {shared} {noun} both runs hold (neither run holds another)"
+    more = [f"run A has {only_a} more"] if only_a else []
+    if only_b:
+        more.append(f"run B {only_b} more" if only_a else f"run B has {only_b} more")
+    return f"compared on the {shared} {noun} both runs hold ({', '.join(more)})"
+
+
+def _unit(run: ResultsFolder) -> str:
+    return "scenario" if run.kind == "run" else "scene"
+
+
+def _families_left_out(full: ResultsFolder, compared: dict[str, Group]) -> list[str]:
+    """The families of ``full`` none of whose records is in the comparison."""
+    return sorted({str(r["family"]) for r in full.scenes} - compared.keys())
 
 
 def _describe(run: ResultsFolder) -> dict:
@@ -73,10 +104,11 @@ def _describe(run: ResultsFolder) -> dict:
 
 def _compare_group(a: Group | None, b: Group | None, metrics: list[str]) -> dict:
     out = {
-        "ok_a": a.ok if a else None,
-        "total_a": a.total if a else None,
-        "ok_b": b.ok if b else None,
-        "total_b": b.total if b else None,
+        "scenarios": (a or b).total,
+        "failed_a": a.failed if a else None,
+        "failed_b": b.failed if b else None,
+        "errors_a": a.errors if a else None,
+        "errors_b": b.errors if b else None,
         "metrics": {},
     }
     for m in metrics:
@@ -88,4 +120,4 @@ def _compare_group(a: Group | None, b: Group | None, metrics: list[str]) -> dict
     return out
 
 
-__all__ = ["compare_runs"]
+__all__ = ["compare_runs", "scope_sentence"]

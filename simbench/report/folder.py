@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import os
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import datetime, timezone
 from pathlib import Path
 from urllib.parse import quote
@@ -82,11 +82,16 @@ class ResultsFolder:
 
 @dataclass(frozen=True, slots=True)
 class Group:
-    """One family's (or, with ``overall``, every) records: counts and the means over the successful ones."""
+    """One family's (or, with ``overall``, every) records: counts and the means over the successful ones.
+
+    ``total`` = ``ok`` + ``errors``; ``failed`` are the successful records with a multiplier below 1.
+    """
 
     name: str
     ok: int
     total: int
+    failed: int
+    errors: int
     means: dict[str, float]  # metric -> mean in [0, 1], in column order (the score first)
     overall: bool = False
 
@@ -137,6 +142,13 @@ def load_results_folder(run_dir: Path) -> ResultsFolder:
         _check_record(record, kind, results)
     summary = summarise(records) if kind == "run" else summarise_eval(records, (config or {}).get("preset", NOT_RECORDED))
     return ResultsFolder(run_dir, config, kind, tuple(records), summary)
+
+
+def restricted(run: ResultsFolder, ids) -> ResultsFolder:
+    """``run`` holding only the records whose id (``run.key``) is in ``ids``, its summary recomputed from them."""
+    records = tuple(r for r in run.records if r[run.key] in ids)
+    summary = summarise(list(records)) if run.kind == "run" else summarise_eval(list(records), run.summary["preset"])
+    return replace(run, records=records, summary=summary)
 
 
 def _read_config(path: Path) -> dict | None:
@@ -210,7 +222,7 @@ def groups(run: ResultsFolder) -> list[Group]:
                 m: g["filtered"][m] for m in ordered(g["filtered"])
             }
             total = g["scenes"]
-        out.append(Group(name, g["ok"], total, means, overall=name == "overall" and g is s["overall"]))
+        out.append(Group(name, g["ok"], total, g["failed"], g["errors"], means, overall=name == "overall" and g is s["overall"]))
     return out
 
 
@@ -372,17 +384,36 @@ def two_stage_line(run: ResultsFolder) -> str | None:
     return two_stage_sentence(ts) if ts else None
 
 
+def _multiplier_names() -> str:
+    names = [label(m) for m in MULTIPLIERS]
+    return ", ".join(names[:-1]) + " or " + names[-1] if len(names) > 1 else "".join(names)
+
+
+def count_headings(run: ResultsFolder) -> tuple[str, str, str]:
+    """The headings of a group's counts: ``scenarios`` (``scenes`` for an eval), ``failed``, ``errors``."""
+    return ("scenarios" if run.kind == "run" else "scenes", "failed", "errors")
+
+
+def count_cells(group: Group) -> tuple[str, str, str]:
+    """A group's counts under :func:`count_headings`: all its records, the failed ones (scored, a multiplier below 1)
+    and the errors (raised, not scored); failed and errors are disjoint."""
+    return (str(group.total), str(group.failed), str(group.errors))
+
+
+def counts_note() -> str:
+    """What the count columns mean, for under a summary table."""
+    return (f"failed: scored, with {_multiplier_names()} below 1; "
+            "errors: raised, not scored (counted, not averaged in).")
+
+
 def headline(run: ResultsFolder) -> list[tuple[str, str, float | None]]:
     """(label, text, colour value) of the key numbers."""
     overall = groups(run)[-1]
-    counts = failure_counts(run)
     out = []
     for m in (run.score_key, "pdms"):
         if m in overall.means:
             out.append((f"{label(m)} (mean)", f"{overall.means[m]:.3f}", overall.means[m]))
-    out.append(("ok / all", f"{overall.ok}/{overall.total}", None))
-    out.append(("failures", str(counts["failures"]), None))
-    out.append(("errors", str(counts["errors"]), None))
+    out += [(name, text, None) for name, text in zip(count_headings(run), count_cells(overall))]
     return out
 
 
@@ -390,12 +421,11 @@ def failures_text(run: ResultsFolder) -> str:
     """The failures sentence: how many failed, the errors and the failures per multiplier."""
     c = failure_counts(run)
     parts = [f"{m.upper()} {n}" for m, n in c["by_metric"].items()]
-    detail = (
-        f" ({c['errors']} error{'' if c['errors'] == 1 else 's'}"
-        + (", multipliers below 1: " + ", ".join(parts) if parts else "")
-        + ")"
-    )
-    return f"{c['failures']} of {c['records']} failed{detail}: a failure is an error or NC, DAC, DDC or TLC below 1."
+    failed = c["failures"] - c["errors"]
+    detail = f"{failed} failed" + (" (multipliers below 1: " + ", ".join(parts) + ")" if parts else "")
+    detail += f" and {c['errors']} error{'' if c['errors'] == 1 else 's'}"
+    return (f"{c['failures']} of {c['records']} are failures: {detail}. "
+            f"A failure is an error or {_multiplier_names()} below 1.")
 
 
 __all__ = [
@@ -411,6 +441,9 @@ __all__ = [
     "WorstRow",
     "columns",
     "config_rows",
+    "count_cells",
+    "count_headings",
+    "counts_note",
     "error_records",
     "failed_rows",
     "failure_counts",
@@ -421,6 +454,7 @@ __all__ = [
     "label",
     "load_results_folder",
     "ordered",
+    "restricted",
     "results_date",
     "sub_metrics",
     "title",

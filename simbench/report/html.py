@@ -12,6 +12,9 @@ from simbench.report.folder import (
     ResultsFolder,
     columns,
     config_rows,
+    count_cells,
+    count_headings,
+    counts_note,
     error_records,
     failed_rows,
     failures_text,
@@ -90,9 +93,11 @@ def _summary_html(run: ResultsFolder) -> str:
     rows = []
     for g in groups(run):
         attrs = ' class="overall"' if g.overall else f' data-family="{_e(g.name)}"'
+        counts = "".join(f'<td class="num">{c}</td>' for c in count_cells(g))
         cells = "".join(_score_td(g.means.get(m)) for m in cols)
-        rows.append(f"<tr{attrs}><td>{_e(g.name)}</td><td class=\"num\">{g.ok}/{g.total}</td>{cells}</tr>")
-    return (f'<table id="summary"><thead><tr><th>family</th><th class="num">ok/all</th>{head}</tr></thead>'
+        rows.append(f"<tr{attrs}><td>{_e(g.name)}</td>{counts}{cells}</tr>")
+    count_head = "".join(f'<th class="num">{_e(h)}</th>' for h in count_headings(run))
+    return (f'<table id="summary"><thead><tr><th>family</th>{count_head}{head}</tr></thead>'
             f"<tbody>{''.join(rows)}</tbody></table>")
 
 
@@ -259,7 +264,7 @@ def render_html(run: ResultsFolder) -> str:
 <section class="cards">{cards}</section>
 <h2>Summary per family</h2>
 {_summary_html(run)}
-<p class="legend">Means over successful {unit}s (errors are counted, not averaged in). {_e(legend)}.</p>
+<p class="legend">Means over successful {unit}s. {_e(counts_note())} {_e(legend)}.</p>
 {f'<p id="two-stage">{_e(two_stage)}</p>' if two_stage else ""}
 <div class="charts">
 <section><h2>Sub-metrics (overall mean)</h2>{_bars_svg(run)}</section>

@@ -9,6 +9,9 @@ from simbench.report.folder import (
     ResultsFolder,
     columns,
     config_rows,
+    count_cells,
+    count_headings,
+    counts_note,
     error_records,
     failed_rows,
     failures_text,
@@ -66,16 +69,16 @@ def render_markdown(run: ResultsFolder) -> str:
 
     cols = columns(run)
     rows = [
-        [f"**{g.name}**" if g.overall else _md(g.name), f"{g.ok}/{g.total}"]
+        [f"**{g.name}**" if g.overall else _md(g.name), *count_cells(g)]
         + [f"{g.means[m]:.3f}" if m in g.means else "-" for m in cols]
         for g in groups(run)
     ]
     out += [
         "## Summary per family",
         "",
-        _md_table(["family", "ok/all"] + [label(m) for m in cols], rows, set(range(1, len(cols) + 2))),
+        _md_table(["family", *count_headings(run)] + [label(m) for m in cols], rows, set(range(1, len(cols) + 4))),
         "",
-        f"Means over successful {unit}s (errors are counted, not averaged in).",
+        f"Means over successful {unit}s. {counts_note()}",
     ]
     two_stage = two_stage_line(run)
     if two_stage:

@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from simbench.records import METRIC_ORDER
+from simbench.records import METRIC_ORDER, failed_metrics
 
 
 def summarise(records: list[dict]) -> dict:
     """Per-family and overall means of every sub-metric over successful scenarios, with counts.
 
-    Failed scenarios (status ``error``) are counted and listed, not averaged in (as NAVSIM skips
-    failed scenes), so ``errors`` must be read beside the means. Records are taken in id order, so the
-    means do not depend on the order in which workers finished (a float sum does).
+    Scenarios that raised (status ``error``) are counted (``errors``) and listed (``failed_ids``), not
+    averaged in (as NAVSIM skips failed scenes), so ``errors`` must be read beside the means. ``failed``
+    counts the successful scenarios with a multiplier below 1 (:func:`simbench.records.failed_metrics`).
+    Records are taken in id order, so the means do not depend on the order in which workers finished
+    (a float sum does).
     """
     records = sorted(records, key=lambda r: r["scenario_id"])
     groups: dict[str, list[dict]] = {}
@@ -32,6 +34,11 @@ def _metric_values(record: dict) -> dict[str, float]:
     return values
 
 
+def _failed(ok: list[dict]) -> int:
+    """How many successful records have a multiplier below 1 (the failures that are not errors)."""
+    return sum(bool(failed_metrics(r)) for r in ok)
+
+
 def _group(records: list[dict]) -> dict:
     ok = [r for r in records if r["status"] == "ok"]
     means = {}
@@ -39,7 +46,7 @@ def _group(records: list[dict]) -> dict:
         values = [_metric_values(r)[metric] for r in ok if metric in _metric_values(r)]
         if values:
             means[metric] = float(np.mean(values))
-    return {"scenarios": len(records), "ok": len(ok), "errors": len(records) - len(ok),
+    return {"scenarios": len(records), "ok": len(ok), "failed": _failed(ok), "errors": len(records) - len(ok),
             "failed_ids": sorted(r["scenario_id"] for r in records if r["status"] != "ok"), "means": means}
 
 
@@ -55,6 +62,7 @@ def summarise_eval(records: list[dict], preset: str) -> dict:
         out = {
             "scenes": len(rows),
             "ok": len(ok),
+            "failed": _failed(ok),
             "errors": len(rows) - len(ok),
             "score": float(np.mean([r["score"] for r in ok])) if ok else None,
         }

@@ -49,6 +49,8 @@ def scene_to_arrays(scene: Scene) -> tuple[dict[str, np.ndarray], dict]:
     for name, traj in (("reference", scene.reference), ("human", scene.human)):
         if traj is not None:
             arrays[name + ".poses"] = traj.poses
+            if traj.start is not None:
+                arrays[name + ".start"] = traj.start
     past = scene.past_agents
     if past is not None:
         for name in ("kind", "length", "width", "center", "heading", "velocity", "valid"):
@@ -88,7 +90,7 @@ def scene_from_arrays(arr: dict[str, np.ndarray], meta: dict, source: str = "sce
         rag = {n: Ragged(arr[n + ".values"], arr[n + ".offsets"]) for n in _RAGGED}
         ids = meta["ids"]
         trajectories = {
-            n: Trajectory(arr[n + ".poses"], meta["intervals"][n]) if n + ".poses" in arr else None
+            n: Trajectory(arr[n + ".poses"], meta["intervals"][n], arr.get(n + ".start")) if n + ".poses" in arr else None
             for n in ("reference", "human")
         }
         return Scene(

@@ -32,13 +32,24 @@ from simbench.trajectory import Trajectory
 
 
 def lane_polygon(centerline: np.ndarray, width: float) -> np.ndarray:
-    """Outline ring ``(2P, 2)`` of a lane: right border forward, then left border backward."""
+    """Outline ring ``(2P, 2)`` of a lane: right border forward, then left border backward.
+
+    P counts the centreline's points once repeated consecutive points are dropped (a zero-length segment has
+    no direction); a lane without length, such as SUMO's zero-length junction lanes, is its one point twice.
+    """
     p = np.asarray(centerline, dtype=np.float64)
     keep = np.ones(len(p), bool)
-    keep[1:] = np.any(np.diff(p, axis=0) != 0, axis=1)  # repeated points have no direction
-    p = p[keep] if keep.sum() >= 2 else p
+    keep[1:] = np.any(np.diff(p, axis=0) != 0, axis=1)
+    p = p[keep]
+    if len(p) < 2:
+        return np.concatenate([p, p])
     tangent = np.gradient(p, axis=0)
-    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    norm = np.linalg.norm(tangent, axis=1)
+    turn_back = norm == 0  # the path returns to its previous point (p[i - 1] == p[i + 1]): use the incoming segment
+    if turn_back.any():
+        tangent[turn_back] = (p[1:] - p[:-1])[np.flatnonzero(turn_back) - 1]
+        norm[turn_back] = np.linalg.norm(tangent[turn_back], axis=1)
+    tangent /= norm[:, None]
     normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
     return np.concatenate([p - normal * width / 2, (p + normal * width / 2)[::-1]])
 

@@ -18,9 +18,11 @@ from simbench.scene.record import Scene
 from simbench.states import STEP
 from simbench.util.atomic_files import write_json_atomic
 from simbench.util.jsonl import append_record, drop_torn_tail, read_records
+from simbench.util.provenance import read_recorded_settings, refuse_other_run, scenario_set, setting_differences
 
 FORMAT = "simbench-scene-cache"
-VERSION = 1
+GIVEN_REFERENCES = "given"  # the reference policy of a cache whose scenes came with their references
+VERSION = 2  # 2: PDM-Closed v2 references (NAVSIM's generator, each with its own t0 pose); version 1 caches are refused
 
 
 @dataclass(frozen=True, slots=True)
@@ -30,6 +32,7 @@ class CacheOptions:
     native_10hz: bool = False  # keep SUMO's 10 Hz actor states instead of NAVSIM's 2 Hz interpolation
     reference_policy: str = "pdm_closed"
     reference_preset: str = "navsim-v1.1"  # the preset PDM-Closed selects its proposal with
+    reference_version: str = ""  # the reference policy's version that planned the references (set by the build)
     two_stage_every: float = 0.0  # [s] between v2.2 two-stage groups; 0 = no second-stage scenes
 
 
@@ -102,21 +105,40 @@ def read_index(path: Path) -> list[dict]:
     return read_records(path, key="scene_id")
 
 
-def init_cache(folder: Path, options: CacheOptions, resume: bool) -> None:
-    folder.mkdir(parents=True, exist_ok=True)
+def init_cache(
+    folder: Path, options: CacheOptions, resume: bool, suite: str | None = None, scenario_ids: tuple[str, ...] = ()
+) -> None:
+    """Start a cache in ``folder`` (``cache.json``), or check that a resumed one was begun with the same format version,
+    ``options``, ``suite`` and ``scenario_ids`` (a CacheError naming each difference)."""
     meta_path = folder / "cache.json"
+    meta = {"format": FORMAT, "version": VERSION, "options": asdict(options)}
+    if suite is not None:
+        meta |= {"suite": suite, "scenarios": len(scenario_ids), "scenario_set": scenario_set(scenario_ids)}
     if meta_path.exists():
-        existing = json.loads(meta_path.read_text())
         if not resume:
             raise FileExistsError(
                 f"{folder} already holds a cache; pass --resume to continue building it, or choose another --out"
             )
-        if existing.get("version") != VERSION or existing.get("options") != asdict(options):
-            raise CacheError(f"{folder}: built with other options or version ({existing.get('options')}); use another --out")
+        recorded, wanted = _build_settings(read_recorded_settings(meta_path)), _build_settings(meta)
+        if "suite" in recorded and recorded["suite"] != wanted["suite"]:  # other scenarios follow; the suite says it
+            recorded = {k: v for k, v in recorded.items() if k not in ("scenarios", "scenario set")}
+        try:
+            refuse_other_run(folder, setting_differences(recorded, wanted))
+        except ValueError as e:
+            raise CacheError(str(e)) from None
     else:
-        write_json_atomic(meta_path, {"format": FORMAT, "version": VERSION, "options": asdict(options)})
+        folder.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(meta_path, meta)
     for name in ("index.jsonl", "scenarios.jsonl"):
         drop_torn_tail(folder / name)
+
+
+def _build_settings(meta: dict) -> dict:
+    """The settings of a cache.json that shape the scenes, by the name a refused resume shows (older files have no suite)."""
+    options = meta.get("options") if isinstance(meta.get("options"), dict) else {}
+    settings = {"format version": meta.get("version"), **options}
+    settings |= {"suite": meta.get("suite"), "scenarios": meta.get("scenarios"), "scenario set": meta.get("scenario_set")}
+    return {k: v for k, v in settings.items() if v is not None}
 
 
 def finished_scenarios(folder: Path) -> set[str]:
@@ -137,7 +159,7 @@ def write_scene_cache(
     """A cache of scenes made elsewhere (hand-written JSON scenes, converted logs): one scenario whose scenes follow
     each other ``CacheOptions.interval`` (0.5 s, NAVSIM's) apart, in the order given, so that EC compares each plan
     with the previous one. ``simbench eval`` reads it like a built cache. Every scene needs its ``reference`` plan."""
-    options = CacheOptions()
+    options = CacheOptions(reference_policy=GIVEN_REFERENCES, reference_preset="")
     init_cache(Path(folder), options, resume=False)
     entries = []
     for k, scene in enumerate(scenes):

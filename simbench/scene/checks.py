@@ -28,7 +28,7 @@ def validate_scene(scene) -> None:
     h = scene.history
     _check("history.t", h.t, (None,), "f")
     _check("history.states", h.states, (len(h.t), STATE_SIZE), "f")
-    if len(h.t) and (np.any(np.diff(h.t) <= 0) or h.t[-1] > 1e-9):
+    if len(h.t) and (np.any(h.t[1:] <= h.t[:-1]) or h.t[-1] > 1e-9):  # compared, not subtracted: no overflow
         raise ValueError(f"history.t: expected strictly increasing times <= 0 s, got {h.t.tolist()}")
     _validate_agents(scene.agents)
     if scene.past_agents is not None:

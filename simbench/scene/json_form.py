@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import difflib
 import json
-import math
 import os
 from pathlib import Path
 
@@ -35,10 +34,12 @@ from simbench.states import PACIFICA, STATE_SIZE, STEP, VehicleParameters
 from simbench.states import StateIndex as S
 from simbench.trajectory import Trajectory
 from simbench.util.atomic_files import write_text_atomic
-from simbench.util.jsonfile import read_json
+from simbench.util.jsonfile import JsonValueError, is_finite_number, number_array, read_json, shown
 
 FORMAT = "simbench-scene"
 VERSION = 1
+#: The most frames an agent table may hold (the scenes' own are 51, or 16 for past agents): bounds the memory a file can ask for.
+MAX_FRAMES = 10_000
 
 
 class SceneFormatError(ValueError):
@@ -52,12 +53,11 @@ class _Reader:
         self.value, self.path, self.source = value, path, source
 
     def fail(self, expected: str, got=None) -> SceneFormatError:
-        shown = json.dumps(self.value if got is None else got)
-        shown = shown if len(shown) < 80 else shown[:77] + "..."
-        return SceneFormatError(f"{self.source}: {self.path}: expected {expected}, got {shown}")
+        where = f"{self.path}: " if self.path else ""  # "" is the document itself
+        return SceneFormatError(f"{self.source}: {where}expected {expected}, got {shown(self.value if got is None else got)}")
 
     def _child(self, value, key) -> "_Reader":
-        sep = f"[{key}]" if isinstance(key, int) else (f".{key}" if self.path else key)
+        sep = f"[{key}]" if isinstance(key, int) else ('[""]' if key == "" else f".{key}" if self.path else key)
         return _Reader(value, self.path + sep, self.source)
 
     def obj(self, allowed: set[str]) -> "_Reader":
@@ -87,14 +87,16 @@ class _Reader:
 
     def number(self, positive: bool = False, unit: str = "") -> float:
         v = self.value
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (positive and v <= 0):
+        if not is_finite_number(v) or (positive and v <= 0):
             raise self.fail(("a positive number" if positive else "a finite number") + (f" [{unit}]" if unit else ""))
         return float(v)
 
-    def integer(self, minimum: int | None = None) -> int:
+    def integer(self, minimum: int | None = None, maximum: int | None = None) -> int:
         v = self.value
-        if isinstance(v, bool) or not isinstance(v, int) or (minimum is not None and v < minimum):
-            raise self.fail("an integer" + (f" >= {minimum}" if minimum is not None else ""))
+        is_int = isinstance(v, int) and not isinstance(v, bool)
+        if not is_int or (minimum is not None and v < minimum) or (maximum is not None and v > maximum):
+            bounds = [f"{op} {b}" for op, b in ((">=", minimum), ("<=", maximum)) if b is not None]
+            raise self.fail(f"an integer {' and '.join(bounds)}".rstrip())
         return v
 
     def string(self) -> str:
@@ -108,19 +110,17 @@ class _Reader:
         return self.value
 
     def choice(self, options: dict) -> int:
-        if self.value not in options:
+        if not isinstance(self.value, str) or self.value not in options:
             raise self.fail(f"one of {sorted(options)}")
         return options[self.value]
 
     def array(self, shape: tuple, what: str) -> np.ndarray:
-        """Numbers of ``shape`` (None = any size)."""
+        """Finite numbers of ``shape`` (None, first axis only: any size); a wrong row or number is named by its index."""
+        rows = tuple(f"a list of {n} numbers" for n in shape[1:])
         try:
-            a = np.asarray(self.value, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise self.fail(what) from None
-        if a.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, a.shape)) or not np.all(np.isfinite(a)):
-            raise self.fail(what)
-        return a
+            return number_array(self.value, shape, (what, *rows))
+        except JsonValueError as e:
+            raise _Reader(e.got, self.path + e.where, self.source).fail(e.expected) from None
 
 
 def _names(enum) -> dict[str, int]:
@@ -129,7 +129,16 @@ def _names(enum) -> dict[str, int]:
 
 def scene_from_json(data: dict, source: str = "scene") -> Scene:
     """Parse a JSON scene object; raises :class:`SceneFormatError` naming the field."""
-    r = _Reader(data, "", source).obj(
+    try:
+        return _scene(_Reader(data, "", source))
+    except SceneFormatError:
+        raise
+    except ValueError as e:  # a record-level check (Scene.validate, Trajectory) that the reader did not catch first
+        raise SceneFormatError(f"{source}: {e}") from None
+
+
+def _scene(r: _Reader) -> Scene:
+    r.obj(
         {
             "format",
             "version",
@@ -150,9 +159,9 @@ def scene_from_json(data: dict, source: str = "scene") -> Scene:
     )
     if r.get("format").value != FORMAT:
         raise r.get("format").fail(f"{FORMAT!r}")
-    if r.get("version").value != VERSION:
+    if isinstance(r.get("version").value, bool) or r.get("version").value != VERSION:
         raise r.get("version").fail(f"version {VERSION} (this simbench reads version {VERSION} only)")
-    frames = r.get("agents").obj({"num_frames", "tracks"}).get("num_frames", NUM_AGENT_FRAMES).integer(minimum=1)
+    frames = r.get("agents").obj({"num_frames", "tracks"}).get("num_frames", NUM_AGENT_FRAMES).integer(1, MAX_FRAMES)
     map_, lane_ids = _map(r.get("map"))
     return Scene(
         meta=SceneMeta(
@@ -167,7 +176,7 @@ def scene_from_json(data: dict, source: str = "scene") -> Scene:
         human=_trajectory(r.get("human")) if r.has("human") else None,
         command=NavigationCommand(r.get("command", "straight").choice(_names(NavigationCommand))),
         past_agents=_agents(
-            r.get("past_agents"), r.get("past_agents").obj({"num_frames", "tracks"}).get("num_frames", 16).integer(minimum=1)
+            r.get("past_agents"), r.get("past_agents").obj({"num_frames", "tracks"}).get("num_frames", 16).integer(1, MAX_FRAMES)
         )
         if r.has("past_agents")
         else None,
@@ -201,7 +210,7 @@ def _history(r: _Reader) -> EgoHistory:
         states[k, S.VELOCITY_X : S.VELOCITY_Y + 1] = e.get("velocity", [0.0, 0.0]).array((2,), "[vx, vy]")
         states[k, S.ACCELERATION_X : S.ACCELERATION_Y + 1] = e.get("acceleration", [0.0, 0.0]).array((2,), "[ax, ay]")
         states[k, S.ANGULAR_VELOCITY] = e.get("yaw_rate", 0.0).number()
-    if len(t) and (np.any(np.diff(t) <= 0) or t[-1] > 0):
+    if len(t) and (np.any(t[1:] <= t[:-1]) or t[-1] > 0):  # compared, not subtracted: no overflow on huge times
         raise r.fail("entries with strictly increasing times t <= 0 s", [float(x) for x in t])
     return EgoHistory(t, states)
 
@@ -238,14 +247,19 @@ def _agents(r: _Reader, frames: int) -> AgentTracks:
             end = tr.get("end_frame", frames).integer(minimum=start + 1)
             c0 = cv.get("center").array((2,), "[x, y] of the box centre at start_frame")
             v0 = cv.get("velocity", [0.0, 0.0]).array((2,), "[vx, vy] in m/s, world frame")
-            steps = np.arange(end - start)[:, None] * STEP
             rows = slice(start, min(end, frames))
-            count = rows.stop - rows.start
-            center[rows, k], heading[rows, k] = (c0 + steps * v0)[:count], cv.get("heading").number()
+            count = max(0, rows.stop - rows.start)
+            with np.errstate(over="ignore", invalid="ignore"):  # huge velocities: checked just below
+                moved = c0 + np.arange(count)[:, None] * STEP * v0
+            if not np.all(np.isfinite(moved)):
+                raise cv.get("velocity").fail("a velocity [m/s] that keeps the centre finite over the track's frames")
+            center[rows, k], heading[rows, k] = moved, cv.get("heading").number()
             velocity[rows, k], valid[rows, k] = v0, True
             continue
         c = tr.get("center").array((None, 2), "a list of [x, y] box centres, one per frame from start_frame")
         count = len(c)
+        if start + count > frames and start >= frames:  # a start past the end: the start is wrong, not the centres
+            raise tr.get("start_frame").fail(f"a frame index below num_frames {frames} (the track has {count} centres)")
         if start + count > frames:
             raise tr.get("center").fail(
                 f"at most {frames - start} frames (num_frames {frames} minus start_frame {start})", f"{count} frames"
@@ -283,7 +297,7 @@ def _map(r: _Reader) -> tuple[MapGeometry, dict[str, int]]:
         if lane.has("polygon"):
             polygons.append(_ring(lane.get("polygon")))
         else:
-            polygons.append(lane_polygon(line, width[k]))
+            polygons.append(_outline(lane, line, width[k]))
         successors.append([_lane_ref(s, lane_ids) for s in lane.get("successors", []).items()])
     areas = r.get("areas", []).items()
     area_ids, area_kind, area_rings = [], np.zeros(len(areas), np.int8), []
@@ -295,6 +309,8 @@ def _map(r: _Reader) -> tuple[MapGeometry, dict[str, int]]:
     route = np.array([_lane_ref(x, lane_ids) for x in r.get("route", []).items()], dtype=np.int64)
     if r.has("centerline"):
         centerline = r.get("centerline").array((None, 2), "a list of at least two [x, y] points")
+        if len(centerline) < 2:
+            raise r.get("centerline").fail("a list of at least two [x, y] points")
     elif len(route):
         centerline = np.concatenate([centerlines[i] if j == 0 else centerlines[i][1:] for j, i in enumerate(route)])
     else:
@@ -312,6 +328,19 @@ def _map(r: _Reader) -> tuple[MapGeometry, dict[str, int]]:
         ),
     )
     return MapGeometry(table, Areas(tuple(area_ids), area_kind, Ragged.from_rows(area_rings)), route, centerline), lane_ids
+
+
+def _outline(lane: _Reader, line: np.ndarray, width: float) -> np.ndarray:
+    """The default lane polygon: the centreline offset by +-width/2; it needs a direction at every point."""
+    if not np.any(line[1:] != line[:-1]):
+        raise lane.get("centerline").fail("at least two distinct [x, y] points (the outline is derived from them)")
+    with np.errstate(all="ignore"):  # huge coordinates or a path that doubles back: checked just below
+        ring = lane_polygon(line, width)
+    if not np.all(np.isfinite(ring)):
+        raise lane.get("centerline").fail(
+            "points with a direction everywhere and coordinates of a finite outline (or give the lane a polygon)"
+        )
+    return ring
 
 
 def _ring(r: _Reader) -> np.ndarray:
@@ -352,11 +381,14 @@ def _red_lights(r: _Reader, frames: int, lane_ids: dict[str, int], lanes: Lanes)
 
 
 def _trajectory(r: _Reader) -> Trajectory:
-    r.obj({"interval", "poses"})
+    r.obj({"interval", "poses", "start"})
     poses = r.get("poses").array((None, 3), "a list of [x, y, heading] rear-axle poses in the ego frame")
     if len(poses) == 0:
         raise r.get("poses").fail("at least one pose")
-    return Trajectory(poses, r.get("interval", 0.5).number(positive=True, unit="s"))
+    start = None
+    if r.has("start"):
+        start = r.get("start").array((3,), "an [x, y, heading] rear-axle pose at t0 in the ego frame")[None]
+    return Trajectory(poses, r.get("interval", 0.5).number(positive=True, unit="s"), start)
 
 
 def _tracks_to_json(a: AgentTracks) -> dict:
@@ -444,6 +476,8 @@ def scene_to_json(scene: Scene) -> dict:
     for name, traj in (("reference", scene.reference), ("human", scene.human)):
         if traj is not None:
             out[name] = {"interval": traj.interval, "poses": traj.poses[0].tolist()}
+            if traj.start is not None:
+                out[name]["start"] = traj.start[0].tolist()
     if scene.past_agents is not None:
         out["past_agents"] = _tracks_to_json(scene.past_agents)
     return out
@@ -457,14 +491,7 @@ def _spans(mask: np.ndarray) -> list[list[int]]:
 
 def load_scene_json(path: str | os.PathLike) -> Scene:
     """Read and validate a JSON scene file."""
-    path = Path(path)
-    data = read_json(path, SceneFormatError)
-    try:
-        return scene_from_json(data, str(path))
-    except SceneFormatError:
-        raise
-    except ValueError as e:  # a record-level check (Scene.validate, Trajectory) that the reader did not catch first
-        raise SceneFormatError(f"{path}: {e}") from None
+    return scene_from_json(read_json(path, SceneFormatError), str(path))
 
 
 def save_scene_json(scene: Scene, path: str | os.PathLike) -> None:

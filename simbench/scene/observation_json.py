@@ -8,7 +8,8 @@ from __future__ import annotations
 import numpy as np
 
 from simbench.scene.observation import Observation
-from simbench.trajectory import Trajectory
+from simbench.trajectory import DEFAULT_INTERVAL, Trajectory
+from simbench.util.jsonfile import JsonValueError, is_finite_number, number_array, shown
 
 
 def observation_to_json(obs: Observation, raster: bool = False) -> dict:
@@ -59,16 +60,21 @@ def observation_to_json(obs: Observation, raster: bool = False) -> dict:
 
 
 def trajectory_from_json(data, source: str = "response") -> Trajectory:
-    """``{"poses": [[x, y, heading], ...], "interval": 0.5}`` (rear axle, ego frame) to a Trajectory."""
-    if not isinstance(data, dict) or "poses" not in data:
-        raise ValueError(f"{source}: expected an object with 'poses' (and optionally 'interval'), got {str(data)[:80]!r}")
+    """``{"poses": [[x, y, heading], ...], "interval": 0.5}`` (rear axle, ego frame) to a Trajectory.
+
+    Raises ValueError naming the field (and the pose and value), e.g. ``response: poses[3][1]: expected a finite number``.
+    """
+    if not isinstance(data, dict):
+        raise ValueError(f"{source}: expected an object with 'poses' (and optionally 'interval'), got {shown(data)}")
+    if "poses" not in data:
+        raise ValueError(f"{source}: poses: expected a non-empty list of [x, y, heading] poses (required field is missing)")
     try:
-        poses = np.asarray(data["poses"], dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ValueError(f"{source}: poses: expected a list of [x, y, heading]") from None
-    if poses.ndim != 2 or poses.shape[1] != 3 or len(poses) == 0 or not np.all(np.isfinite(poses)):
-        raise ValueError(f"{source}: poses: expected a non-empty list of finite [x, y, heading], got shape {poses.shape}")
-    interval = data.get("interval", 0.5)
-    if isinstance(interval, bool) or not isinstance(interval, (int, float)) or not interval > 0:
-        raise ValueError(f"{source}: interval: expected a positive number of seconds, got {interval!r}")
+        poses = number_array(data["poses"], (None, 3), ("a non-empty list of [x, y, heading] poses", "an [x, y, heading] pose"))
+    except JsonValueError as e:
+        raise ValueError(f"{source}: poses{e.where}: expected {e.expected}, got {shown(e.got)}") from None
+    if len(poses) == 0:
+        raise ValueError(f"{source}: poses: expected a non-empty list of [x, y, heading] poses, got []")
+    interval = data.get("interval", DEFAULT_INTERVAL)
+    if not is_finite_number(interval) or interval <= 0:
+        raise ValueError(f"{source}: interval: expected a positive number of seconds, got {shown(interval)}")
     return Trajectory(poses, float(interval))

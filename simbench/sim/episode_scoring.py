@@ -10,6 +10,8 @@ navsim-v2.2). Each plan is also scored NAVSIM-style against the next 4 s of the 
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,8 +30,10 @@ from simbench.metrics import (
 from simbench.metrics.base import violation_times
 from simbench.metrics.comfort import V2_2_WINDOWS
 from simbench.metrics.rollout import EgoRollout
+from simbench.policy import make_policy
 from simbench.presets import preset as get_preset
 from simbench.scene.index import SceneIndex
+from simbench.scene.observation import observation_from_scene
 from simbench.scene.record import EgoHistory, EgoState, Scene, SceneMeta
 from simbench.scoring import combine, score_trajectories
 from simbench.sim.episode import EpisodeLog
@@ -38,6 +42,7 @@ from simbench.states import PACIFICA
 from simbench.trajectory import Trajectory
 
 PLAN_PRESETS = ("navsim-v1.1", "navsim-v2.2")  # every plan is scored under both: plan_pdms, plan_epdms
+REFERENCE_POLICY = "pdm_closed"  # each plan's EP reference, as NAVSIM's metric cache
 PROGRESS_THRESHOLD = 5.0  # [m] below it (for the reference) EP = 1, as NAVSIM's threshold
 
 
@@ -74,10 +79,12 @@ def episode_metrics(log: EpisodeLog) -> EpisodeMetrics:
     return EpisodeMetrics(index, rollout, results)
 
 
-def score_episode(log: EpisodeLog, reference_progress: float | None, metrics: EpisodeMetrics | None = None) -> dict:
+def score_episode(log: EpisodeLog, reference_progress: float | None, metrics: EpisodeMetrics | None = None,
+                  plan_references: bool = True) -> dict:
     """Run-level sub-scores, totals, first violation times [s], and the per-plan scores (mean and series).
 
-    ``metrics``: :func:`episode_metrics` of ``log`` when the caller already has them.
+    ``metrics``: :func:`episode_metrics` of ``log`` when the caller already has them. ``plan_references``: see
+    :func:`score_episode_plans`; the record's ``plan_reference`` says which was used.
     """
     metrics = metrics or episode_metrics(log)
     results = metrics.results
@@ -96,12 +103,13 @@ def score_episode(log: EpisodeLog, reference_progress: float | None, metrics: Ep
     for name in PLAN_PRESETS:  # the run's totals, with the presets' own formula (EC's weight drops when it is absent)
         p = get_preset(name)
         scores[p.score_name] = float(combine(scores, p))
-    plan_scores = score_episode_plans(log, same_map=metrics.index)
+    plan_scores = score_episode_plans(log, same_map=metrics.index, references=plan_references)
     means = {k: float(np.mean(v)) if len(v) else None for k, v in plan_scores.items()}
     return {
         "scores": scores, "first_violation_s": first, "progress_m": progress, "reference_progress_m": reference_progress,
         **{f"plan_{get_preset(name).score_name}": means.get(name) for name in PLAN_PRESETS},
         "plan_scores": {k: [float(x) for x in v] for k, v in plan_scores.items()},
+        "plan_reference": REFERENCE_POLICY if plan_references else "none (EP against the plan's own progress)",
     }
 
 
@@ -123,10 +131,23 @@ def scene_at(log: EpisodeLog, step: int) -> Scene:
     return scene_from_log(log, step, native_10hz=True)
 
 
-def score_episode_plans(log: EpisodeLog, same_map: SceneIndex | None = None) -> dict[str, np.ndarray]:
+@functools.cache
+def _reference_planner():
+    return make_policy(REFERENCE_POLICY)
+
+
+def plan_references(scene: Scene, presets: tuple[str, ...] = PLAN_PRESETS) -> dict[str, Trajectory]:
+    """PDM-Closed's plan from ``scene``'s own observation (what the policy saw), picked by each preset's scorer as
+    NAVSIM's metric cache builds each version's references; its 15 proposals are made once for all presets."""
+    return _reference_planner().plan_under(observation_from_scene(scene), presets)
+
+
+def score_episode_plans(log: EpisodeLog, same_map: SceneIndex | None = None, references: bool = True) -> dict[str, np.ndarray]:
     """NAVSIM score of every plan, in plan order (each against the traffic's actual next 4 s), per preset.
 
-    ``same_map``: an index of a scene of ``log`` (the episode's own) whose map polygon indexes every
+    ``references``: EP of each plan against PDM-Closed planned from the same observation under the same preset,
+    as NAVSIM's metric cache does (two PDM-Closed plans per plan); False: against the plan's own progress (EP = 1),
+    much faster. ``same_map``: an index of a scene of ``log`` (the episode's own) whose map polygon indexes every
     plan's scene reuses: the map is the same for the whole episode.
     """
     totals = {name: [] for name in PLAN_PRESETS}
@@ -134,12 +155,15 @@ def score_episode_plans(log: EpisodeLog, same_map: SceneIndex | None = None) -> 
         return {}
     previous = None
     for plan in log.plans:
-        index = SceneIndex.build(scene_at(log, plan.step), same_map=same_map)
+        scene = scene_at(log, plan.step)
+        index = SceneIndex.build(scene, same_map=same_map)
         same_map = same_map or index
+        refs = plan_references(scene) if references else {}
         trajectory = Trajectory(plan.poses, plan.interval)
         for preset in totals:
             prev = previous[None] if previous is not None else None  # only presets weighting EC use it
-            scores = score_trajectories(index, trajectory, preset, previous_states=prev, previous_shift=log.replan_steps)
+            scored = dataclasses.replace(index, scene=dataclasses.replace(scene, reference=refs[preset])) if references else index
+            scores = score_trajectories(scored, trajectory, preset, previous_states=prev, previous_shift=log.replan_steps)
             totals[preset].append(float(scores.score[0]))
         previous = plan.states
     return {k: np.array(v) for k, v in totals.items()}

@@ -3,6 +3,11 @@
 The built folder holds ``net.net.xml``, ``routes.rou.xml`` and ``scenario.sumocfg`` and opens as it
 is in SUMO's own tools (``sumo-gui -c scenario.sumocfg``, ``netedit net.net.xml``); there the ego is an
 ordinary SUMO vehicle, i.e. the ``expert`` policy.
+
+The spec's ``traffic_lights`` become static programmes with programID ``simbench`` in ``net.net.xml``
+for every network kind: netconvert reads them with the plain network, and for a grid or file network a
+second netconvert pass adds them to the net, after the net's own programmes, so that SUMO runs them
+(it runs a traffic light's last loaded programme).
 """
 
 from __future__ import annotations
@@ -19,11 +24,11 @@ from xml.sax.saxutils import quoteattr
 import sumo  # the eclipse-sumo wheel; importing it also sets SUMO_HOME for the tools
 import sumolib
 
-from simbench.sim.scenario import DEFAULT_TYPES, ScenarioSpec, VehicleType
+from simbench.sim.scenario import DEFAULT_TYPES, EGO_ID, ScenarioSpec, VehicleType
 from simbench.states import PACIFICA, STEP
 
-BUILD_VERSION = 4  # bump when the generated files change
-EGO_ID = "ego"
+BUILD_VERSION = 5  # bump when the generated files change
+TLS_PROGRAM = "simbench"  # programID of the spec's traffic-light programmes
 EGO_TYPE = "simbench_ego"
 #: Options shared by libsumo runs and the generated .sumocfg (SUMO's sumo options: https://sumo.dlr.de/docs/sumo.html).
 SUMO_OPTIONS = {
@@ -125,8 +130,9 @@ def _write_network(spec: ScenarioSpec, spec_dir: Path, out: Path) -> None:
         cmd += ["--default.junctions.radius", str(n.plain.junction_radius)]
         if spec.traffic_lights:
             _write_tls(spec, out)
-            cmd += ["--tllogic-files", str(out / "plain.tll.xml")]
+            cmd += ["--tllogic-files", str(out / "tls.tll.xml")]
         _run(cmd + common, "netconvert")
+        _check_traffic_lights(spec, net)  # netconvert has read the programmes with the nodes and edges
     elif n.grid is not None:
         g = n.grid
         cmd = [str(bin_dir / "netgenerate"), "--grid", "--grid.number", str(g.number), "--grid.length", str(g.length),
@@ -146,15 +152,45 @@ def _write_network(spec: ScenarioSpec, spec_dir: Path, out: Path) -> None:
             _run([str(bin_dir / "netconvert"), "--opendrive-files", str(source)] + common, "netconvert (OpenDRIVE)")
         else:
             raise ValueError(f"network.file: expected a .net.xml, .osm or .xodr file, got {source.name}")
+    if spec.traffic_lights and n.plain is None:
+        _add_traffic_lights(spec, out)
+
+
+def _add_traffic_lights(spec: ScenarioSpec, out: Path) -> None:
+    """Add the spec's programmes to a grid or file network (a second netconvert pass over ``net.net.xml``)."""
+    net, base = out / "net.net.xml", out / "base.net.xml"
+    net.rename(base)
+    _check_traffic_lights(spec, base)  # netconvert's own errors name link indices, not the spec's fields
+    _write_tls(spec, out)
+    _run([str(sumo_home() / "bin" / "netconvert"), "-s", str(base), "--tllogic-files", str(out / "tls.tll.xml"),
+          "--offset.disable-normalization", "true", "-o", str(net)], "netconvert (traffic lights)")
+    base.unlink()
+
+
+def _check_traffic_lights(spec: ScenarioSpec, net_file: Path) -> None:
+    """Each programme names a traffic light of the net and has one state character per link it controls."""
+    if not spec.traffic_lights:
+        return
+    net = sumolib.net.readNet(str(net_file), withPrograms=True, withPedestrianConnections=True)  # crossings are links too
+    lights = {t.getID(): t for t in net.getTrafficLights()}
+    for i, tl in enumerate(spec.traffic_lights):
+        if tl.junction not in lights:
+            raise ValueError(f"{spec.family}: traffic_lights[{i}].junction: expected a traffic light of the network "
+                             f"({', '.join(sorted(lights)) or 'it has none'}), got {tl.junction!r}")
+        links = max(lights[tl.junction].getLinks(), default=-1) + 1
+        for k, phase in enumerate(tl.phases):
+            if len(phase.state) != links:
+                raise ValueError(f"{spec.family}: traffic_lights[{i}].phases[{k}].state: expected {links} link states "
+                                 f"(one per link of {tl.junction!r}), got {len(phase.state)} ({phase.state!r})")
 
 
 def _write_tls(spec: ScenarioSpec, out: Path) -> None:
     logics = ""
     for tl in spec.traffic_lights:
         phases = "".join(f'    <phase duration="{p.duration}" state="{p.state}"/>\n' for p in tl.phases)
-        logics += f'  <tlLogic id={quoteattr(tl.junction)} type="static" programID="simbench" offset="{tl.offset}">\n'
+        logics += f'  <tlLogic id={quoteattr(tl.junction)} type="static" programID="{TLS_PROGRAM}" offset="{tl.offset}">\n'
         logics += f"{phases}  </tlLogic>\n"
-    (out / "plain.tll.xml").write_text(f"<tlLogics>\n{logics}</tlLogics>\n")
+    (out / "tls.tll.xml").write_text(f"<tlLogics>\n{logics}</tlLogics>\n")
 
 
 def _vtype_xml(t: VehicleType) -> str:
@@ -174,7 +210,8 @@ def _write_routes(spec: ScenarioSpec, out: Path) -> None:
         f'  <vType id="{EGO_TYPE}" length="{PACIFICA.length}" width="{PACIFICA.width}" minGap="2.0" accel="2.0" '
         f'decel="3.5" emergencyDecel="9.0" tau="1.2" maxSpeed="40" carFollowModel="IDM" delta="4"/>\n'
     )
-    for f in spec.background.flows:
+    flows = [f for f in spec.background.flows if f.rate > 0]  # rate 0: no flow (SUMO refuses a zero rate)
+    for f in flows:
         xml.append(f'  <route id="route_{f.id}" edges="{" ".join(f.route)}"/>\n')
     departures = []  # (depart, xml) sorted: SUMO reads route files in departure order
     ego = spec.ego
@@ -208,7 +245,7 @@ def _write_routes(spec: ScenarioSpec, out: Path) -> None:
                 f'    <route edges="{" ".join(a.route)}"/>\n{stop}  </vehicle>\n',
             )
         )
-    for f in spec.background.flows:
+    for f in flows:
         departures.append(
             (
                 f.begin,

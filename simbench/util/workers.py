@@ -2,29 +2,66 @@
 
 libsumo holds one simulation per process and a fatal error inside it kills the process, so each
 worker is a separate (spawned) process that runs tasks one by one. When a worker dies mid-task
-the task gets an error result and a fresh worker takes the next one.
+the task gets an error result and a fresh worker takes the next one. When the parent dies (``kill -9``)
+its workers exit at once, quietly; Ctrl-C is the parent's to handle, never the workers'.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import signal
+import threading
 import time
 import traceback
+from contextlib import contextmanager
 from dataclasses import dataclass
 from multiprocessing.connection import wait
 from typing import Callable, Iterator
 
 
 def _serve(fn: Callable, conn) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's (see _sigint_ignored)
+    threading.Thread(target=_exit_with_parent, daemon=True).start()
     while True:
-        task = conn.recv()
+        try:
+            task = conn.recv()
+        except EOFError:  # the parent is gone
+            return
         if task is None:
             return
         key, args = task
         try:
-            conn.send((key, "ok", fn(*args)))
+            result = (key, "ok", fn(*args))
         except Exception as e:  # reported per task; the worker lives on
-            conn.send((key, "error", f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=8)}"))
+            result = (key, "error", f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=8)}")
+        try:
+            conn.send(result)
+        except OSError:  # BrokenPipeError: the parent is gone, and nobody is left to read a traceback
+            return
+
+
+def _exit_with_parent() -> None:
+    """End this worker, quietly, as soon as its parent process is gone: a parent killed with ``kill -9`` cannot
+    tell its workers, and one of them may be in a scenario that runs for minutes."""
+    parent = mp.parent_process()
+    if parent is not None:
+        parent.join()  # returns when the parent's end of the spawn pipe closes, i.e. when the parent exits
+        os._exit(0)
+
+
+@contextmanager
+def _sigint_ignored():
+    """Ctrl-C ignored while a worker starts, so that the worker inherits that from its first instruction: Ctrl-C
+    reaches the whole process group, and it is the parent's to handle (it stops the pool, whose workers then end)."""
+    if threading.current_thread() is not threading.main_thread():  # only the main thread may set handlers
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 @dataclass
@@ -50,7 +87,8 @@ class WorkerPool:
     def _spawn(self) -> _Worker:
         parent, child = self._ctx.Pipe()
         process = self._ctx.Process(target=_serve, args=(self.fn, child), daemon=True)
-        process.start()
+        with _sigint_ignored():
+            process.start()
         child.close()
         return _Worker(process, parent)
 

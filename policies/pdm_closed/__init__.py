@@ -12,7 +12,7 @@ import numpy as np
 
 from policies.pdm_closed.forecast import forecast_scene
 from policies.pdm_closed.proposals import CORRECTED, LATERAL_OFFSETS, NAVSIM, SPEED_FRACTIONS, Quirks, proposals
-from simbench import STEP, Observation, ScenarioInfo, Trajectory, polyline_project, score_trajectories
+from simbench import STEP, Observation, ScenarioInfo, SceneIndex, Trajectory, polyline_project, score_trajectories
 
 __all__ = ["LATERAL_OFFSETS", "PDMClosed", "PDMClosedCorrected", "SPEED_FRACTIONS", "current_speed_limit"]
 
@@ -58,9 +58,10 @@ class PDMClosed:
         scene = forecast_scene(observation)
         local = proposals(scene, current_speed_limit(observation), self.num_poses, self.quirks).in_ego_frame(scene.ego.pose)
         candidates = Trajectory(local[:, 1:], STEP, start=local[:, 0])
+        index = SceneIndex.build(scene)  # once for every preset's scoring
         out = {}
         for preset in presets:
-            self.last_scores = score_trajectories(scene, candidates, preset, ep_normalisation="batch")
+            self.last_scores = score_trajectories(index, candidates, preset, ep_normalisation="batch")
             best = int(np.argmax(self.last_scores.score))
             out[preset] = Trajectory(local[best, 1:], STEP, start=local[best, :1])
         return out

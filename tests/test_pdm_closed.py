@@ -228,7 +228,8 @@ def test_pdm_closed_scores_higher_than_idm_on_the_smoke_suite(tmp_path_factory, 
     cache = tmp_path_factory.mktemp("smoke-cache")
     ids = load_suite("smoke").scenario_ids
     runs = {
-        policy: run_suite(RunConfig(policy, "smoke", ids, tmp_path_factory.mktemp(policy), workers=2, cache_dir=cache))
+        policy: run_suite(RunConfig(policy, "smoke", ids, tmp_path_factory.mktemp(policy), workers=2, cache_dir=cache,
+                                    plan_references=False))  # run-level scores only
         for policy in ("idm", "pdm_closed")
     }
     for policy, (records, _) in runs.items():

@@ -12,8 +12,10 @@ from simbench.sim.suites import family_files, load_suite
 def smoke_runs(tmp_path_factory):
     cache = tmp_path_factory.mktemp("cache")
     ids = load_suite("smoke").scenario_ids
+    # idm takes the default path (each plan scored against PDM-Closed); constant_velocity skips it, for time.
     return {
-        policy: run_suite(RunConfig(policy, "smoke", ids, tmp_path_factory.mktemp(policy), workers=2, cache_dir=cache))
+        policy: run_suite(RunConfig(policy, "smoke", ids, tmp_path_factory.mktemp(policy), workers=2, cache_dir=cache,
+                                    plan_references=policy == "idm"))
         for policy in ("idm", "constant_velocity")
     }
 
@@ -26,6 +28,7 @@ def test_every_smoke_family_runs_end_to_end(smoke_runs, policy):
     assert set(summary["families"]) == set(family_files())
     for r in records:
         assert r["plans"] > 0 and r["duration_s"] > 0
+        assert r["plan_reference"] == ("pdm_closed" if policy == "idm" else "none (EP against the plan's own progress)")
         assert 0.0 <= r["scores"]["epdms"] <= 1.0 and 0.0 <= r["scores"]["pdms"] <= 1.0
 
 

@@ -56,8 +56,8 @@ class Trajectory:
         object.__setattr__(self, "poses", poses)
         object.__setattr__(self, "interval", interval)
         if self.start is not None:
-            start = np.asarray(self.start, dtype=np.float64).reshape(-1, 3) if np.size(self.start) % 3 == 0 else None
-            if start is None or start.shape != (poses.shape[0], 3) or not np.all(np.isfinite(start)):
+            start = np.asarray(self.start, dtype=np.float64)
+            if start.shape != (poses.shape[0], 3) or not np.all(np.isfinite(start)):
                 expected = f"finite poses of shape ({poses.shape[0]}, 3)"
                 raise ValueError(f"Trajectory.start: expected {expected}, got {np.shape(self.start)}")
             object.__setattr__(self, "start", start)

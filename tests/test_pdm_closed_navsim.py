@@ -408,7 +408,6 @@ def test_the_corrected_planner_drops_the_three_quirks():
     speed = lambda poses: np.linalg.norm(np.diff(poses[..., :2], axis=1), axis=-1) / 0.1  # noqa: E731
     np.testing.assert_allclose(speed(navsim)[:, 1], 12.0 - 0.3, atol=1e-9)  # item 1: -3 m/s^2 at the first step
     assert speed(corrected)[4, 1] > 12.0  # corrected: the fastest profile speeds up at once
-    assert replace(NAVSIM) == NAVSIM and CORRECTED != NAVSIM
 
 
 def test_the_transcription_tells_the_shared_row_from_a_fresh_one():

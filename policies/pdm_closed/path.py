@@ -43,6 +43,13 @@ def vertex_headings(points: np.ndarray) -> np.ndarray:
     return np.append(heading, heading[-1])
 
 
+def _distinct(rows: np.ndarray) -> np.ndarray:
+    """``rows`` (points or poses) without those whose x, y repeat the previous row's."""
+    keep = np.ones(len(rows), bool)
+    keep[1:] = np.any(np.diff(rows[:, :2], axis=0) != 0.0, axis=1)
+    return rows[keep]
+
+
 def drop_collinear(line: np.ndarray) -> np.ndarray:
     """``line`` ``(L, 2)`` without the interior vertices that lie on a straight run: the same line."""
     if len(line) < 3:
@@ -64,10 +71,7 @@ class PDMPath:
     def from_poses(cls, poses: np.ndarray) -> PDMPath:
         """A path through vertex poses ``(C, 3)``; consecutive repeated points are dropped (a zero-length segment
         has no direction, and NAVSIM's interpolator turns it into NaN)."""
-        poses = np.asarray(poses, dtype=np.float64)
-        keep = np.ones(len(poses), bool)
-        keep[1:] = np.any(np.diff(poses[:, :2], axis=0) != 0.0, axis=1)
-        poses = poses[keep].copy()
+        poses = _distinct(np.asarray(poses, dtype=np.float64)).copy()
         if len(poses) < 2:
             raise ValueError(f"PDMPath: expected at least two distinct points, got {len(poses)}")
         poses[:, 2] = np.unwrap(poses[:, 2])
@@ -78,10 +82,7 @@ class PDMPath:
     def from_points(cls, points: np.ndarray, spacing: float | None = VERTEX_SPACING) -> PDMPath:
         """A path along a centreline ``(C, 2)``, resampled every ``spacing`` metres (None: as given), vertex
         headings as nuPlan's baseline paths."""
-        points = np.asarray(points, dtype=np.float64)
-        keep = np.ones(len(points), bool)
-        keep[1:] = np.any(np.diff(points, axis=0) != 0.0, axis=1)
-        points = points[keep]
+        points = _distinct(np.asarray(points, dtype=np.float64))
         if len(points) < 2:
             raise ValueError(f"PDMPath: expected a centreline of at least two distinct points, got {len(points)}")
         if spacing is not None:

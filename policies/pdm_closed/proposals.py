@@ -66,7 +66,6 @@ class Proposals:
     SPEED_FRACTIONS): pose 0 is each path's point beside the ego, where NAVSIM's tracker reference starts."""
 
     poses: np.ndarray
-    paths: tuple[PDMPath, ...]
 
     def in_ego_frame(self, ego_pose: np.ndarray) -> np.ndarray:
         return to_local(self.poses, ego_pose)
@@ -214,7 +213,7 @@ def proposals(scene: Scene, speed_limit: float, num_poses: int = 40, quirks: Qui
     obstacles = Obstacles.of(scene, frames)
     ignored = initially_ignored(scene, Obstacles.of(scene, (0,)))
     poses = np.concatenate([unroll_path(scene, path, targets, num_poses, obstacles, ignored, quirks) for path in paths])
-    return Proposals(poses, paths)
+    return Proposals(poses)
 
 
 __all__ = [

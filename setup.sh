@@ -15,4 +15,7 @@ if [ ${#missing[@]} -gt 0 ]; then
     exit 1
   fi
 fi
+# torch: the CPU build first (the 2.13.0 wheel on this machine's index), unless a torch is already installed;
+# left to pip, torch>=2.4 would pull a multi-GB CUDA build.
+python -c "import torch" 2>/dev/null || python -m pip install -q "torch==2.13.0"
 python -m pip install -q -e ".[test]"

@@ -383,7 +383,40 @@ def build_parser() -> argparse.ArgumentParser:
         help="write rerun replays (OUT/replays/SCENE.rrd) of the failed scenes, of all, or of none (default: failures)",
     )
     ev.set_defaults(run=cmd_eval)
+
+    for command, group, noun, example in (
+        ("train", TRAINERS_GROUP, "trainer", "simbench train wamflow --cache cache/train --out checkpoints/wamflow-NAME"),
+        ("serve", SERVICES_GROUP, "service", "simbench serve rewards --cache cache/train"),
+    ):
+        plugin = sub.add_parser(
+            command,
+            help=f"run a {noun} (entry points of {group!r}; e.g. {example}); NAME --help lists its options",
+            add_help=True,
+        )
+        plugin.add_argument("name", help=f"the {noun}: one of {', '.join(sorted(_plugins(group))) or 'none installed'}")
+        plugin.add_argument("args", nargs=argparse.REMAINDER, help=f"the {noun}'s own options")
+        plugin.set_defaults(run=lambda args, group=group, noun=noun: cmd_plugin(args, group, noun))
     return parser
+
+
+TRAINERS_GROUP = "simbench.trainers"
+SERVICES_GROUP = "simbench.services"
+
+
+def _plugins(group: str) -> dict:
+    from importlib.metadata import entry_points
+
+    return {ep.name: ep for ep in entry_points(group=group)}
+
+
+def cmd_plugin(args, group: str, noun: str) -> int:
+    """``simbench train NAME ...`` / ``simbench serve NAME ...``: hand the rest of the command line to the plugin's
+    ``main(argv) -> int`` (the core never imports a policy or the reward service directly)."""
+    known = _plugins(group)
+    if args.name not in known:
+        print(f"simbench {args.command}: unknown {noun} {args.name!r}; known: {', '.join(sorted(known)) or 'none'}", file=sys.stderr)
+        return 2
+    return int(known[args.name].load()(list(args.args)) or 0)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -5,13 +5,24 @@ The closed loop never calls ``plan``: it sees ``drives_in_sumo`` and leaves the 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from simbench import Observation, ScenarioInfo, Trajectory
+
+
+@dataclass(frozen=True, slots=True)
+class ExpertOptions:
+    """None: SUMO's driver model is set by the scenario."""
 
 
 class ExpertPolicy:
     name = "expert"
     version = "1"
     drives_in_sumo = True
+    Options = ExpertOptions
+
+    def __init__(self, options: ExpertOptions | None = None):
+        self.options = options if options is not None else ExpertOptions()
 
     def reset(self, scenario: ScenarioInfo) -> None:
         pass

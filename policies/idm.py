@@ -7,6 +7,8 @@ leader keeps its speed, then samples 8 poses on the centreline.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, fields
+
 import numpy as np
 
 from simbench import (
@@ -22,21 +24,48 @@ from simbench import (
 )
 
 
-def idm_acceleration(speed, target, gap, leader_speed, accel=1.5, decel=3.0, min_gap=2.0, headway=1.5, exponent=4.0):
-    """IDM acceleration [m/s^2]; ``gap`` [m] bumper to bumper (inf without a leader). Broadcasts."""
+@dataclass(frozen=True, slots=True)
+class IDMOptions:
+    """The plan's length and spacing, the speed without a known limit, and the IDM parameters."""
+
+    horizon: float = 4.0  # [s] of plan
+    interval: float = 0.5  # [s] between poses, a multiple of the 0.1 s step
+    fallback_speed: float = 13.9  # [m/s] target speed where no speed limit is known
+    accel: float = 1.5  # [m/s^2] maximum acceleration
+    decel: float = 3.0  # [m/s^2] comfortable deceleration
+    min_gap: float = 2.0  # [m] standstill gap, bumper to bumper
+    headway: float = 1.5  # [s] desired time gap to the leader
+    exponent: float = 4.0  # free-road acceleration exponent (delta)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if not getattr(self, f.name) > 0:
+                raise ValueError(f"{f.name}: expected a positive number, got {getattr(self, f.name)}")
+        steps = self.interval / STEP
+        if abs(steps - round(steps)) > 1e-9:
+            raise ValueError(f"interval: expected a multiple of the {STEP} s step, got {self.interval}")
+        if self.horizon < self.interval:
+            raise ValueError(f"horizon: expected at least the interval ({self.interval} s), got {self.horizon}")
+
+
+def idm_acceleration(speed, target, gap, leader_speed, params: IDMOptions):
+    """IDM acceleration [m/s^2]; ``gap`` [m] bumper to bumper (inf without a leader); ``params``: accel, decel,
+    min_gap, headway, exponent. Broadcasts."""
     speed = np.maximum(speed, 0.0)
-    free = 1.0 - (speed / np.maximum(target, 0.1)) ** exponent
-    desired = min_gap + speed * headway + speed * (speed - leader_speed) / (2.0 * np.sqrt(accel * decel))
-    interaction = (np.maximum(desired, min_gap) / np.maximum(gap, 0.1)) ** 2
-    return accel * (free - np.where(np.isfinite(gap), interaction, 0.0))
+    free = 1.0 - (speed / np.maximum(target, 0.1)) ** params.exponent
+    braking = 2.0 * np.sqrt(params.accel * params.decel)
+    desired = params.min_gap + speed * params.headway + speed * (speed - leader_speed) / braking
+    interaction = (np.maximum(desired, params.min_gap) / np.maximum(gap, 0.1)) ** 2
+    return params.accel * (free - np.where(np.isfinite(gap), interaction, 0.0))
 
 
 class IDMPolicy:
     name = "idm"
     version = "1"
+    Options = IDMOptions
 
-    def __init__(self, horizon: float = 4.0, interval: float = 0.5, fallback_speed: float = 13.9):
-        self.horizon, self.interval, self.fallback_speed = horizon, interval, fallback_speed
+    def __init__(self, options: IDMOptions | None = None):
+        self.options = options if options is not None else IDMOptions()
 
     def reset(self, scenario: ScenarioInfo) -> None:
         pass
@@ -46,12 +75,12 @@ class IDMPolicy:
         ego = observation.ego
         s0, _ = polyline_project(rear_axle_to_center(ego.pose, ego.vehicle)[:2], line)
         gap, leader_speed = self._leader(observation, line, float(s0))
-        target = observation.speed_limit if np.isfinite(observation.speed_limit) else self.fallback_speed
+        target = observation.speed_limit if np.isfinite(observation.speed_limit) else self.options.fallback_speed
         dt, s, v = STEP, float(s0), float(max(ego.velocity[0], 0.0))
         arcs = []
-        steps_per_pose = int(round(self.interval / dt))
-        for k in range(int(round(self.horizon / dt))):
-            a = float(idm_acceleration(v, target, gap, leader_speed))
+        steps_per_pose = int(round(self.options.interval / dt))
+        for k in range(int(round(self.options.horizon / dt))):
+            a = float(idm_acceleration(v, target, gap, leader_speed, self.options))
             v_next = max(v + a * dt, 0.0)
             advance = 0.5 * (v + v_next) * dt
             s += advance
@@ -60,7 +89,7 @@ class IDMPolicy:
             if (k + 1) % steps_per_pose == 0:
                 arcs.append(s)
         world = polyline_poses(line, np.array(arcs) - PACIFICA.rear_axle_to_center)  # centre path -> rear axle, approximately
-        return Trajectory(to_local(world, ego.pose), self.interval)
+        return Trajectory(to_local(world, ego.pose), self.options.interval)
 
     def _leader(self, obs: Observation, line: np.ndarray, s0: float) -> tuple[float, float]:
         """Bumper-to-bumper gap [m] and speed [m/s] of the nearest obstacle ahead in the corridor."""

@@ -2,8 +2,9 @@
 
 For planners that run in another process or on another machine. The endpoint receives
 ``POST`` JSON (``simbench.scene.observation_json``; ``{"reset": {...}}`` at episode start) and answers
-``{"poses": [[x, y, heading], ...], "interval": 0.5}``. Configure with ``SIMBENCH_REMOTE_URL`` (or
-``url=``) and ``SIMBENCH_REMOTE_TIMEOUT`` seconds (default 10).
+``{"poses": [[x, y, heading], ...], "interval": 0.5}``. Configure with the options ``url`` (else
+``SIMBENCH_REMOTE_URL``), ``timeout`` seconds (else ``SIMBENCH_REMOTE_TIMEOUT``, else 10) and ``raster`` (send the
+BEV raster too).
 """
 
 from __future__ import annotations
@@ -12,25 +13,41 @@ import json
 import os
 import urllib.error
 import urllib.request
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 
 from simbench import Observation, ScenarioInfo, Trajectory, observation_to_json, trajectory_from_json
+
+DEFAULT_TIMEOUT = 10.0  # [s]
 
 
 class RemotePolicyError(RuntimeError):
     pass
 
 
+@dataclass(frozen=True, slots=True)
+class RemoteOptions:
+    url: str | None = None  # the endpoint; None: $SIMBENCH_REMOTE_URL
+    timeout: float | None = None  # [s] per request; None: $SIMBENCH_REMOTE_TIMEOUT, else 10
+    raster: bool = False  # send the observation's BEV raster too
+
+    def __post_init__(self) -> None:
+        if self.timeout is not None and not self.timeout > 0:
+            raise ValueError(f"timeout: expected a positive number of seconds, got {self.timeout}")
+
+
 class RemotePolicy:
     name = "remote"
     version = "1"
+    Options = RemoteOptions
 
-    def __init__(self, url: str | None = None, timeout: float | None = None, raster: bool = False):
-        self.url = url or os.environ.get("SIMBENCH_REMOTE_URL", "")
+    def __init__(self, options: RemoteOptions | None = None):
+        self.options = options if options is not None else RemoteOptions()
+        self.url = self.options.url or os.environ.get("SIMBENCH_REMOTE_URL", "")
         if not self.url.startswith(("http://", "https://")):
-            raise ValueError(f"remote policy: expected an http(s) URL in url= or SIMBENCH_REMOTE_URL, got {self.url!r}")
-        self.timeout = float(timeout if timeout is not None else os.environ.get("SIMBENCH_REMOTE_TIMEOUT", 10.0))
-        self.raster = raster
+            raise ValueError(f"remote policy: expected an http(s) URL in the url option or SIMBENCH_REMOTE_URL, got {self.url!r}")
+        timeout = self.options.timeout
+        self.timeout = float(timeout if timeout is not None else os.environ.get("SIMBENCH_REMOTE_TIMEOUT", DEFAULT_TIMEOUT))
+        self.raster = self.options.raster
 
     def _post(self, payload: dict) -> dict:
         request = urllib.request.Request(

@@ -65,9 +65,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             Path(args.cache_dir) if args.cache_dir else None,
             record=args.record,
             plan_references=not args.no_plan_references,
+            policy_options=tuple(args.policy_option),
         )
         tally = Tally("EPDMS")
-        with progress_bar(f"{args.policy} on {label}", len(ids)) as (progress, task):
+        with progress_bar(f"{_policy_label(args)} on {label}", len(ids)) as (progress, task):
 
             def on_resume(records: list[dict]) -> None:
                 for record in records:
@@ -87,12 +88,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("simbench run: interrupted; the finished scenarios are kept: continue with --resume", file=sys.stderr)
         return 130
-    summary_table(summary, f"{args.policy} on {label} ({len(records)} scenarios) -> {config.out}")
+    summary_table(summary, f"{_policy_label(args)} on {label} ({len(records)} scenarios) -> {config.out}")
     for record in records:
         if record["status"] != "ok":
             print(f"error in {record['scenario_id']}: {record['error'].splitlines()[0]}", file=sys.stderr)
     _write_report(config.out)
     return 0
+
+
+def _policy_label(args: argparse.Namespace) -> str:
+    """``POLICY`` or ``POLICY (KEY=VALUE, ...)`` with the options given, for progress bars and table titles."""
+    return f"{args.policy} ({', '.join(args.policy_option)})" if args.policy_option else args.policy
 
 
 def _resume_line(folder: Path, done: int, total: int) -> str:
@@ -236,7 +242,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         scenarios = len({e.scenario_id for e in cache.entries})
         out = Path(args.out or f"runs/eval-{args.policy.replace(':', '_')}-{Path(args.cache).name}-{args.preset}")
         tally = Tally("score")
-        with progress_bar(f"eval {args.policy}", scenarios) as (progress, task):
+        with progress_bar(f"eval {_policy_label(args)}", scenarios) as (progress, task):
 
             def on_resume(records: list[dict], scenarios_done: int) -> None:
                 for record in records:
@@ -251,7 +257,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
                 progress.update(task, advance=1, info=tally.info())
 
             records, summary = evaluate(
-                args.policy, Path(args.cache), args.preset, out, args.workers, args.resume, on_result, args.record, on_resume
+                args.policy, Path(args.cache), args.preset, out, args.workers, args.resume, on_result, args.record, on_resume,
+                policy_options=tuple(args.policy_option),
             )
     except (ValueError, OSError, TypeError) as e:
         print(f"simbench eval: {e}", file=sys.stderr)
@@ -259,7 +266,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print("simbench eval: interrupted; the finished scenarios are kept: continue with --resume", file=sys.stderr)
         return 130
-    eval_table(summary, f"{args.policy} on {args.cache} ({args.preset}) -> {out}")
+    eval_table(summary, f"{_policy_label(args)} on {args.cache} ({args.preset}) -> {out}")
     print(f"EP reference: {json.loads((out / 'config.json').read_text())['references']}")
     _write_report(out)
     if "two_stage" in summary:
@@ -268,11 +275,23 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 
 POLICY_HELP = "a registered policy name, module:Class (the module on PYTHONPATH) or path/to/file.py:Class"
+POLICY_OPTION_HELP = (
+    "set one of the policy's options (its Options dataclass; docs/policy-api.md), e.g. steps=5; repeatable. Values are "
+    "read as the option's type (bool: true/false, 1/0, yes/no; none for an optional one); an unknown key lists the "
+    "policy's options with their types and defaults. Recorded in OUT/config.json; --resume needs the same values"
+)
 SUITE_HELP = (
     "smoke, test, train, a suite on the search path, or a suite .yaml file (its families: a families/ folder beside it, "
     "then the search path). The search path: the folders of $SIMBENCH_SCENARIOS (separated by "
     f"'{os.pathsep}', each with families/ and suites/), then the built-in scenarios; docs/scenario-format.md"
 )
+
+
+def _add_policy_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--policy", required=True, help=POLICY_HELP)
+    parser.add_argument(
+        "-O", "--policy-option", action="append", default=[], metavar="KEY=VALUE", dest="policy_option", help=POLICY_OPTION_HELP
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -286,7 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     score.set_defaults(run=cmd_score)
 
     run = sub.add_parser("run", help="drive a policy through a scenario suite in SUMO and score every run")
-    run.add_argument("--policy", required=True, help=POLICY_HELP)
+    _add_policy_arguments(run)
     run.add_argument("--suite", default="smoke", help=SUITE_HELP + " (default: smoke)")
     run.add_argument("--scenario", help="run just this scenario id (FAMILY-SEED)")
     run.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes (default: CPU count)")
@@ -370,7 +389,7 @@ def build_parser() -> argparse.ArgumentParser:
     cache.set_defaults(run=cmd_cache)
 
     ev = sub.add_parser("eval", help="NAVSIM-style open-loop evaluation on a scene cache")
-    ev.add_argument("--policy", required=True, help=POLICY_HELP)
+    _add_policy_arguments(ev)
     ev.add_argument("--cache", required=True, help="a folder built by 'simbench cache build'")
     ev.add_argument("--preset", default="navsim-v1.1", choices=sorted(PRESETS))
     ev.add_argument("--workers", type=int, default=os.cpu_count() or 1)
@@ -414,7 +433,8 @@ def cmd_plugin(args, group: str, noun: str) -> int:
     ``main(argv) -> int`` (the core never imports a policy or the reward service directly)."""
     known = _plugins(group)
     if args.name not in known:
-        print(f"simbench {args.command}: unknown {noun} {args.name!r}; known: {', '.join(sorted(known)) or 'none'}", file=sys.stderr)
+        listed = ", ".join(sorted(known)) or "none"
+        print(f"simbench {args.command}: unknown {noun} {args.name!r}; known: {listed}", file=sys.stderr)
         return 2
     return int(known[args.name].load()(list(args.args)) or 0)
 

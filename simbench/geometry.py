@@ -6,7 +6,10 @@ counter-clockwise from +x. Every function broadcasts over leading axes.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+from numba import njit
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
@@ -107,26 +110,156 @@ def polyline_project(points: np.ndarray, polyline: np.ndarray) -> tuple[np.ndarr
 
     Returns ``(arc_length, distance)``, each of shape ``(...)``, in metres. Ties go to the first
     segment, as shapely's ``project`` does. A single-vertex polyline projects everything to 0.
+    To project onto one polyline many times, build its :class:`PolylineIndex` once.
+
+    >>> arc, dist = polyline_project(np.array([[1.0, 1.0], [3.0, -0.5]]), np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]]))
+    >>> arc.tolist(), dist.tolist()
+    ([1.0, 2.0], [1.0, 1.118033988749895])
     """
-    points = np.asarray(points, dtype=np.float64)
-    polyline = np.asarray(polyline, dtype=np.float64)
-    if len(polyline) < 2:
-        dist = np.linalg.norm(points - polyline[0], axis=-1)
-        return np.zeros(points.shape[:-1]), dist
-    start, seg = polyline[:-1], np.diff(polyline, axis=0)  # (S, 2)
-    seg_len2 = np.einsum("sk,sk->s", seg, seg)
-    seg_len = np.sqrt(seg_len2)
-    cum = np.concatenate([[0.0], np.cumsum(seg_len)])
-    rel = points[..., None, :] - start  # (..., S, 2)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.where(seg_len2 > 0, np.einsum("...sk,sk->...s", rel, seg) / seg_len2, 0.0)
-    u = np.clip(u, 0.0, 1.0)
-    nearest = start + u[..., None] * seg
-    dist2 = np.sum((points[..., None, :] - nearest) ** 2, axis=-1)
-    best = np.argmin(dist2, axis=-1)
-    u_best = np.take_along_axis(u, best[..., None], axis=-1)[..., 0]
-    arc = cum[best] + u_best * seg_len[best]
-    dist = np.sqrt(np.take_along_axis(dist2, best[..., None], axis=-1)[..., 0])
+    return PolylineIndex.build(polyline).project(points)
+
+
+@dataclass(frozen=True, slots=True)
+class PolylineIndex:
+    """A polyline ``(S+1, 2)`` with its segments bucketed in a uniform grid of ``cell``-metre squares (CSR
+    layout), so that projecting a point examines only the segments near it.
+
+    :meth:`project` gives exactly what the brute force over every (point, segment) pair gives: the same
+    per-pair arithmetic, and it stops growing the searched square of cells only once every segment
+    outside it is provably farther than the best one found (with a margin far above rounding), so every
+    segment that could tie is examined and ties still go to the first.
+    """
+
+    polyline: np.ndarray
+    cum: np.ndarray  # (S+1,) arc length at each vertex [m]
+    origin: np.ndarray  # (2,) lower-left corner of the grid [m]
+    cell: float
+    shape: tuple[int, int]
+    cell_start: np.ndarray  # (nx * ny + 1,) CSR offsets into cell_segments
+    cell_segments: np.ndarray
+
+    @staticmethod
+    def build(polyline: np.ndarray, cell: float | None = None) -> "PolylineIndex":
+        """Index ``polyline`` ``(P, 2)``; ``cell`` defaults to four median segment lengths, at least 1/512 of the extent."""
+        line = np.ascontiguousarray(polyline, dtype=np.float64)
+        if line.ndim != 2 or line.shape[1] != 2 or len(line) == 0:
+            raise ValueError(f"polyline: expected points of shape (P>=1, 2), got {line.shape}")
+        seg_len = np.sqrt(np.sum(np.diff(line, axis=0) ** 2, axis=-1))
+        cum = np.concatenate([[0.0], np.cumsum(seg_len)])
+        lo, hi = line.min(axis=0), line.max(axis=0)
+        extent = float(np.max(hi - lo))
+        if cell is None:
+            cell = max(4.0 * float(np.median(seg_len)) if len(seg_len) else 1.0, extent / 512.0, 1e-6)
+        shape = tuple(int(v) for v in np.floor((hi - lo) / cell).astype(np.int64) + 1)
+        cell_start, cell_segments = _bucket_segments(line, lo, float(cell), shape[0], shape[1])
+        return PolylineIndex(line, cum, lo, float(cell), shape, cell_start, cell_segments)
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(arc_length, distance)`` [m] of ``points`` ``(..., 2)``, each ``(...)``, as :func:`polyline_project`."""
+        points = np.asarray(points, dtype=np.float64)
+        if points.shape[-1:] != (2,):
+            raise ValueError(f"points: expected shape (..., 2), got {points.shape}")
+        if len(self.polyline) < 2:
+            return np.zeros(points.shape[:-1]), np.linalg.norm(points - self.polyline[0], axis=-1)
+        flat = np.ascontiguousarray(points.reshape(-1, 2))
+        nx, ny = self.shape
+        arc, dist = _project(flat, self.polyline, self.cum, self.origin, self.cell, nx, ny, self.cell_start, self.cell_segments)
+        return arc.reshape(points.shape[:-1]), dist.reshape(points.shape[:-1])
+
+
+@njit(cache=True)
+def _bucket_segments(line, origin, cell, nx, ny):
+    """CSR lists of the segments whose bounding box touches each cell (cell id = ix * ny + iy)."""
+    s_count = len(line) - 1
+    lo = np.empty((s_count, 2), np.int64)
+    hi = np.empty((s_count, 2), np.int64)
+    counts = np.zeros(nx * ny + 1, np.int64)
+    for i in range(s_count):
+        for k in range(2):
+            a = (min(line[i, k], line[i + 1, k]) - origin[k]) / cell
+            b = (max(line[i, k], line[i + 1, k]) - origin[k]) / cell
+            lo[i, k] = max(int(np.floor(a)) - 1 if a - np.floor(a) < 1e-9 else int(np.floor(a)), 0)
+            hi[i, k] = min(int(np.floor(b)) + 1 if np.ceil(b) - b < 1e-9 else int(np.floor(b)), (nx, ny)[k] - 1)
+        for ix in range(lo[i, 0], hi[i, 0] + 1):
+            for iy in range(lo[i, 1], hi[i, 1] + 1):
+                counts[ix * ny + iy + 1] += 1
+    start = np.cumsum(counts)
+    fill = start[:-1].copy()
+    segments = np.empty(start[-1], np.int64)
+    for i in range(s_count):
+        for ix in range(lo[i, 0], hi[i, 0] + 1):
+            for iy in range(lo[i, 1], hi[i, 1] + 1):
+                segments[fill[ix * ny + iy]] = i
+                fill[ix * ny + iy] += 1
+    return start, segments
+
+
+@njit(cache=True, inline="always")
+def _pair(px, py, line, i):
+    """(squared distance, clipped parameter u) of point p to segment i: the brute force's arithmetic, step by step."""
+    sx, sy = line[i, 0], line[i, 1]
+    dx, dy = line[i + 1, 0] - sx, line[i + 1, 1] - sy
+    len2 = dx * dx + dy * dy
+    u = ((px - sx) * dx + (py - sy) * dy) / len2 if len2 > 0 else 0.0
+    u = min(max(u, 0.0), 1.0)
+    ex = px - (sx + u * dx)
+    ey = py - (sy + u * dy)
+    return ex * ex + ey * ey, u
+
+
+@njit(cache=True)
+def _scan_cell(px, py, line, cell_start, cell_segments, c, best, best_d2, best_u):
+    for k in range(cell_start[c], cell_start[c + 1]):
+        i = cell_segments[k]
+        d2, u = _pair(px, py, line, i)
+        if best < 0 or d2 < best_d2 or (d2 == best_d2 and i < best):
+            best, best_d2, best_u = i, d2, u
+    return best, best_d2, best_u
+
+
+@njit(cache=True)
+def _project(points, line, cum, origin, cell, nx, ny, cell_start, cell_segments):
+    n = len(points)
+    arc = np.empty(n)
+    dist = np.empty(n)
+    for p in range(n):
+        px, py = points[p, 0], points[p, 1]
+        best, best_d2, best_u = -1, np.inf, 0.0
+        if np.isfinite(px) and np.isfinite(py):
+            cx = int(min(max(np.floor((px - origin[0]) / cell), -1e9), 1e9))
+            cy = int(min(max(np.floor((py - origin[1]) / cell), -1e9), 1e9))
+            r = 0
+            while True:  # examine the ring of cells at Chebyshev distance r from (cx, cy)
+                y0, y1 = max(cy - r, 0), min(cy + r, ny - 1)
+                for ix in range(max(cx - r, 0), min(cx + r, nx - 1) + 1):
+                    if ix == cx - r or ix == cx + r:
+                        for iy in range(y0, y1 + 1):
+                            best, best_d2, best_u = _scan_cell(px, py, line, cell_start, cell_segments, ix * ny + iy,
+                                                               best, best_d2, best_u)
+                    else:
+                        for iy in (cy - r, cy + r):
+                            if 0 <= iy < ny:
+                                best, best_d2, best_u = _scan_cell(px, py, line, cell_start, cell_segments, ix * ny + iy,
+                                                                   best, best_d2, best_u)
+                if cx - r <= 0 and cy - r <= 0 and cx + r >= nx - 1 and cy + r >= ny - 1:
+                    break  # every cell examined
+                # Every segment not examined yet lies outside the square of cells cx +- r, cy +- r.
+                gap = min(px - (origin[0] + (cx - r) * cell), origin[0] + (cx + r + 1) * cell - px,
+                          py - (origin[1] + (cy - r) * cell), origin[1] + (cy + r + 1) * cell - py)
+                if best >= 0 and np.sqrt(best_d2) * (1.0 + 1e-9) + 1e-6 < gap:
+                    break
+                r += 1
+        else:  # NaN or inf: numpy's argmin takes the first NaN, else the first minimum
+            for i in range(len(line) - 1):
+                d2, u = _pair(px, py, line, i)
+                if np.isnan(d2):
+                    best, best_d2, best_u = i, d2, u
+                    break
+                if best < 0 or d2 < best_d2:
+                    best, best_d2, best_u = i, d2, u
+        dx, dy = line[best + 1, 0] - line[best, 0], line[best + 1, 1] - line[best, 1]
+        arc[p] = cum[best] + best_u * np.sqrt(dx * dx + dy * dy)
+        dist[p] = np.sqrt(best_d2)
     return arc, dist
 
 

@@ -9,10 +9,14 @@ The pipeline, whose order the data dependencies fix:
    would scored alone with the reference (NAVSIM normalises by the max over the whole call);
 4. EC against the previous plans' simulated states, when given;
 5. the human filter, then ``prod(multipliers) * weighted mean``.
+
+A :class:`PreparedScene` runs steps 1-3 for the reference and human rows once; scoring with it then
+simulates only the plan rows, with bit-identical results.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass
 
@@ -28,6 +32,8 @@ from simbench.tracking import Tracker, initial_state
 from simbench.trajectory import NUM_STATES, Trajectory, resample_plan
 
 EC_SHIFT = 5  # steps between consecutive plans (0.5 s), NAVSIM's and the default
+#: Preset fields that may differ between a PreparedScene's preset and the one it scores under.
+_FREE_FIELDS = ("name", "score_name", "weights")
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,10 +73,75 @@ class Scores:
         return out
 
 
+@dataclass(frozen=True, slots=True)
+class _Rows:
+    """Per-row results of step 2 for R simulated rows: sub-metrics, first steps, raw progress [m], the
+    product of the multipliers ``(R,)`` and the states ``(R, 41, 11)``."""
+
+    raw: dict[str, np.ndarray]
+    first: dict[str, np.ndarray]
+    progress: np.ndarray
+    multiplier: np.ndarray
+    states: np.ndarray
+
+    def take(self, rows: slice) -> "_Rows":
+        return _Rows(
+            {k: v[rows] for k, v in self.raw.items()}, {k: v[rows] for k, v in self.first.items()},
+            self.progress[rows], self.multiplier[rows], self.states[rows],
+        )
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class PreparedScene:
+    """One scene made ready to score many plan groups under one preset: the reference (PDM-Closed) row
+    and, for a preset with the human filter, the human row are simulated and scored once, here.
+
+    ``reference_progress``: the reference's masked progress (raw progress [m] times the product of the
+    multipliers; NAVSIM's EP denominator), ``None`` for a scene without a reference. ``human``: the
+    human row's raw sub-scores (the human filter's input), ``None`` when the filter does not apply.
+    Build it with :meth:`build`; :func:`score_trajectories` accepts it in place of the scene.
+    """
+
+    index: SceneIndex
+    preset: Preset
+    reference_progress: float | None
+    human: dict[str, float] | None
+
+    @staticmethod
+    def build(scene: Scene | SceneIndex, preset: Preset | str = "navsim-v1.1") -> "PreparedScene":
+        """Index ``scene`` (unless given a SceneIndex), then simulate and score its reference and human rows."""
+        p = get_preset(preset)
+        index = scene if isinstance(scene, SceneIndex) else SceneIndex.build(scene)
+        s = index.scene
+        extras = [t for t in (s.reference, s.human if _uses_human(p, s) else None) if t is not None]
+        if not extras:
+            return PreparedScene(index, p, None, None)
+        names = tuple(dict.fromkeys(p.metric_names + p.filterable))
+        rows = _score_rows(index, p, _simulate(index, extras), names)
+        reference = None
+        if s.reference is not None:
+            reference = float(rows.progress[0] * rows.multiplier[0])
+        human = None
+        if _uses_human(p, s):
+            raw = dict(rows.raw)
+            raw["ep"] = _normalised_progress(rows.progress[-1:], rows.multiplier[-1:], None, p)
+            human = {n: float(v[-1]) for n, v in raw.items()}
+        return PreparedScene(index, p, reference, human)
+
+    def _check_preset(self, preset: Preset) -> None:
+        """Raise ValueError unless ``preset`` scores rows as this scene's preset does (weights and names may differ)."""
+        mine = dataclasses.replace(self.preset, **{f: getattr(preset, f) for f in _FREE_FIELDS})
+        if mine != preset:
+            raise ValueError(
+                f"preset: this PreparedScene was built for {self.preset.name!r}, which scores the reference and human "
+                f"rows differently from {preset.name!r} (only weights and names may differ); build one per preset"
+            )
+
+
 def score_trajectories(
-    scene: Scene | SceneIndex,
+    scene: Scene | SceneIndex | PreparedScene,
     trajectories: Trajectory,
-    preset: Preset | str = "navsim-v1.1",
+    preset: Preset | str | None = None,
     *,
     previous_states: np.ndarray | None = None,
     previous_shift: int = EC_SHIFT,
@@ -78,44 +149,81 @@ def score_trajectories(
 ) -> Scores:
     """Score plans ``(G, K, 3)`` (rear axle, ego frame at t0) in ``scene`` under ``preset``.
 
+    ``preset`` defaults to a PreparedScene's own, else ``"navsim-v1.1"``. Given a
+    :class:`PreparedScene`, only the G plan rows are simulated; the results are bit-identical to
+    scoring with the Scene or its SceneIndex (where the reference and human rows join the plans in one
+    tracker call).
     ``previous_states`` ``(G, 41, 11)`` or ``(1, 41, 11)``: the simulated states of the plans made
     ``previous_shift`` steps (0.1 s each; NAVSIM: 5) earlier (``Scores.states`` of that call), for EC.
     ``ep_normalisation``: ``"reference"``
     (each plan against the reference alone: the value it would get scored alone) or ``"batch"``
     (NAVSIM's scorer on a set of proposals: against the best of all plans and the reference, as
     PDM-Closed selects among its proposals).
+
+    Rows are independent: a plan gets the same states, sub-scores and first steps whatever else is in
+    the call, with one exception, EP under ``ep_normalisation="batch"`` (the maximum over the call's
+    plans). The collision broad phase bounds all plans of a time step together, but it only prunes
+    candidates and every surviving pair is decided per plan, so NC and TTC stay per plan.
     """
     if ep_normalisation not in ("reference", "batch"):
         raise ValueError(f"ep_normalisation: expected 'reference' or 'batch', got {ep_normalisation!r}")
-    p = get_preset(preset)
-    index = scene if isinstance(scene, SceneIndex) else SceneIndex.build(scene)
-    g = trajectories.num_trajectories
+    batch = ep_normalisation == "batch"
+    if isinstance(scene, PreparedScene):
+        p = scene.preset if preset is None else get_preset(preset)
+        scene._check_preset(p)
+        index = scene.index
+        rows = _score_rows(index, p, _simulate(index, [trajectories]), p.metric_names)
+        reference, human = scene.reference_progress, scene.human
+    else:
+        p = get_preset("navsim-v1.1" if preset is None else preset)
+        index = scene if isinstance(scene, SceneIndex) else SceneIndex.build(scene)
+        rows, reference, human = _score_with_extras(index, p, trajectories)
+    raw, first = dict(rows.raw), dict(rows.first)
+    raw["ep"] = _normalised_progress(rows.progress, rows.multiplier, reference, p, batch=batch)
+    if previous_states is not None and "ec" in dict(p.weights):
+        ec = extended_comfort(rows.states, np.broadcast_to(previous_states, rows.states.shape), previous_shift)
+        raw["ec"], first["ec"] = ec.value, ec.first_step
+    filtered = _human_filter(raw, human, p)
+    return Scores(p.name, raw, filtered, first, combine(filtered, p), rows.progress, rows.states)
+
+
+def _uses_human(p: Preset, scene: Scene) -> bool:
+    return p.human_filter and scene.human is not None
+
+
+def _score_with_extras(index: SceneIndex, p: Preset, plans: Trajectory) -> tuple[_Rows, float | None, dict | None]:
+    """The Scene path: plans, reference and human rows in one tracker call; the plan rows, the
+    reference's masked progress and the human row's raw sub-scores."""
+    s = index.scene
+    g = plans.num_trajectories
+    use_human = _uses_human(p, s)
+    extras = [t for t in (s.reference, s.human if use_human else None) if t is not None]
+    rows = _score_rows(index, p, _simulate(index, [plans] + extras), p.metric_names)
+    reference = float(rows.progress[g] * rows.multiplier[g]) if s.reference is not None else None
+    human = None
+    if use_human:
+        raw = dict(rows.raw)
+        raw["ep"] = _normalised_progress(rows.progress[-1:], rows.multiplier[-1:], None, p)
+        human = {n: float(v[-1]) for n, v in raw.items()}
+    return rows.take(slice(0, g)), reference, human
+
+
+def _simulate(index: SceneIndex, plans: list[Trajectory]) -> np.ndarray:
+    """States ``(R, 41, 11)`` of ``plans`` (ego frame at t0), all rows in one tracker call."""
     s = index.scene
     tracker = _tracker_for(s.ego.vehicle.wheel_base)
-    use_human = p.human_filter and s.human is not None
     start = initial_state(s.ego.pose, s.ego.velocity[0], s.ego.acceleration[0], s.ego.velocity[1], s.ego.acceleration[1])
-    plans = [resample_plan(trajectories, s.ego.pose, NUM_STATES, tracker.step)]
-    for extra in (s.reference, s.human if use_human else None):
-        if extra is not None:
-            plans.append(resample_plan(extra, s.ego.pose, NUM_STATES, tracker.step))
-    states = tracker.simulate(np.concatenate(plans), start)
-    rollout = EgoRollout.build(states, index)
+    world = [resample_plan(t, s.ego.pose, NUM_STATES, tracker.step) for t in plans]
+    return tracker.simulate(world[0] if len(world) == 1 else np.concatenate(world), start)
 
-    names = [n for n in p.metric_names if n in METRICS]
-    results = {n: METRICS[n](rollout, index, p) for n in names}
+
+def _score_rows(index: SceneIndex, p: Preset, states: np.ndarray, names: tuple[str, ...]) -> _Rows:
+    """Step 2 for every row of ``states``: the registered metrics among ``names``, raw progress and the multiplier."""
+    rollout = EgoRollout.build(states, index)
+    results = {n: METRICS[n](rollout, index, p) for n in names if n in METRICS}
     raw = {n: r.value for n, r in results.items()}
-    first = {n: r.first_step for n, r in results.items()}
-    progress = raw_progress(rollout, index)
     multiplier = np.prod([raw[n] for n in p.multipliers], axis=0)
-    ref = g if s.reference is not None else None
-    raw["ep"] = _normalised_progress(progress, multiplier, ref, g, p, batch=ep_normalisation == "batch")
-    if previous_states is not None and "ec" in dict(p.weights):
-        ec = extended_comfort(states[:g], np.broadcast_to(previous_states, states[:g].shape), previous_shift)
-        raw["ec"], first["ec"] = ec.value, ec.first_step
-    agent = {n: v[:g] for n, v in raw.items()}
-    first = {n: v[:g] for n, v in first.items()}
-    filtered = _human_filter(agent, raw, p, human_row=len(states) - 1 if use_human else None)
-    return Scores(p.name, agent, filtered, first, combine(filtered, p), progress[:g], states[:g])
+    return _Rows(raw, {n: r.first_step for n, r in results.items()}, raw_progress(rollout, index), multiplier, states)
 
 
 @functools.lru_cache(maxsize=8)
@@ -125,16 +233,16 @@ def _tracker_for(wheel_base: float) -> Tracker:
 
 
 def _normalised_progress(
-    progress: np.ndarray, multiplier: np.ndarray, ref: int | None, g: int, p: Preset, batch: bool = False
+    progress: np.ndarray, multiplier: np.ndarray, reference: float | None, p: Preset, batch: bool = False
 ) -> np.ndarray:
-    """EP for all rows; plan rows ``0..g-1`` against the reference row ``ref`` only (or alone without
-    one), or with ``batch`` against the best of the plans and the reference."""
+    """EP of rows with raw ``progress`` [m] and multiplier product ``multiplier``: each against the
+    reference's masked progress ``reference`` only (or against itself without one), or with ``batch``
+    against the best of all rows and the reference."""
     masked = progress * multiplier
     if batch:
-        best = np.full_like(masked, masked[: g + (ref is not None)].max())
+        best = np.full_like(masked, masked.max() if reference is None else max(masked.max(), reference))
     else:
-        best = masked if ref is None else np.maximum(masked, masked[ref])
-    best[g:] = masked[g:]  # reference and human rows normalise against themselves
+        best = masked if reference is None else np.maximum(masked, reference)
     above = best > p.progress_threshold
     with np.errstate(invalid="ignore", divide="ignore"):
         if p.ep_masked:
@@ -144,10 +252,11 @@ def _normalised_progress(
     return ep
 
 
-def _human_filter(agent: dict, raw: dict, p: Preset, human_row: int | None) -> dict:
-    if human_row is None:
-        return dict(agent)
-    return {n: np.where(raw[n][human_row] == 0.0, 1.0, v) if n in p.filterable else v for n, v in agent.items()}
+def _human_filter(raw: dict, human: dict | None, p: Preset) -> dict:
+    """Sub-scores in ``p.filterable`` become 1 where the human's own (``human``, per name) is exactly 0."""
+    if human is None:
+        return dict(raw)
+    return {n: np.where(human[n] == 0.0, 1.0, v) if n in p.filterable else v for n, v in raw.items()}
 
 
 def combine(sub: dict[str, np.ndarray], p: Preset) -> np.ndarray:

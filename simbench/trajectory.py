@@ -11,10 +11,12 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
+from numba import njit
 
-from simbench.geometry import to_world, unwrap_angles, wrap_angle
+from simbench.geometry import to_world
 from simbench.states import STEP
 
 #: NAVSIM's default sampling: 8 poses at 0.5 s (4 s).
@@ -86,15 +88,56 @@ def resample_plan(
     repeat its last pose (NAVSIM clips them).
     """
     ego_pose = np.asarray(ego_pose, dtype=np.float64)
-    world = to_world(trajectory.poses, ego_pose)  # (G, K, 3)
-    g = world.shape[0]
-    first = np.broadcast_to(ego_pose, (g, 1, 3)) if trajectory.start is None else to_world(trajectory.start, ego_pose)[:, None]
-    knots = np.concatenate([first, world], axis=1)  # (G, K+1, 3)
-    knots[..., 2] = unwrap_angles(knots[..., 2], axis=-1)
-    t = np.minimum(np.arange(num_states) * step, trajectory.duration)
-    position = t / trajectory.interval
-    lower = np.minimum(np.floor(position + 1e-9).astype(np.int64), knots.shape[1] - 2)
-    frac = (position - lower)[None, :, None]
-    out = knots[:, lower] * (1.0 - frac) + knots[:, lower + 1] * frac
-    out[..., 2] = wrap_angle(out[..., 2])
+    c, s = np.cos(ego_pose[..., 2]), np.sin(ego_pose[..., 2])  # the rotation to_world applies, computed as it does
+    first = np.broadcast_to(ego_pose, (trajectory.num_trajectories, 3)) if trajectory.start is None else to_world(
+        trajectory.start, ego_pose)
+    lower, frac = _knot_weights(trajectory.poses.shape[1] + 1, float(trajectory.interval), num_states, float(step))
+    return _resample(trajectory.poses, np.ascontiguousarray(first), ego_pose, float(c), float(s), lower, frac)
+
+
+@lru_cache(maxsize=64)
+def _knot_weights(num_knots: int, interval: float, num_states: int, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """For each query time, the lower knot ``(num_states,)`` int64 and the weight of the upper one ``(num_states,)``."""
+    t = np.minimum(np.arange(num_states) * step, (num_knots - 1) * interval)
+    position = t / interval
+    lower = np.minimum(np.floor(position + 1e-9).astype(np.int64), num_knots - 2)
+    frac = position - lower
+    lower.setflags(write=False)
+    frac.setflags(write=False)
+    return lower, frac
+
+
+@njit(cache=True, inline="always")
+def _wrap(angle):
+    wrapped = (angle + math.pi) % (2.0 * math.pi) - math.pi
+    return wrapped - 2.0 * math.pi if wrapped >= math.pi else wrapped
+
+
+@njit(cache=True)
+def _resample(local, first, origin, c, s, lower, frac):
+    """The loop form of: knots = [first, to_world(local)], headings unwrapped along each row, then interpolated
+    at (lower, frac) and wrapped; each element is computed with the same operations, in the same order, as the
+    numpy formulation (``to_world``, ``unwrap_angles``, ``wrap_angle``), so the result is bit-identical."""
+    g_count, k_count = local.shape[0], local.shape[1]
+    knots = np.empty((k_count + 1, 3))
+    out = np.empty((g_count, len(lower), 3))
+    for g in range(g_count):
+        knots[0, 0], knots[0, 1], knots[0, 2] = first[g, 0], first[g, 1], first[g, 2]
+        for k in range(k_count):
+            lx, ly = local[g, k, 0], local[g, k, 1]
+            knots[k + 1, 0] = origin[0] + c * lx - s * ly
+            knots[k + 1, 1] = origin[1] + s * lx + c * ly
+            knots[k + 1, 2] = _wrap(origin[2] + local[g, k, 2])
+        adjust = 0.0
+        previous = knots[0, 2]
+        for k in range(1, k_count + 1):
+            angle = knots[k, 2]
+            adjust += np.rint((angle - previous) / (2.0 * np.pi))
+            previous = angle
+            knots[k, 2] = angle - 2.0 * np.pi * adjust
+        for i in range(len(lower)):
+            lo, f = lower[i], frac[i]
+            for j in range(3):
+                out[g, i, j] = knots[lo, j] * (1.0 - f) + knots[lo + 1, j] * f
+            out[g, i, 2] = _wrap(out[g, i, 2])
     return out

@@ -27,7 +27,7 @@ EXAMPLE = Path(scenarios.__file__).parent / "examples" / "lead_vehicle.json"
 def _pdm_cache(folder: Path, preset: str, version: str = PDMClosed.version) -> Path:
     """A one-scene cache whose cache.json says PDM-Closed ``version`` planned its references under ``preset``."""
     scene = load_scene(EXAMPLE)
-    scene = replace(scene, reference=PDMClosed(preset).plan(observation_from_scene(scene)))
+    scene = replace(scene, reference=PDMClosed(PDMClosed.Options(preset=preset)).plan(observation_from_scene(scene)))
     write_scene_cache(folder, [scene])
     meta = json.loads((folder / "cache.json").read_text())
     meta["options"].update(reference_policy="pdm_closed", reference_preset=preset, reference_version=version)
@@ -43,7 +43,7 @@ def test_an_eval_normalises_ep_by_pdm_closed_planned_under_its_own_preset(tmp_pa
     note = json.loads((tmp_path / "out" / "config.json").read_text())["references"]
     scene = SceneCache(cache).load(record["scene_id"])
     obs = observation_from_scene(scene)
-    expected_reference = PDMClosed(preset).plan(obs)
+    expected_reference = PDMClosed(PDMClosed.Options(preset=preset)).plan(obs)
     if preset == "navsim-v1.1":
         assert note == "pdm_closed from the cache (planned under navsim-v1.1)"
     else:

@@ -8,13 +8,30 @@ It is the EP reference NAVSIM normalises against, and a strong rule-based baseli
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from policies.pdm_closed.forecast import forecast_scene
 from policies.pdm_closed.proposals import CORRECTED, LATERAL_OFFSETS, NAVSIM, SPEED_FRACTIONS, Quirks, proposals
-from simbench import STEP, Observation, ScenarioInfo, SceneIndex, Trajectory, polyline_project, score_trajectories
+from simbench import PRESETS, STEP, Observation, ScenarioInfo, SceneIndex, Trajectory, polyline_project, score_trajectories
 
-__all__ = ["LATERAL_OFFSETS", "PDMClosed", "PDMClosedCorrected", "SPEED_FRACTIONS", "current_speed_limit"]
+__all__ = ["LATERAL_OFFSETS", "PDMClosed", "PDMClosedCorrected", "PDMClosedOptions", "SPEED_FRACTIONS", "current_speed_limit"]
+
+
+@dataclass(frozen=True, slots=True)
+class PDMClosedOptions:
+    """``preset``: the scorer that picks among the proposals (NAVSIM's metric cache uses the version's own:
+    navsim-v1.1 for PDMS, navsim-v2.2 for EPDMS). ``num_poses``: poses per proposal, at 0.1 s (40: 4 s)."""
+
+    preset: str = "navsim-v1.1"
+    num_poses: int = 40
+
+    def __post_init__(self) -> None:
+        if self.preset not in PRESETS:
+            raise ValueError(f"preset: expected one of {', '.join(sorted(PRESETS))}, got {self.preset!r}")
+        if self.num_poses < 1:
+            raise ValueError(f"num_poses: expected at least 1, got {self.num_poses}")
 
 
 def current_speed_limit(obs: Observation) -> float:
@@ -29,14 +46,19 @@ def current_speed_limit(obs: Observation) -> float:
 
 
 class PDMClosed:
-    """``preset``: the scorer that picks among the proposals (NAVSIM's metric cache uses the version's own:
-    navsim-v1.1 for PDMS, navsim-v2.2 for EPDMS). ``quirks``: which NAVSIM bugs to reproduce."""
+    """``options``: :class:`PDMClosedOptions` (the preset that picks, the proposals' length). ``quirks``: which NAVSIM
+    bugs to reproduce."""
 
     name = "pdm_closed"
     version = "2"
+    Options = PDMClosedOptions
 
-    def __init__(self, preset: str = "navsim-v1.1", num_poses: int = 40, quirks: Quirks = NAVSIM):
-        self.preset, self.num_poses, self.quirks = preset, num_poses, quirks
+    def __init__(self, options: PDMClosedOptions | None = None, quirks: Quirks = NAVSIM):
+        if options is not None and not isinstance(options, PDMClosedOptions):
+            raise TypeError(f"{type(self).__name__}: options: expected PDMClosedOptions (e.g. PDMClosed.Options(preset=...)), "
+                            f"got {type(options).__name__}")
+        self.options = options if options is not None else PDMClosedOptions()
+        self.preset, self.num_poses, self.quirks = self.options.preset, self.options.num_poses, quirks
         self.last_scores = None  # the Scores of the latest call, for inspection
 
     def reset(self, scenario: ScenarioInfo) -> None:
@@ -72,5 +94,5 @@ class PDMClosedCorrected(PDMClosed):
 
     name = "pdm_closed_corrected"
 
-    def __init__(self, preset: str = "navsim-v1.1", num_poses: int = 40):
-        super().__init__(preset, num_poses, CORRECTED)
+    def __init__(self, options: PDMClosedOptions | None = None):
+        super().__init__(options, CORRECTED)

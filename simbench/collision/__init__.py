@@ -1,4 +1,4 @@
-"""Collision checks: a numpy broad phase, then FCL's exact narrow phase on the survivors."""
+"""Collision checks: a compiled (numba) broad phase, then FCL's exact narrow phase on the survivors."""
 
 from simbench.collision.broadphase import candidate_pairs
 from simbench.collision.narrowphase import BoxCollider, PolygonCollider, rotations

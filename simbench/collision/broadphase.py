@@ -1,14 +1,22 @@
-"""Vectorised broad phase: which (ego box, agent box) pairs can touch.
+"""Compiled broad phase: which (ego box, agent box) pairs can touch.
 
 Three conservative filters, each a necessary condition for overlap, so no overlapping pair is ever
 dropped: (1) per slot, agents whose bounding circle misses the box around every proposal's circle;
-(2) bounding circles per pair; (3) the separating-axis test on the ego box's own two axes. What
-survives goes to FCL's exact narrow phase.
+(2) bounding circles per pair; (3) the separating-axis test on the four axes of the two rectangles,
+where a pair is dropped only when an axis separates the boxes by more than ``SEPARATION_MARGIN``
+(far above rounding, so every pair FCL could call touching survives). What survives goes to FCL's
+exact narrow phase. Compiled with numba: as numpy calls this was the scorer's largest per-call
+overhead for small groups.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
+
+SEPARATION_MARGIN = 1e-5  # [m] a separating gap below this is left for FCL to decide
 
 
 def candidate_pairs(
@@ -20,39 +28,83 @@ def candidate_pairs(
     agent_half: np.ndarray,
     agent_valid: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Candidate ``(g, s, n)`` triples.
+    """Candidate ``(g, s, n)`` triples, each ``(K,)`` int64, sorted by g, then s, then n.
 
     ``ego_center`` (G, S, 2) and ``ego_heading`` (G, S) are ego boxes per proposal g and slot s (a
     time step, or a time step and a projection offset); ``agent_center`` (S, N, 2),
     ``agent_heading`` (S, N) and ``agent_valid`` (S, N) are the agents in the frame each slot reads;
     ``agent_half`` (N, 2) holds half lengths and widths; ``ego_half`` the ego's.
     """
-    g_count, s_count = ego_heading.shape
-    ego_radius = float(np.hypot(*ego_half))
-    agent_radius = np.hypot(agent_half[:, 0], agent_half[:, 1])  # (N,)
-    reach = ego_radius + agent_radius
-    # (1) slot-level box around all proposals' centres.
-    lo = ego_center.min(axis=0)  # (S, 2)
-    hi = ego_center.max(axis=0)
-    gap = np.maximum(lo[:, None, :] - agent_center, 0.0) + np.maximum(agent_center - hi[:, None, :], 0.0)
-    near = agent_valid & (np.einsum("snk,snk->sn", gap, gap) <= reach**2)
-    s_idx, n_idx = np.nonzero(near)
-    if len(s_idx) == 0:
+    g_count, s_count = np.shape(ego_heading)
+    n_count = len(agent_half)
+    if g_count * s_count * n_count == 0:
         empty = np.zeros(0, np.int64)
-        return empty, empty, empty
-    # (2) circles, for every proposal against each surviving (slot, agent).
-    d = ego_center[:, s_idx, :] - agent_center[s_idx, n_idx][None]  # (G, K, 2)
-    close = np.einsum("gkc,gkc->gk", d, d) <= reach[n_idx] ** 2
-    g_hit, k_hit = np.nonzero(close)
-    s_hit, n_hit = s_idx[k_hit], n_idx[k_hit]
-    # (3) separation along the ego's own axes (two of the four separating axes of two rectangles).
-    dx = agent_center[s_hit, n_hit] - ego_center[g_hit, s_hit]
-    h = ego_heading[g_hit, s_hit]
-    c, s = np.cos(h), np.sin(h)
-    rel = agent_heading[s_hit, n_hit] - h
-    cr, sr = np.abs(np.cos(rel)), np.abs(np.sin(rel))
-    a_half, b_half = agent_half[n_hit, 0], agent_half[n_hit, 1]
-    along = np.abs(dx[:, 0] * c + dx[:, 1] * s) <= ego_half[0] + a_half * cr + b_half * sr
-    across = np.abs(-dx[:, 0] * s + dx[:, 1] * c) <= ego_half[1] + a_half * sr + b_half * cr
-    keep = along & across
-    return g_hit[keep], s_hit[keep], n_hit[keep]
+        return empty, empty, empty.copy()
+    return _candidate_pairs(
+        np.ascontiguousarray(ego_center, dtype=np.float64).reshape(g_count, s_count, 2),
+        np.ascontiguousarray(ego_heading, dtype=np.float64),
+        float(ego_half[0]),
+        float(ego_half[1]),
+        np.ascontiguousarray(agent_center, dtype=np.float64).reshape(s_count, n_count, 2),
+        np.ascontiguousarray(agent_heading, dtype=np.float64),
+        np.ascontiguousarray(agent_half, dtype=np.float64),
+        np.ascontiguousarray(agent_valid, dtype=np.bool_),
+        SEPARATION_MARGIN,
+    )
+
+
+@njit(cache=True)
+def _candidate_pairs(ego_center, ego_heading, ego_hl, ego_hw, agent_center, agent_heading, agent_half, agent_valid, margin):
+    g_count, s_count = ego_heading.shape
+    n_count = agent_half.shape[0]
+    ego_radius = math.sqrt(ego_hl * ego_hl + ego_hw * ego_hw)
+    reach = np.empty(n_count)
+    for n in range(n_count):
+        reach[n] = ego_radius + math.sqrt(agent_half[n, 0] ** 2 + agent_half[n, 1] ** 2) + margin
+    # (1) per slot, the agents near the box around all proposals' centres, as CSR lists.
+    near_start = np.zeros(s_count + 1, np.int64)
+    near = np.empty(s_count * n_count, np.int64)
+    count = 0
+    for s in range(s_count):
+        lo_x = hi_x = ego_center[0, s, 0]
+        lo_y = hi_y = ego_center[0, s, 1]
+        for g in range(1, g_count):
+            lo_x, hi_x = min(lo_x, ego_center[g, s, 0]), max(hi_x, ego_center[g, s, 0])
+            lo_y, hi_y = min(lo_y, ego_center[g, s, 1]), max(hi_y, ego_center[g, s, 1])
+        for n in range(n_count):
+            if not agent_valid[s, n]:
+                continue
+            ax, ay = agent_center[s, n, 0], agent_center[s, n, 1]
+            gx = max(lo_x - ax, 0.0) + max(ax - hi_x, 0.0)
+            gy = max(lo_y - ay, 0.0) + max(ay - hi_y, 0.0)
+            if gx * gx + gy * gy <= reach[n] * reach[n]:
+                near[count] = n
+                count += 1
+        near_start[s + 1] = count
+    out_g, out_s, out_n = [], [], []
+    for g in range(g_count):
+        for s in range(s_count):
+            ex, ey = ego_center[g, s, 0], ego_center[g, s, 1]
+            c, sn = math.cos(ego_heading[g, s]), math.sin(ego_heading[g, s])
+            for k in range(near_start[s], near_start[s + 1]):
+                n = near[k]
+                dx, dy = agent_center[s, n, 0] - ex, agent_center[s, n, 1] - ey
+                # (2) bounding circles.
+                if dx * dx + dy * dy > reach[n] * reach[n]:
+                    continue
+                # (3) separating axes: the ego's two, then the agent's two.
+                ca, sa = math.cos(agent_heading[s, n]), math.sin(agent_heading[s, n])
+                a_hl, a_hw = agent_half[n, 0], agent_half[n, 1]
+                cr, sr = abs(c * ca + sn * sa), abs(sn * ca - c * sa)  # |cos|, |sin| of the relative heading
+                if abs(dx * c + dy * sn) > ego_hl + a_hl * cr + a_hw * sr + margin:
+                    continue
+                if abs(-dx * sn + dy * c) > ego_hw + a_hl * sr + a_hw * cr + margin:
+                    continue
+                if abs(dx * ca + dy * sa) > a_hl + ego_hl * cr + ego_hw * sr + margin:
+                    continue
+                if abs(-dx * sa + dy * ca) > a_hw + ego_hl * sr + ego_hw * cr + margin:
+                    continue
+                out_g.append(g)
+                out_s.append(s)
+                out_n.append(n)
+    return np.array(out_g, np.int64), np.array(out_s, np.int64), np.array(out_n, np.int64)

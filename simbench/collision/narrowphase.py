@@ -6,8 +6,13 @@ cannot be pickled, so a :class:`BoxCollider` lives in the process that uses it.
 
 from __future__ import annotations
 
+import math
+
 import fcl
 import numpy as np
+from numba import njit
+
+from simbench.collision.broadphase import SEPARATION_MARGIN
 
 BOX_HEIGHT = 2.0  # [m] all boxes share z, so the 3-D test is the 2-D one
 
@@ -79,10 +84,17 @@ class BoxCollider:
 
 
 class PolygonCollider:
-    """Exact box-versus-polygon tests; each polygon is a flat FCL triangle mesh at z = 0, built once."""
+    """Exact box-versus-polygon tests; each polygon is a flat FCL triangle mesh at z = 0, built once.
+
+    A compiled separating-axis test first drops the boxes that clear every triangle of the polygon by more
+    than ``SEPARATION_MARGIN``; FCL decides the rest.
+    """
 
     def __init__(self, triangles: np.ndarray, owner: np.ndarray, num_polygons: int) -> None:
         self._models: list[fcl.CollisionObject | None] = []
+        order = np.argsort(owner, kind="stable")
+        self._triangles = np.ascontiguousarray(triangles[order], dtype=np.float64).reshape(-1, 3, 2)
+        self._start = np.searchsorted(owner[order], np.arange(num_polygons + 1)).astype(np.int64)
         self.center = np.zeros((num_polygons, 2))
         self.radius = np.zeros(num_polygons)
         for k in range(num_polygons):
@@ -106,13 +118,60 @@ class PolygonCollider:
     def overlaps(self, center: np.ndarray, heading: np.ndarray, size: tuple[float, float], polygon: np.ndarray) -> np.ndarray:
         """Whether boxes ``(K, 2)``/``(K,)`` of one ``size`` touch polygons ``(K,)`` (indices), ``(K,)`` bool."""
         result = np.zeros(len(polygon), dtype=bool)
-        rot = rotations(heading)
-        for k in range(len(polygon)):
+        if len(polygon) == 0:
+            return result
+        center = np.ascontiguousarray(center, dtype=np.float64).reshape(-1, 2)
+        heading = np.ascontiguousarray(heading, dtype=np.float64).reshape(-1)
+        polygon = np.ascontiguousarray(polygon, dtype=np.int64)
+        near = _box_may_touch_polygon(
+            center, heading, float(size[0]) / 2, float(size[1]) / 2, polygon, self._triangles, self._start, SEPARATION_MARGIN
+        )
+        survivors = np.flatnonzero(near)
+        if len(survivors) == 0:
+            return result
+        rot = rotations(heading[survivors])
+        box = self._boxes._object(0, float(size[0]), float(size[1]))
+        for j, k in enumerate(survivors.tolist()):
             model = self._models[polygon[k]]
             if model is None:
                 continue
-            box = self._boxes._object(0, float(size[0]), float(size[1]))
-            box.setRotation(rot[k])
+            box.setRotation(rot[j])
             box.setTranslation(np.array([center[k, 0], center[k, 1], 0.0]))
             result[k] = fcl.collide(box, model, self._request, fcl.CollisionResult()) > 0
         return result
+
+
+@njit(cache=True)
+def _box_may_touch_polygon(center, heading, half_length, half_width, polygon, triangles, start, margin):
+    """Per box k, False when each triangle of ``polygon[k]`` is separated from it by more than ``margin`` along
+    one of the five axes (the box's two, the triangle's three edge normals); True otherwise."""
+    out = np.zeros(len(polygon), np.bool_)
+    for k in range(len(polygon)):
+        c, s = math.cos(heading[k]), math.sin(heading[k])
+        cx, cy = center[k, 0], center[k, 1]
+        for t in range(start[polygon[k]], start[polygon[k] + 1]):
+            separated = False
+            for axis in range(5):
+                if axis == 0:
+                    ux, uy, reach = c, s, half_length
+                elif axis == 1:
+                    ux, uy, reach = -s, c, half_width
+                else:
+                    a, b = triangles[t, axis - 2], triangles[t, (axis - 1) % 3]
+                    ex, ey = b[0] - a[0], b[1] - a[1]
+                    norm = math.sqrt(ex * ex + ey * ey)
+                    if norm == 0.0:
+                        continue
+                    ux, uy = -ey / norm, ex / norm
+                    reach = half_length * abs(ux * c + uy * s) + half_width * abs(-ux * s + uy * c)
+                lo, hi = math.inf, -math.inf
+                for v in range(3):
+                    p = (triangles[t, v, 0] - cx) * ux + (triangles[t, v, 1] - cy) * uy
+                    lo, hi = min(lo, p), max(hi, p)
+                if lo > reach + margin or hi < -reach - margin:
+                    separated = True
+                    break
+            if not separated:
+                out[k] = True
+                break
+    return out

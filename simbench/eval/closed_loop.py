@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from simbench.media.writer import check_record_mode, media_or_error, write_media
-from simbench.policy import load_policy, make_policy
+from simbench.policy import load_policy, make_policy, option_settings, options_from_json, options_to_json, parse_policy_options
 from simbench.presets import preset as get_preset
 from simbench.report.summary import summarise
 from simbench.sim.episode import run_episode
@@ -34,6 +34,7 @@ class RunConfig:
     timeout: float = 900.0  # [s] per scenario
     record: str = "failures"  # rerun replays: "failures", "all" or "none" (simbench.media.writer)
     plan_references: bool = True  # each plan's EP against PDM-Closed from the same observation (False: faster, EP = 1)
+    policy_options: tuple[str, ...] = ()  # KEY=VALUE texts for the policy's Options (``--policy-option``)
 
     def __post_init__(self) -> None:
         check_record_mode(self.record)
@@ -54,15 +55,17 @@ def reference_progress(scenario_id: str, cache_dir: Path) -> float:
 
 
 def run_scenario(scenario_id: str, policy_name: str, cache_dir: str, policy_seed: int, out_dir: str | None = None,
-                 record: str = "none", plan_references: bool = True) -> dict:
+                 record: str = "none", plan_references: bool = True, policy_options: dict | None = None) -> dict:
     """One scenario, end to end (worker side): build, reference run, the policy's episode, scores, and the
-    replay and failure picture ``record`` asks for, written under ``out_dir``."""
+    replay and failure picture ``record`` asks for, written under ``out_dir``. ``policy_options``: the policy's
+    options as :func:`~simbench.policy.options_to_json` writes them (None: its defaults)."""
     start = time.perf_counter()
     cache = Path(cache_dir)
     spec, spec_dir = load_scenario(scenario_id)
     built = build(spec, spec_dir, cache)
-    reference = reference_progress(scenario_id, cache) if policy_name != spec.reference_policy else None
-    policy = make_policy(policy_name)
+    own = is_reference_policy(policy_name, policy_options, spec.reference_policy)
+    reference = None if own else reference_progress(scenario_id, cache)
+    policy = make_policy(policy_name, options=policy_options)
     log = run_episode(built, policy, policy_seed=policy_seed)
     metrics = episode_metrics(log)
     result = score_episode(log, reference, metrics, plan_references=plan_references)
@@ -73,11 +76,27 @@ def run_scenario(scenario_id: str, policy_name: str, cache_dir: str, policy_seed
     }
 
 
+def is_reference_policy(policy_name: str, policy_options: dict | None, reference_policy: str) -> bool:
+    """Whether the policy under test is the scenario's reference policy with its default options: its own run is
+    then its EP reference (another preset or proposal length is another planner, normalised by the reference's run)."""
+    if policy_name != reference_policy:
+        return False
+    cls = load_policy(policy_name)
+    return options_from_json(cls, policy_options or {}) == options_from_json(cls, {})
+
+
+def resolved_options(config: RunConfig) -> dict:
+    """The run's policy options, every one (defaults included), as config.json records them and the workers get them;
+    a PolicyOptionError (ValueError) for an unknown or ill-typed one."""
+    return options_to_json(parse_policy_options(load_policy(config.policy), config.policy_options))
+
+
 def run_config_record(config: RunConfig, policy_version: str) -> dict:
     return {
         "kind": "run",
         "policy": config.policy,
         "policy_version": policy_version,
+        "policy_options": resolved_options(config),
         "suite": config.suite,
         "seed": config.seed,
         "presets": [f"{name} ({get_preset(name).score_name.upper()})" for name in reversed(PLAN_PRESETS)],
@@ -116,12 +135,13 @@ def _result_settings(record: dict) -> dict:
         "plan references": record.get("plan_references"),  # not in the config.json of older runs
         "presets": record.get("presets"),
     }
-    return {k: v for k, v in settings.items() if v is not None}
+    return {k: v for k, v in settings.items() if v is not None} | option_settings(record.get("policy_options"))
 
 
 def check_resume(config: RunConfig, policy_version: str) -> None:
-    """Refuse (ValueError naming each difference) to resume into a folder that holds another run: another policy or
-    version, suite, scenarios, seed, record mode or presets. Workers, timeout and the cache folder may differ."""
+    """Refuse (ValueError naming each difference) to resume into a folder that holds another run: another policy,
+    version or policy option, suite, scenarios, seed, record mode or presets. Workers, timeout and the cache folder
+    may differ."""
     old = _result_settings(read_recorded_settings(config.out / "config.json"))
     new = _result_settings(run_config_record(config, policy_version))
     if "suite" in old and old["suite"] != new["suite"]:  # other scenarios follow; the suite says it
@@ -136,6 +156,7 @@ def run_suite(config: RunConfig, on_result=None, on_resume=None) -> tuple[list[d
     records a resumed run already has.
     """
     cls = load_policy(config.policy)  # fail fast, in the parent, on an unknown policy
+    options = resolved_options(config)  # and on an unknown or ill-typed option
     out = config.out
     results_path = out / "results.jsonl"
     if results_path.exists() and not config.resume:
@@ -153,7 +174,7 @@ def run_suite(config: RunConfig, on_result=None, on_resume=None) -> tuple[list[d
         on_resume(finished)
     write_json_atomic(out / "config.json", run_config_record(config, getattr(cls, "version", "")))
     cache = str(config.cache_dir or default_cache_dir())
-    tasks = [(s, (s, config.policy, cache, config.seed, str(out), config.record, config.plan_references)) for s in todo]
+    tasks = [(s, (s, config.policy, cache, config.seed, str(out), config.record, config.plan_references, options)) for s in todo]
     pool = WorkerPool(run_scenario, config.workers, timeout=config.timeout)
     for scenario_id, status, value in pool.run(tasks):
         family, seed = parse_scenario_id(scenario_id)
@@ -182,4 +203,5 @@ def default_out(policy: str, suite: str, resume: bool = False) -> Path:
     return next(c for c in candidates if not (c / "results.jsonl").exists())
 
 
-__all__ = ["RunConfig", "check_resume", "check_scenarios", "default_out", "run_suite", "reference_progress", "run_scenario"]
+__all__ = ["RunConfig", "check_resume", "check_scenarios", "default_out", "is_reference_policy", "run_suite",
+           "reference_progress", "resolved_options", "run_scenario"]

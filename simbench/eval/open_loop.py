@@ -10,6 +10,7 @@ not averaged in (NAVSIM skips them).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ from simbench.media.scene_episode import write_scene_media
 from simbench.media.writer import check_record_mode, media_or_error
 from simbench.metrics import extended_comfort
 from simbench.metrics.base import violation_times
-from simbench.policy import load_policy, make_policy, plan_batch
+from simbench.policy import load_policy, make_policy, option_settings, options_to_json, parse_policy_options, plan_batch
 from simbench.presets import preset as get_preset
 from simbench.report.summary import summarise_eval
 from simbench.scene.cache import GIVEN_REFERENCES, CacheError, CacheOptions, SceneCache
@@ -37,14 +38,15 @@ from simbench.util.workers import WorkerPool
 
 def evaluate_scenario(cache_dir: str, scene_ids: list[str], policy_name: str, preset: str, two_stage: bool = False,
                       out_dir: str | None = None, record_mode: str = "none", already_done: tuple[str, ...] = (),
-                      replan_references: bool = False) -> list[dict]:
+                      replan_references: bool = False, policy_options: dict | None = None) -> list[dict]:
     """Worker side: every scene of one scenario in time order (so EC can see the previous plan);
     with ``two_stage``, then the scenario's two-stage groups (records with a ``group`` key).
     Replays and failure pictures (``record_mode``, see :mod:`simbench.media.scene_episode`) go under ``out_dir``, except for
     ``already_done`` scenes (a resumed evaluation re-scores them only so that EC sees their plans).
-    ``replan_references``: plan each scene's reference again under ``preset`` (see :func:`references_needed`)."""
+    ``replan_references``: plan each scene's reference again under ``preset`` (see :func:`references_needed`).
+    ``policy_options``: the policy's options as :func:`~simbench.policy.options_to_json` writes them (None: its defaults)."""
     cache = SceneCache(cache_dir)
-    policy = make_policy(policy_name)
+    policy = make_policy(policy_name, options=policy_options)
     reference = make_policy(cache.options.reference_policy, preset=preset) if replan_references else None
     records, previous, previous_step = [], None, None
     plans = {}
@@ -222,8 +224,12 @@ def evaluate(
     on_result=None,
     record: str = "failures",
     on_resume=None,
+    policy_options: Sequence[str] = (),
 ):
     """Evaluate (or resume evaluating) ``policy_name`` on every scene of the cache; records are written as they finish.
+
+    ``policy_options``: ``KEY=VALUE`` texts for the policy's ``Options`` (``--policy-option``), recorded in config.json
+    with every option's value and checked on ``resume``.
 
     ``record``: rerun replays of the failed scenes (``failures``), of all, or of none; failed scenes
     always get their picture. ``on_result(scenario_id, rows)`` is called as each scenario finishes;
@@ -233,6 +239,7 @@ def evaluate(
     get_preset(preset)
     check_record_mode(record)
     cls = load_policy(policy_name)
+    options = options_to_json(parse_policy_options(cls, policy_options))
     cache = SceneCache(cache_dir)
     results = out / "results.jsonl"
     if results.exists() and not resume:
@@ -243,6 +250,7 @@ def evaluate(
         "kind": "eval",
         "policy": policy_name,
         "policy_version": getattr(cls, "version", ""),
+        "policy_options": options,
         "preset": preset,
         "cache": str(cache_dir),
         "scenes": len(cache.entries),
@@ -264,7 +272,8 @@ def evaluate(
         if e.stage == 1:
             by_scenario.setdefault(e.scenario_id, []).append(e.scene_id)
     tasks = [
-        (s, (str(cache_dir), ids, policy_name, preset, two_stage, str(out), record, tuple(i for i in ids if i in done), replan))
+        (s, (str(cache_dir), ids, policy_name, preset, two_stage, str(out), record, tuple(i for i in ids if i in done), replan,
+             options))
         for s, ids in by_scenario.items()
         if not set(ids) <= done
     ]
@@ -311,11 +320,12 @@ def _result_settings(config: dict) -> dict:
         "record mode": config.get("record"),
         "references": config.get("references"),  # not in the config.json of older evaluations
     }
-    return {k: v for k, v in settings.items() if v is not None}
+    return {k: v for k, v in settings.items() if v is not None} | option_settings(config.get("policy_options"))
 
 
 def _check_resume(out: Path, config: dict) -> None:
-    """Refuse (ValueError naming each difference) to resume into a folder that holds another evaluation. Workers may differ."""
+    """Refuse (ValueError naming each difference, a policy option among them) to resume into a folder that holds another
+    evaluation. Workers may differ."""
     recorded = _result_settings(read_recorded_settings(out / "config.json"))
     refuse_other_run(out, setting_differences(recorded, _result_settings(config)))
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from simbench.geometry import segment_hits_box
-from simbench.metrics.base import MetricResult
+from simbench.metrics.base import NO_VIOLATION, MetricResult
 from simbench.metrics.contacts import sweep_contacts
 from simbench.metrics.rollout import EgoRollout
 from simbench.scene.index import SceneIndex
@@ -64,6 +64,8 @@ def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_o
     g_count, t_count = rollout.states.shape[:2]
     center, heading = rollout.center[..., :2], rollout.center[..., 2]
     g, t, n = index.candidates(center, heading, np.arange(t_count), agent_mask(index, drop_initial_overlaps))
+    if len(g) == 0:
+        return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
     agents = index.scene.agents
     at_fault, penalty = classify_contacts(rollout, index, g, t, n)
     value, first = sweep_contacts(

@@ -6,10 +6,12 @@ allowed) and rounded to 8 decimals, as nuPlan's state extractors do. Bounds are 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+from numba import njit
 from scipy.signal import savgol_filter
 
 from simbench.geometry import unwrap_angles
@@ -59,10 +61,92 @@ def savgol_operator(n: int, window: int, poly: int, deriv: int) -> np.ndarray:
 
 def _smooth(x: np.ndarray, window: int | None, poly: int, deriv: int = 0) -> np.ndarray:
     n = x.shape[-1]
+    return np.round(x @ savgol_operator(n, _window(n, window, poly), poly, deriv).T, DECIMALS)
+
+
+def _window(n: int, window: int | None, poly: int) -> int:
     w = n if window is None else min(window, n)
     if w <= poly:
         raise ValueError(f"comfort: a sequence of {n} states is too short for a window of {w} with polynomial order {poly}")
-    return np.round(x @ savgol_operator(n, w, poly, deriv).T, DECIMALS)
+    return w
+
+
+@lru_cache(maxsize=64)
+def _banded_operators(n: int, windows: ComfortWindows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The five filters of :func:`comfort_bounds` stacked ``(5, n, n)`` (acceleration, jerk's pre-smoothing, jerk,
+    yaw acceleration, yaw rate), and each row's first and last non-zero column ``(5, n)`` int64 (the rest are
+    exact zeros, which add nothing to a sum)."""
+    ops = np.stack([
+        savgol_operator(n, _window(n, windows.acceleration, 2), 2, 0),
+        savgol_operator(n, _window(n, windows.jerk_acceleration, 2), 2, 0),
+        savgol_operator(n, _window(n, windows.jerk, 2), 2, 1),
+        savgol_operator(n, _window(n, windows.yaw, 3), 3, 2),
+        savgol_operator(n, _window(n, windows.yaw, 2), 2, 1),
+    ])
+    nonzero = ops != 0.0
+    first = np.where(nonzero.any(-1), np.argmax(nonzero, axis=-1), 0)
+    last = np.where(nonzero.any(-1), n - 1 - np.argmax(nonzero[..., ::-1], axis=-1), -1)
+    for a in (ops, first, last):
+        a.setflags(write=False)
+    return ops, first, last
+
+
+def comfort_bounds(states: np.ndarray, windows: ComfortWindows, rear_to_center: float) -> np.ndarray:
+    """Per state, whether each of the six smoothed signals is within its bound ``(G, 6, T)`` bool:
+    lon accel, lat accel, jerk, lon jerk, yaw accel, yaw rate.
+
+    Computed in one compiled pass (:func:`_comfort_bounds`); each filter is a fixed-order sum over its
+    operator row, which may differ from a BLAS matmul (:func:`_smooth`) in the last bits before the 8-decimal
+    rounding, and so in a bound's outcome only for a value within 1e-16 of a rounding midpoint
+    (tests/test_comfort_kernel.py checks the two agree).
+    """
+    states = np.ascontiguousarray(states, dtype=np.float64)
+    ops, first, last = _banded_operators(states.shape[1], windows)
+    return _comfort_bounds(states, bool(windows.center_acceleration), float(rear_to_center), ops, first, last)
+
+
+@njit(cache=True, inline="always")
+def _filter(x, ops, first, last, f, j):
+    acc = 0.0
+    for k in range(first[f, j], last[f, j] + 1):
+        acc += ops[f, j, k] * x[k]
+    return np.rint(acc * 1e8) / 1e8  # np.round(., 8): scale by 10**8, round half to even, unscale
+
+
+@njit(cache=True)
+def _comfort_bounds(states, center, rear_to_center, ops, first, last):
+    g_count, n = states.shape[0], states.shape[1]
+    out = np.empty((g_count, 6, n), np.bool_)
+    ax = np.empty(n)
+    ay = np.empty(n)
+    magnitude = np.empty(n)
+    heading = np.empty(n)
+    smooth_magnitude = np.empty(n)
+    smooth_ax = np.empty(n)
+    for g in range(g_count):
+        adjust = 0.0
+        for t in range(n):
+            s = states[g, t]
+            ax[t] = s[S.ACCELERATION_X]
+            if center:
+                ax[t] = ax[t] + rear_to_center * (s[S.ANGULAR_VELOCITY] ** 2 + s[S.ANGULAR_ACCELERATION])
+            ay[t] = s[S.ACCELERATION_Y]
+            magnitude[t] = math.hypot(s[S.ACCELERATION_X], ay[t])
+            if t > 0:  # unwrap_angles
+                adjust += np.rint((s[S.HEADING] - states[g, t - 1, S.HEADING]) / (2.0 * np.pi))
+            heading[t] = s[S.HEADING] - 2.0 * np.pi * adjust
+        for t in range(n):
+            smooth_magnitude[t] = _filter(magnitude, ops, first, last, 1, t)
+            smooth_ax[t] = _filter(ax, ops, first, last, 1, t)
+        for t in range(n):
+            lon = _filter(ax, ops, first, last, 0, t)
+            out[g, 0, t] = lon > LON_ACCEL[0] and lon < LON_ACCEL[1]
+            out[g, 1, t] = abs(_filter(ay, ops, first, last, 0, t)) < MAX_LAT_ACCEL
+            out[g, 2, t] = abs(_filter(smooth_magnitude, ops, first, last, 2, t)) < MAX_JERK
+            out[g, 3, t] = abs(_filter(smooth_ax, ops, first, last, 2, t)) < MAX_LON_JERK
+            out[g, 4, t] = abs(_filter(heading, ops, first, last, 3, t)) < MAX_YAW_ACCEL
+            out[g, 5, t] = abs(_filter(heading, ops, first, last, 4, t)) < MAX_YAW_RATE
+    return out
 
 
 def _longitudinal_acceleration(states: np.ndarray, center: bool, rear_to_center: float) -> np.ndarray:
@@ -72,9 +156,8 @@ def _longitudinal_acceleration(states: np.ndarray, center: bool, rear_to_center:
     return ax
 
 
-def comfort_bounds(states: np.ndarray, windows: ComfortWindows, rear_to_center: float) -> np.ndarray:
-    """Per state, whether each of the six smoothed signals is within its bound ``(G, 6, T)`` bool:
-    lon accel, lat accel, jerk, lon jerk, yaw accel, yaw rate."""
+def comfort_bounds_reference(states: np.ndarray, windows: ComfortWindows, rear_to_center: float) -> np.ndarray:
+    """:func:`comfort_bounds` in numpy (matmuls with :func:`savgol_operator`), the formulation the kernel replaces."""
     ax = _longitudinal_acceleration(states, windows.center_acceleration, rear_to_center)
     ay = states[..., S.ACCELERATION_Y]
     magnitude = np.hypot(states[..., S.ACCELERATION_X], ay)
@@ -115,13 +198,27 @@ def history_states(history: EgoHistory) -> np.ndarray:
 
     Interpolated linearly (heading unwrapped) from ``history``; grid times the history does not cover are dropped.
     """
+    t = np.ascontiguousarray(history.t, dtype=np.float64)
+    states = np.ascontiguousarray(history.states, dtype=np.float64)
+    return _history_states(t.tobytes(), states.tobytes(), states.shape[-1])
+
+
+@lru_cache(maxsize=256)
+def _history_states(t_bytes: bytes, state_bytes: bytes, width: int) -> np.ndarray:
+    """:func:`history_states` keyed by the history's bytes: a scene's history is padded once, not on every call."""
+    t = np.frombuffer(t_bytes)
+    history = EgoHistory(t, np.frombuffer(state_bytes).reshape(len(t), width))
     if len(history.t) < 2:
-        return np.zeros((0, history.states.shape[-1]))
+        past = np.zeros((0, width))
+        past.setflags(write=False)
+        return past
     grid = -HISTORY_SPAN + STEP * np.arange(round(HISTORY_SPAN / STEP) - 1)  # -1.5 ... -0.2
     grid = grid[(grid >= history.t[0] - 1e-9) & (grid <= history.t[-1] + 1e-9)]
     states = history.states.copy()
     states[:, S.HEADING] = unwrap_angles(states[:, S.HEADING])
-    return np.stack([np.interp(grid, history.t, states[:, k]) for k in range(states.shape[1])], axis=-1)
+    past = np.stack([np.interp(grid, history.t, states[:, k]) for k in range(states.shape[1])], axis=-1)
+    past.setflags(write=False)  # shared by every call with this history
+    return past
 
 
 def history_comfort(states: np.ndarray, history: EgoHistory, rear_to_center: float) -> MetricResult:

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
-from simbench.geometry import polyline_project
-from simbench.metrics.base import MetricResult
+from simbench.metrics.base import NO_VIOLATION, MetricResult
 from simbench.metrics.rollout import EgoRollout
 from simbench.scene.index import SceneIndex
 
@@ -16,7 +16,7 @@ LANE_KEEPING_STEPS = 20  # consecutive steps (2 s at 0.1 s)
 def raw_progress(rollout: EgoRollout, index: SceneIndex) -> np.ndarray:
     """Progress [m] along the centreline from the first to the last state (box centre), clipped at 0: (G,)."""
     ends = rollout.center[:, [0, -1], :2]
-    arc, _ = polyline_project(ends, index.scene.map.centerline)
+    arc, _ = index.centerline.project(ends)
     return np.maximum(arc[:, 1] - arc[:, 0], 0.0)
 
 
@@ -25,13 +25,29 @@ def lane_keeping(rollout: EgoRollout, index: SceneIndex) -> MetricResult:
 
     Steps with the centre in an intersection are skipped without resetting the count, as NAVSIM does.
     """
-    _, distance = polyline_project(rollout.center[..., :2], index.scene.map.centerline)
-    skipped = rollout.center_in_intersection
-    off = (distance > LANE_KEEPING_LIMIT) & ~skipped
-    reset = (distance <= LANE_KEEPING_LIMIT) & ~skipped
-    count = np.cumsum(off, axis=1)
-    t = np.arange(off.shape[1])
-    last_reset = np.maximum.accumulate(np.where(reset, t, -1), axis=1)
-    count_at_reset = np.where(last_reset >= 0, np.take_along_axis(count, np.maximum(last_reset, 0), axis=1), 0)
-    run = count - count_at_reset
-    return MetricResult.from_flags(run >= LANE_KEEPING_STEPS)
+    _, distance = index.centerline.project(rollout.center[..., :2])
+    value, first = _lane_keeping(distance, rollout.center_in_intersection, LANE_KEEPING_LIMIT, LANE_KEEPING_STEPS)
+    return MetricResult(value, first)
+
+
+@njit(cache=True)
+def _lane_keeping(distance, skipped, limit, steps):
+    """Per row: the run of off-centre steps since the last on-centre one (skipped steps neither count nor reset);
+    the value is 0 from the first step where the run reaches ``steps``, with that step as the first violation."""
+    g_count, t_count = distance.shape
+    value = np.ones(g_count)
+    first = np.full(g_count, NO_VIOLATION, np.int64)
+    for g in range(g_count):
+        run = 0
+        for t in range(t_count):
+            if skipped[g, t]:
+                pass
+            elif distance[g, t] > limit:
+                run += 1
+            elif distance[g, t] <= limit:
+                run = 0
+            if run >= steps:
+                value[g] = 0.0
+                first[g] = t
+                break
+    return value, first

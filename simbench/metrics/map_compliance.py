@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from simbench.metrics.base import NO_VIOLATION, MetricResult
 from simbench.metrics.rollout import EgoRollout
@@ -23,17 +26,41 @@ def driving_direction_compliance(rollout: EgoRollout, skip_intersections: bool) 
 
     v2.2 also skips steps whose centre lies in an intersection (``skip_intersections``).
     """
-    travel = np.zeros(rollout.center.shape[:2])
-    travel[:, 1:] = np.linalg.norm(np.diff(rollout.center[..., :2], axis=1), axis=-1)
-    counted = rollout.oncoming & ~(rollout.center_in_intersection if skip_intersections else False)
-    travel = np.where(counted, travel, 0.0)
-    cumulative = np.concatenate([np.zeros((len(travel), 1)), np.cumsum(travel, axis=1)], axis=1)
-    t = np.arange(travel.shape[1])
-    window = cumulative[:, t + 1] - cumulative[:, np.maximum(t - DDC_HORIZON, 0)]  # (G, T)
-    worst = window.max(axis=1) if window.shape[1] else np.zeros(len(travel))
-    value = np.where(worst < DDC_COMPLIANT, 1.0, np.where(worst < DDC_VIOLATION, 0.5, 0.0))
-    first = np.where(value < 1.0, np.argmax(window >= DDC_COMPLIANT, axis=1), NO_VIOLATION)
-    return MetricResult(value, first.astype(np.int64))
+    value, first = _driving_direction(rollout.center, rollout.oncoming, rollout.center_in_intersection, bool(skip_intersections),
+                                      DDC_HORIZON, DDC_COMPLIANT, DDC_VIOLATION)
+    return MetricResult(value, first)
+
+
+@njit(cache=True)
+def _driving_direction(center, oncoming, in_intersection, skip_intersections, horizon, compliant, violation):
+    """Per row: the largest sum of counted step lengths over a window of ``horizon + 1`` states (prefix sums
+    over the row, as numpy's cumsum adds them), its value, and the first window reaching ``compliant``."""
+    g_count, t_count = center.shape[0], center.shape[1]
+    value = np.ones(g_count)
+    first = np.full(g_count, NO_VIOLATION, np.int64)
+    cumulative = np.zeros(t_count + 1)
+    for g in range(g_count):
+        for t in range(t_count):
+            travel = 0.0
+            if t > 0 and oncoming[g, t] and not (skip_intersections and in_intersection[g, t]):
+                dx, dy = center[g, t, 0] - center[g, t - 1, 0], center[g, t, 1] - center[g, t - 1, 1]
+                travel = math.sqrt(dx * dx + dy * dy)
+            cumulative[t + 1] = cumulative[t] + travel
+        worst = 0.0
+        first_at = -1
+        for t in range(t_count):
+            window = cumulative[t + 1] - cumulative[max(t - horizon, 0)]
+            if t == 0 or window > worst:
+                worst = window
+            if first_at < 0 and window >= compliant:
+                first_at = t
+        if t_count == 0:
+            worst = 0.0
+        if worst < compliant:
+            continue
+        value[g] = 0.5 if worst < violation else 0.0
+        first[g] = first_at
+    return value, first
 
 
 def traffic_light_compliance(rollout: EgoRollout, index: SceneIndex) -> MetricResult:

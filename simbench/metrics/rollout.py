@@ -8,13 +8,14 @@ and are computed for the states asked about.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-from simbench.geometry import box_corners
 from simbench.scene.index import SceneIndex
-from simbench.states import StateIndex, VehicleParameters, rear_axle_to_center
+from simbench.states import StateIndex, VehicleParameters
 
 
 @dataclass(frozen=True, slots=True)
@@ -28,11 +29,9 @@ class EgoRollout:
     non_drivable: np.ndarray  # (G, T) bool: a corner lies in no roadblock, intersection or car park
     oncoming: np.ndarray  # (G, T) bool: centre in no on-route lane or connector
     center_in_intersection: np.ndarray  # (G, T) bool
-
-    @property
-    def speed(self) -> np.ndarray:
-        """(G, T) [m/s]"""
-        return np.hypot(self.states[..., StateIndex.VELOCITY_X], self.states[..., StateIndex.VELOCITY_Y])
+    speed: np.ndarray  # (G, T) [m/s]
+    cos_heading: np.ndarray  # (G, T) cos and sin of the heading (box and rear axle share it)
+    sin_heading: np.ndarray
 
     def multiple_lanes_at(self, g: np.ndarray, t: np.ndarray) -> np.ndarray:
         """(K,) bool at states (g, t): corners in more than one lane or connector, and no lane holds all four."""
@@ -62,8 +61,11 @@ class EgoRollout:
     @staticmethod
     def build(states: np.ndarray, index: SceneIndex) -> "EgoRollout":
         vehicle: VehicleParameters = index.scene.ego.vehicle
-        center = rear_axle_to_center(states[..., :3], vehicle)
-        corners = box_corners(center[..., :2], center[..., 2], vehicle.length, vehicle.width)
+        states = np.ascontiguousarray(states, dtype=np.float64)
+        heading = states[..., StateIndex.HEADING]
+        c, s = np.cos(heading), np.sin(heading)
+        center, corners, speed = _box_geometry(states, c, s, vehicle.rear_axle_to_center, vehicle.length / 2.0,
+                                               vehicle.width / 2.0)
         g, t = states.shape[:2]
         drivable = index.drivable.contains_any(corners.reshape(-1, 2)).reshape(g * t, 4)
         centers = center[..., :2].reshape(-1, 2)
@@ -75,4 +77,30 @@ class EgoRollout:
             non_drivable=~drivable.all(axis=1).reshape(g, t),
             oncoming=~index.lanes.contains_any(centers, index.scene.map.lanes.on_route).reshape(g, t),
             center_in_intersection=index.intersections.contains_any(centers).reshape(g, t),
+            speed=speed,
+            cos_heading=c,
+            sin_heading=s,
         )
+
+
+@njit(cache=True)
+def _box_geometry(states, c, s, rear_to_center, half_length, half_width):
+    """Box-centre poses ``(G, T, 3)``, corners ``(G, T, 4, 2)`` (FL, RL, RR, FR) and speeds ``(G, T)``, with the
+    operations of ``rear_axle_to_center``, ``box_corners`` and ``np.hypot`` in the same order (bit-identical)."""
+    g_count, t_count = states.shape[0], states.shape[1]
+    center = np.empty((g_count, t_count, 3))
+    corners = np.empty((g_count, t_count, 4, 2))
+    speed = np.empty((g_count, t_count))
+    along = (half_length, -half_length, -half_length, half_length)
+    across = (half_width, half_width, -half_width, -half_width)
+    for g in range(g_count):
+        for t in range(t_count):
+            cg, sg = c[g, t], s[g, t]
+            cx = states[g, t, 0] + rear_to_center * cg
+            cy = states[g, t, 1] + rear_to_center * sg
+            center[g, t, 0], center[g, t, 1], center[g, t, 2] = cx, cy, states[g, t, 2]
+            for k in range(4):
+                corners[g, t, k, 0] = cx + cg * along[k] - sg * across[k]
+                corners[g, t, k, 1] = cy + sg * along[k] + cg * across[k]
+            speed[g, t] = math.hypot(states[g, t, 3], states[g, t, 4])
+    return center, corners, speed

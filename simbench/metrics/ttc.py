@@ -10,9 +10,12 @@ ignore list for the rest of the (t, d) sweep; states with the ego below 5e-3 m/s
 
 from __future__ import annotations
 
-import numpy as np
+from functools import lru_cache
 
-from simbench.metrics.base import MetricResult
+import numpy as np
+from numba import njit
+
+from simbench.metrics.base import NO_VIOLATION, MetricResult
 from simbench.metrics.collision import (
     AHEAD_ANGLE,
     BEHIND_ANGLE,
@@ -33,19 +36,17 @@ def time_to_collision(
 ) -> MetricResult:
     """TTC per proposal over states ``0 .. T-1-truncate`` (v1.1: 0; v2.2: 9, its observation ending at 4 s)."""
     g_count, t_count = rollout.states.shape[:2]
-    evaluated = max(t_count - truncate, 0)
-    times = np.repeat(np.arange(evaluated), len(OFFSETS))  # slot -> state; slots are NAVSIM's visiting order
-    offsets = np.tile(OFFSETS, evaluated)
-    speed = rollout.speed[:, times]  # (G, S)
-    heading = rollout.center[:, times, 2]
-    shift = (speed * offsets * STEP)[..., None] * np.stack([np.cos(heading), np.sin(heading)], axis=-1)
-    center = rollout.center[:, times, :2] + shift
-    g, s, n = index.candidates(center, heading, times + offsets, agent_mask(index, drop_initial_overlaps))
+    times, offsets, frames = _slots(max(t_count - truncate, 0))
+    center, heading, speed = _shifted_boxes(rollout.center, rollout.speed, rollout.cos_heading, rollout.sin_heading, times,
+                                            offsets, STEP)
+    g, s, n = index.candidates(center, heading, frames, agent_mask(index, drop_initial_overlaps))
     moving = speed[g, s] >= STOPPED_SPEED  # a stopped ego's hits are skipped, not excused
+    if not moving.any():
+        return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
     g, s, n = g[moving], s[moving], n[moving]
     t = times[s]
     agents = index.scene.agents
-    frame = t + offsets[s]
+    frame = frames[s]
     angle = relative_angle(rollout.states[g, t, :3], agents.center[frame, n])
     ahead, behind = angle < AHEAD_ANGLE, angle > BEHIND_ANGLE
     side = ~ahead & ~behind  # only these need the area tests
@@ -57,3 +58,34 @@ def time_to_collision(
         agents.center[frame, n], agents.heading[frame, n], index.agent_objects, infraction, np.zeros(len(g)),
     )
     return MetricResult(value, first)
+
+
+@lru_cache(maxsize=8)
+def _slots(evaluated: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per slot (NAVSIM's visiting order: state, then offset): the state, the offset and the agent frame it reads."""
+    times = np.repeat(np.arange(evaluated), len(OFFSETS))
+    offsets = np.tile(OFFSETS, evaluated)
+    out = (times, offsets, times + offsets)
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
+@njit(cache=True)
+def _shifted_boxes(center, speed, c, s, times, offsets, step):
+    """Per slot, the box centre moved ``speed * offset * step`` along the heading ``(G, S, 2)``, its heading
+    ``(G, S)`` and the speed ``(G, S)``: the numpy formulation's operations in its order (bit-identical)."""
+    g_count, s_count = center.shape[0], len(times)
+    out_center = np.empty((g_count, s_count, 2))
+    out_heading = np.empty((g_count, s_count))
+    out_speed = np.empty((g_count, s_count))
+    for g in range(g_count):
+        for k in range(s_count):
+            t = times[k]
+            v = speed[g, t]
+            distance = v * offsets[k] * step
+            out_center[g, k, 0] = center[g, t, 0] + distance * c[g, t]
+            out_center[g, k, 1] = center[g, t, 1] + distance * s[g, t]
+            out_heading[g, k] = center[g, t, 2]
+            out_speed[g, k] = v
+    return out_center, out_heading, out_speed

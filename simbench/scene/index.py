@@ -1,12 +1,14 @@
-"""What the scorer derives from a Scene once and reuses for every call: polygon index, FCL models, agent facts."""
+"""What the scorer derives from a Scene once and reuses for every call: polygon and centreline indexes, FCL models, agents."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from simbench.collision import BoxCollider, PolygonCollider, candidate_pairs
+from simbench.geometry import PolylineIndex
 from simbench.scene.polygon_index import PolygonIndex
 from simbench.scene.record import AreaKind, Ragged, Scene
 from simbench.states import rear_axle_to_center
@@ -20,12 +22,15 @@ class SceneIndex:
     lanes: PolygonIndex  # lanes and lane connectors, polygon id = lane index
     drivable: PolygonIndex  # roadblocks, intersections and car parks
     intersections: PolygonIndex
+    centerline: PolylineIndex  # the reference centreline (EP and LK), its segments in a grid
     red_lights: PolygonCollider
     boxes: BoxCollider
     agent_half: np.ndarray  # (N, 2) half length, half width [m]
     agent_objects: tuple[list, np.ndarray]  # FCL box per distinct agent size, and each agent's box index
     agent_first_speed: np.ndarray  # (N,) [m/s] at the agent's first valid frame (NAVSIM's unique_objects)
     initial_overlap: np.ndarray  # (N,) bool: box overlaps the ego box at frame 0
+    #: per-scene inputs of the broad phase, keyed by the slots' frames and the agent mask (scene-only work, done once)
+    _frames_memo: dict = field(default_factory=dict, repr=False, compare=False)
 
     @staticmethod
     def build(scene: Scene, cell: float = 2.0, same_map: "SceneIndex | None" = None) -> "SceneIndex":
@@ -51,6 +56,7 @@ class SceneIndex:
             lanes=lane_index,
             drivable=drivable_index,
             intersections=intersection_index,
+            centerline=PolylineIndex.build(scene.map.centerline),
             red_lights=PolygonCollider(red.triangles, red.polygon, len(scene.red_lights.ids)),
             boxes=boxes,
             agent_half=np.column_stack([agents.length, agents.width]) / 2.0,
@@ -74,19 +80,30 @@ class SceneIndex:
         ``ego_center`` (G, S, 2) and ``ego_heading`` (G, S) are ego boxes; slot s reads agent frame
         ``frames[s]``. Slots past the last agent frame see no agents. ``agent_mask`` (N,) drops agents.
         """
-        agents = self.scene.agents
+        length, width = self.ego_size
+        center, heading, valid = self._agents_at(frames, agent_mask)
+        return candidate_pairs(ego_center, ego_heading, (length / 2, width / 2), center, heading, self.agent_half, valid)
+
+    def _agents_at(self, frames: np.ndarray, agent_mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Agent centres ``(S, N, 2)``, headings ``(S, N)`` and validity ``(S, N)`` in the frame each slot reads
+        (read-only, contiguous), computed once per (frames, agent_mask) and kept."""
         frames = np.asarray(frames, dtype=np.int64)
+        key = (frames.tobytes(), None if agent_mask is None else np.asarray(agent_mask, dtype=bool).tobytes())
+        hit = self._frames_memo.get(key)
+        if hit is not None:
+            return hit
+        agents = self.scene.agents
         in_range = frames < agents.num_frames
         f = np.minimum(frames, agents.num_frames - 1)
         valid = agents.valid[f] & in_range[:, None]
         if agent_mask is not None:
             valid = valid & agent_mask[None, :]
-        length, width = self.ego_size
-        g, s, n = candidate_pairs(
-            ego_center, ego_heading, (length / 2, width / 2), agents.center[f], agents.heading[f], self.agent_half, valid
-        )
-        order = np.lexsort((n, s, g))
-        return g[order], s[order], n[order]
+        hit = tuple(np.ascontiguousarray(a) for a in (agents.center[f], agents.heading[f], valid))
+        for a in hit:
+            a.setflags(write=False)
+        if len(self._frames_memo) < 16:  # a handful of slot layouts per preset; bounded all the same
+            self._frames_memo[key] = hit
+        return hit
 
     def overlaps(
         self, ego_center: np.ndarray, ego_heading: np.ndarray, frames: np.ndarray, agent_mask: np.ndarray | None = None
@@ -109,12 +126,12 @@ class SceneIndex:
         out = np.zeros(ego_heading.shape, dtype=bool)
         if len(lights.ids) == 0:
             return out
-        f = np.minimum(np.asarray(frames), lights.active.shape[0] - 1)
-        active = lights.active[f]  # (S, R)
+        f = np.minimum(np.asarray(frames, dtype=np.int64), lights.active.shape[0] - 1)
         reach = float(np.hypot(*self.ego_size)) / 2 + self.red_lights.radius  # (R,)
-        d = ego_center[:, :, None, :] - self.red_lights.center[None, None]  # (G, S, R, 2)
-        near = active[None] & (np.einsum("gsrk,gsrk->gsr", d, d) <= reach**2)
-        g, s, r = np.nonzero(near)
+        g, s, r = _near_red_lights(np.ascontiguousarray(ego_center[..., :2], dtype=np.float64), f,
+                                   np.ascontiguousarray(lights.active), self.red_lights.center, reach * reach)
+        if len(g) == 0:
+            return out
         hit = self.red_lights.overlaps(ego_center[g, s], ego_heading[g, s], self.ego_size, r)
         out[g[hit], s[hit]] = True
         return out
@@ -130,3 +147,21 @@ class SceneIndex:
 
 def _subset(rings: Ragged, keep: np.ndarray) -> Ragged:
     return Ragged.from_rows([rings[i] for i in np.flatnonzero(keep)])
+
+
+@njit(cache=True)
+def _near_red_lights(center, frames, active, light_center, reach2):
+    """``(g, s, r)`` where light r is red in frame ``frames[s]`` and ego box (g, s)'s centre ``center`` (G, S, 2)
+    is within ``sqrt(reach2[r])`` of the light's centre: the candidates of the exact test."""
+    out_g, out_s, out_r = [], [], []
+    for g in range(center.shape[0]):
+        for s in range(center.shape[1]):
+            for r in range(light_center.shape[0]):
+                if not active[frames[s], r]:
+                    continue
+                dx, dy = center[g, s, 0] - light_center[r, 0], center[g, s, 1] - light_center[r, 1]
+                if dx * dx + dy * dy <= reach2[r]:
+                    out_g.append(g)
+                    out_s.append(s)
+                    out_r.append(r)
+    return np.array(out_g, np.int64), np.array(out_s, np.int64), np.array(out_r, np.int64)

@@ -1,9 +1,11 @@
 """Point-in-polygon membership without shapely: triangulated polygons in a uniform grid (CSR layout).
 
-Each polygon ring is triangulated with earcut. A point is inside a polygon when it lies strictly
+Each polygon ring is triangulated with earcut, then made Delaunay by edge flips (earcut fans long strips
+into slivers that cross every grid cell of the strip; flipping a diagonal of a convex quad keeps the
+same vertices and the same union, so the polygon is tiled exactly as before). A point is inside a polygon when it lies strictly
 inside one of its triangles, where a triangle edge that is also a polygon edge must be passed
-strictly and an internal diagonal may be touched (but not at a vertex). That is exact and matches shapely's ``contains``
-(NAVSIM's test): points on the polygon boundary are outside; points on an internal diagonal are inside.
+strictly and an internal diagonal may be touched (but not at a vertex, always a polygon vertex). That matches
+shapely's ``contains`` (NAVSIM's test): points on the polygon boundary are outside; points on an internal diagonal are inside.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from dataclasses import dataclass
 
 import mapbox_earcut
 import numpy as np
+from numba import njit
 
 from simbench.scene.record import Ragged
 
@@ -57,44 +60,104 @@ class PolygonIndex:
             triangles, boundary, edges, owner, len(polygons), lo, float(cell), shape, np.cumsum(cell_start), tri[order]
         )
 
-    def _hits(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(point_index, triangle_index)`` for every point strictly inside a triangle (a point may repeat)."""
-        if len(self.cell_triangles) == 0 or len(points) == 0:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64)
-        ij = np.floor((points - self.origin) / self.cell).astype(np.int64)
-        inside_grid = (ij[:, 0] >= 0) & (ij[:, 0] < self.shape[0]) & (ij[:, 1] >= 0) & (ij[:, 1] < self.shape[1])
-        cell_id = np.where(inside_grid, ij[:, 0] * self.shape[1] + ij[:, 1], 0)
-        start = self.cell_start[cell_id]
-        count = np.where(inside_grid, self.cell_start[cell_id + 1] - start, 0)
-        point = np.repeat(np.arange(len(points)), count)
-        local = np.arange(len(point)) - np.repeat(np.cumsum(count) - count, count)
-        tri = self.cell_triangles[start[point] + local]
-        e = self.edges[tri]  # (K, 3, 3)
-        side = e[..., 0] * points[point, 0, None] + e[..., 1] * points[point, 1, None] + e[..., 2]
-        on_line = side == 0
-        # On an internal diagonal counts as inside; on two lines means a triangle vertex, which is
-        # always a polygon vertex (earcut adds none), hence on the boundary.
-        inside = np.all((side > 0) | (on_line & ~self.boundary[tri]), axis=1) & (on_line.sum(axis=1) < 2)
-        return point[inside], tri[inside]
-
     def contains(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Unique ``(point_index, polygon_index)`` pairs with the point strictly inside the polygon.
 
         ``points`` is ``(P, 2)``; pairs are sorted by point, then polygon.
         """
-        point, tri = self._hits(np.asarray(points, dtype=np.float64).reshape(-1, 2))
-        key = np.unique(point * self.num_polygons + self.polygon[tri])
-        return key // max(self.num_polygons, 1), key % max(self.num_polygons, 1)
+        points = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+        if len(self.cell_triangles) == 0 or len(points) == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        return _contains_pairs(points, *self._grid())
 
     def contains_any(self, points: np.ndarray, polygon_mask: np.ndarray | None = None) -> np.ndarray:
         """Whether each point ``(P, 2)`` is strictly inside any polygon (of those in ``polygon_mask``): ``(P,)`` bool."""
-        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        point, tri = self._hits(points)
-        if polygon_mask is not None:
-            point = point[polygon_mask[self.polygon[tri]]]
-        out = np.zeros(len(points), dtype=bool)
-        out[point] = True
-        return out
+        points = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+        if len(self.cell_triangles) == 0 or len(points) == 0:
+            return np.zeros(len(points), dtype=bool)
+        mask = np.ones(self.num_polygons, bool) if polygon_mask is None else np.ascontiguousarray(polygon_mask, dtype=bool)
+        return _contains_any(points, mask, *self._grid())
+
+    def _grid(self) -> tuple:
+        return (self.origin, self.cell, self.shape[0], self.shape[1], self.cell_start, self.cell_triangles, self.triangles,
+                self.edges, self.boundary, self.polygon)
+
+
+@njit(cache=True, inline="always")
+def _cell_of(x, y, origin, cell, nx, ny):
+    """The grid cell id of a point, or -1 off the grid."""
+    ix = np.floor((x - origin[0]) / cell)
+    iy = np.floor((y - origin[1]) / cell)
+    if not (ix >= 0 and ix < nx and iy >= 0 and iy < ny):  # also NaN
+        return -1
+    return int(ix) * ny + int(iy)
+
+
+@njit(cache=True, inline="always")
+def _inside(x, y, triangles, edges, boundary, t):
+    """Strictly inside triangle ``t``: on the inner side of every edge, where an internal diagonal may be
+    touched but not a vertex: every triangle vertex is a polygon vertex (neither earcut nor the flips add
+    any), hence on the boundary. A vertex is found on two edge lines, or, where rounding puts it a hair
+    off the line of the edge ending there, on the line of the edge starting there (exactly 0 by
+    construction) and equal to that vertex."""
+    on_lines = 0
+    on_edge = -1
+    for k in range(3):
+        side = edges[t, k, 0] * x + edges[t, k, 1] * y + edges[t, k, 2]
+        if side == 0.0:
+            if boundary[t, k]:
+                return False
+            on_lines += 1
+            on_edge = k
+        elif not side > 0.0:
+            return False
+    if on_lines == 1:
+        for v in (on_edge, (on_edge + 1) % 3):
+            if x == triangles[t, v, 0] and y == triangles[t, v, 1]:
+                return False
+    return on_lines < 2
+
+
+@njit(cache=True)
+def _contains_any(points, mask, origin, cell, nx, ny, cell_start, cell_triangles, triangles, edges, boundary, owner):
+    out = np.zeros(len(points), np.bool_)
+    for p in range(len(points)):
+        c = _cell_of(points[p, 0], points[p, 1], origin, cell, nx, ny)
+        if c < 0:
+            continue
+        for k in range(cell_start[c], cell_start[c + 1]):
+            t = cell_triangles[k]
+            if mask[owner[t]] and _inside(points[p, 0], points[p, 1], triangles, edges, boundary, t):
+                out[p] = True
+                break
+    return out
+
+
+@njit(cache=True)
+def _contains_pairs(points, origin, cell, nx, ny, cell_start, cell_triangles, triangles, edges, boundary, owner):
+    point_out = []
+    polygon_out = []
+    found = np.empty(64, np.int64)
+    for p in range(len(points)):
+        c = _cell_of(points[p, 0], points[p, 1], origin, cell, nx, ny)
+        if c < 0:
+            continue
+        count = 0
+        for k in range(cell_start[c], cell_start[c + 1]):
+            t = cell_triangles[k]
+            if _inside(points[p, 0], points[p, 1], triangles, edges, boundary, t):
+                if count == len(found):
+                    grown = np.empty(2 * count, np.int64)
+                    grown[:count] = found
+                    found = grown
+                found[count] = owner[t]
+                count += 1
+        if count:
+            ids = np.unique(found[:count])
+            for i in ids:
+                point_out.append(p)
+                polygon_out.append(i)
+    return np.array(point_out, np.int64), np.array(polygon_out, np.int64)
 
 
 def _half_planes(triangles: np.ndarray) -> np.ndarray:
@@ -124,6 +187,7 @@ def triangulate(polygons: Ragged) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         cross = _cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
         flip = cross < 0
         faces[flip] = faces[flip][:, ::-1]
+        faces = delaunay_flips(ring, faces)
         corners = ring[faces]
         nxt = np.roll(faces, -1, axis=1)
         gap = (nxt - faces) % n
@@ -137,3 +201,92 @@ def triangulate(polygons: Ragged) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
+@njit(cache=True, inline="always")
+def _orient(ax, ay, bx, by, cx, cy):
+    return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+
+
+@njit(cache=True)
+def delaunay_flips(points, faces):
+    """Lawson's edge flips of a triangulation ``faces`` ``(F, 3)`` (counter-clockwise) of ``points`` ``(n, 2)``
+    towards the constrained Delaunay one: an internal edge is flipped when the opposite vertex lies inside
+    the circumcircle, and only when its quad is strictly convex (with margins far above rounding), so the
+    union of the faces never changes. Boundary edges (one face) are never flipped; the flip count is bounded."""
+    f_count = faces.shape[0]
+    faces = faces.copy()
+    n = points.shape[0]
+    # Half-edge (u, v) of face f, slot k: u = faces[f, k], v = faces[f, (k + 1) % 3].
+    keys = np.empty(3 * f_count, np.int64)
+    for f in range(f_count):
+        for k in range(3):
+            keys[3 * f + k] = faces[f, k] * n + faces[f, (k + 1) % 3]
+    order = np.argsort(keys)
+    sorted_keys = keys[order]
+    nb = np.full((f_count, 3), -1, np.int64)  # neighbour half-edge index 3 * g + j, or -1 (boundary)
+    for f in range(f_count):
+        a = points[faces[f, 0]]
+        b = points[faces[f, 1]]
+        c = points[faces[f, 2]]
+        if _orient(a[0], a[1], b[0], b[1], c[0], c[1]) <= 0.0:
+            continue  # degenerate: never flipped, never a neighbour
+        for k in range(3):
+            rev = faces[f, (k + 1) % 3] * n + faces[f, k]
+            i = np.searchsorted(sorted_keys, rev)
+            if i < len(sorted_keys) and sorted_keys[i] == rev and (i + 1 == len(sorted_keys) or sorted_keys[i + 1] != rev):
+                # the matching half-edge is unique; it must belong to a non-degenerate face too
+                h = order[i]
+                g = h // 3
+                pa = points[faces[g, 0]]
+                pb = points[faces[g, 1]]
+                pc = points[faces[g, 2]]
+                if _orient(pa[0], pa[1], pb[0], pb[1], pc[0], pc[1]) > 0.0:
+                    nb[f, k] = h
+    stack = [0]
+    stack.pop()
+    for f in range(f_count):
+        for k in range(3):
+            if nb[f, k] >= 0:
+                stack.append(3 * f + k)
+    budget = 50 * f_count + 100
+    while len(stack) > 0 and budget > 0:
+        h = stack.pop()
+        f, k = h // 3, h % 3
+        o = nb[f, k]
+        if o < 0:
+            continue
+        g, j = o // 3, o % 3
+        ia, ib, ic = faces[f, k], faces[f, (k + 1) % 3], faces[f, (k + 2) % 3]
+        id_ = faces[g, (j + 2) % 3]
+        ax, ay = points[ia, 0], points[ia, 1]
+        bx, by = points[ib, 0], points[ib, 1]
+        cx, cy = points[ic, 0], points[ic, 1]
+        dx, dy = points[id_, 0], points[id_, 1]
+        scale = max(abs(ax - dx), abs(ay - dy), abs(bx - dx), abs(by - dy), abs(cx - dx), abs(cy - dy))
+        if scale == 0.0:
+            continue
+        # In-circle test of d against (a, b, c), relative to d.
+        adx, ady, bdx, bdy, cdx, cdy = ax - dx, ay - dy, bx - dx, by - dy, cx - dx, cy - dy
+        det = ((adx * adx + ady * ady) * (bdx * cdy - cdx * bdy) - (bdx * bdx + bdy * bdy) * (adx * cdy - cdx * ady)
+               + (cdx * cdx + cdy * cdy) * (adx * bdy - bdx * ady))
+        if det <= 1e-9 * scale ** 4:
+            continue
+        # The quad a, d, b, c must be strictly convex: new faces (c, a, d) and (d, b, c) CCW with a margin.
+        if _orient(cx, cy, ax, ay, dx, dy) <= 1e-9 * scale ** 2 or _orient(dx, dy, bx, by, cx, cy) <= 1e-9 * scale ** 2:
+            continue
+        budget -= 1
+        n_ca = nb[f, (k + 2) % 3]  # outer neighbour of edge c -> a
+        n_bc = nb[f, (k + 1) % 3]  # b -> c
+        n_ad = nb[g, (j + 1) % 3]  # a -> d
+        n_db = nb[g, (j + 2) % 3]  # d -> b
+        faces[f, 0], faces[f, 1], faces[f, 2] = ic, ia, id_  # edges: c->a (0), a->d (1), d->c (2)
+        faces[g, 0], faces[g, 1], faces[g, 2] = id_, ib, ic  # edges: d->b (0), b->c (1), c->d (2)
+        for slot, face, outer in ((0, f, n_ca), (1, f, n_ad), (0, g, n_db), (1, g, n_bc)):
+            nb[face, slot] = outer
+            if outer >= 0:
+                nb[outer // 3, outer % 3] = 3 * face + slot
+                stack.append(3 * face + slot)
+        nb[f, 2] = 3 * g + 2
+        nb[g, 2] = 3 * f + 2
+    return faces

@@ -27,7 +27,6 @@ from simbench.tracking.profiles import (
     INITIAL_CURVATURE_PENALTY,
     JERK_PENALTY,
     REGULARISERS,
-    projected_displacements,
     speed_filter,
 )
 from simbench.trajectory import NUM_STATES, Trajectory, resample_plan
@@ -103,12 +102,9 @@ class Tracker:
         if reference.ndim != 3 or reference.shape[-1] != 3 or reference.shape[1] < 4:
             raise ValueError(f"reference: expected world poses of shape (G, T>=4, 3), got {reference.shape}")
         start = np.ascontiguousarray(np.broadcast_to(np.asarray(start, dtype=np.float64), (len(reference), STATE_SIZE)))
-        params = self._params()
-        projected = np.ascontiguousarray(projected_displacements(reference))
-        operator = speed_filter(projected.shape[1], float(self.step), float(self.jerk_penalty), self.speed_regulariser)
-        speeds = kernel.filter_rows(projected, operator)
-        curvatures = kernel.fit_curvatures(reference, speeds, params)
-        return kernel.track(reference, speeds, curvatures, start, params)
+        operator = speed_filter(reference.shape[1] - 1, float(self.step), float(self.jerk_penalty), self.speed_regulariser)
+        heading = reference[:, :-1, 2]  # the headings projected_displacements projects on, as it computes them
+        return kernel.simulate(reference, np.cos(heading), np.sin(heading), operator, start, self._params())
 
     def simulate_plan(self, plan: Trajectory, start: np.ndarray, num_states: int = NUM_STATES) -> np.ndarray:
         """Resample ``plan`` (ego frame at the start pose) onto the step grid and simulate it: ``(G, num_states, 11)``."""

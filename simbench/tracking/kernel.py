@@ -27,6 +27,23 @@ def _wrap(angle: float) -> float:
 
 
 @njit(cache=True)
+def simulate(reference, cos_heading, sin_heading, operator, start, p):
+    """States ``(G, T, 11)`` tracking ``reference`` ``(G, T, 3)`` from ``start`` ``(G, 11)``, in one call: the
+    displacements projected on the headings (``cos_heading``, ``sin_heading``: ``(G, T-1)``, as
+    :func:`~simbench.tracking.profiles.projected_displacements` does), the speed filter ``operator``, the
+    curvature fit and the tracking loop."""
+    g_count, t_count = reference.shape[0], reference.shape[1]
+    projected = np.empty((g_count, t_count - 1))
+    for g in range(g_count):
+        for k in range(t_count - 1):
+            dx = reference[g, k + 1, 0] - reference[g, k, 0]
+            dy = reference[g, k + 1, 1] - reference[g, k, 1]
+            projected[g, k] = dx * cos_heading[g, k] + dy * sin_heading[g, k]
+    speeds = filter_rows(projected, operator)
+    return track(reference, speeds, fit_curvatures(reference, speeds, p), start, p)
+
+
+@njit(cache=True)
 def filter_rows(x: np.ndarray, operator: np.ndarray) -> np.ndarray:
     """``x @ operator.T`` for ``x`` (G, M), summed in a fixed order so each row's result is the same
     whatever the batch size (a BLAS matmul changes its summation order with the shape)."""

@@ -1,0 +1,147 @@
+"""What the WAM-Flow model reads and writes: Observation -> :class:`ModelInputs`; Scene -> target codes; codes -> poses.
+
+The paper's prompt (WAM-Flow's infer.py and navsim/agents/wam_flow_agent.py) carries a front camera image, the
+navigation command, and the ego's velocity
+and acceleration as numeric tokens at 0.01. The simulator has no camera, so the image is the Observation's
+bird's-eye raster (ego-centred, x forward = up): the one input that differs from the paper. The answer is the
+human future as 16 numeric tokens, ``x1, y1, ..., x8, y8`` (rear axle, ego frame at t0, metres, 0.5 s apart).
+Everything here is numpy with a leading batch axis; torch appears only in :meth:`ModelInputs.to_torch`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+
+from policies.wamflow.tokenizer import command_token, decode, encode
+from simbench import Observation, Scene
+
+if TYPE_CHECKING:
+    from policies.wamflow.model import ModelConfig
+
+RASTER_SIZE, RASTER_RESOLUTION = 96, 1.0  # cells, m per cell: 96 m x 96 m around the ego
+HORIZON, INTERVAL = 8, 0.5  # poses, s: the Trajectory the policy answers with
+#: A step shorter than this [m] keeps the previous heading (a standing plan must not spin on rounding noise).
+MIN_HEADING_STEP = 0.05
+
+
+@dataclass(frozen=True, slots=True)
+class TorchInputs:
+    """:class:`ModelInputs` as tensors on one device (same fields, same dtypes)."""
+
+    raster: torch.Tensor  # (B, 5, H, W) uint8
+    command: torch.Tensor  # (B,) int64
+    ego: torch.Tensor  # (B, 4) int64
+
+    def __len__(self) -> int:
+        return self.command.shape[0]
+
+
+@dataclass(frozen=True, slots=True)
+class ModelInputs:
+    """The model's context for B observations.
+
+    ``raster`` (B, 5, H, W) uint8 in {0, 1}: the channels of ``Observation.raster`` (drivable, lanes, route,
+    agents, red lights); ``command`` (B,) int64 ``Special`` ids; ``ego`` (B, 4) int64 numeric codes of
+    vx, vy [m/s], ax, ay [m/s^2] in the ego frame at 0.01.
+    """
+
+    raster: np.ndarray
+    command: np.ndarray
+    ego: np.ndarray
+
+    def __post_init__(self) -> None:
+        b = len(self.command)
+        if self.raster.ndim != 4 or self.raster.shape[:2] != (b, 5) or self.raster.dtype != np.uint8:
+            raise ValueError(f"ModelInputs.raster: expected (B={b}, 5, H, W) uint8, got {self.raster.shape} {self.raster.dtype}")
+        if self.command.shape != (b,) or self.command.dtype != np.int64:
+            raise ValueError(f"ModelInputs.command: expected ({b},) int64, got {self.command.shape} {self.command.dtype}")
+        if self.ego.shape != (b, 4) or self.ego.dtype != np.int64:
+            raise ValueError(f"ModelInputs.ego: expected ({b}, 4) int64, got {self.ego.shape} {self.ego.dtype}")
+
+    def __len__(self) -> int:
+        return len(self.command)
+
+    def take(self, index) -> ModelInputs:
+        """Rows ``index`` (a slice or an integer array) as ModelInputs."""
+        index = np.arange(len(self))[index] if isinstance(index, slice) else np.asarray(index, dtype=np.int64)
+        return ModelInputs(self.raster[index], self.command[index], self.ego[index])
+
+    @staticmethod
+    def concatenate(parts: Sequence[ModelInputs]) -> ModelInputs:
+        return ModelInputs(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("raster", "command", "ego")))
+
+    def to_torch(self, device: str | torch.device = "cpu") -> TorchInputs:
+        return TorchInputs(*(torch.from_numpy(np.ascontiguousarray(a)).to(device) for a in (self.raster, self.command, self.ego)))
+
+
+def inputs_from_observations(observations: Sequence[Observation], config: ModelConfig) -> tuple[ModelInputs, int]:
+    """The model inputs of ``observations`` (raster of ``config.raster_size`` cells at ``config.raster_resolution``
+    m), and how many ego values lay outside the codebook's range and were clipped."""
+    if len(observations) == 0:
+        raise ValueError("inputs_from_observations: expected at least one observation, got none")
+    raster = np.stack([o.raster(config.raster_size, config.raster_resolution) for o in observations]).astype(np.uint8)
+    command = np.array([command_token(int(o.command)) for o in observations], dtype=np.int64)
+    ego = np.stack([np.concatenate([o.ego.velocity, o.ego.acceleration]) for o in observations]).astype(np.float64)
+    encoded = encode(ego, name="ego velocity and acceleration")
+    return ModelInputs(raster, command, np.asarray(encoded.codes, dtype=np.int64)), int(encoded.clipped)
+
+
+def codes_from_positions(xy: np.ndarray) -> tuple[np.ndarray, int]:
+    """``xy`` (B, K, 2) ego-frame positions [m] -> (B, 2K) int64 codes ``x1, y1, ..., xK, yK``; and the clipped count."""
+    xy = np.asarray(xy, dtype=np.float64)
+    if xy.ndim != 3 or xy.shape[-1] != 2:
+        raise ValueError(f"positions: expected shape (B, K, 2), got {xy.shape}")
+    encoded = encode(xy.reshape(len(xy), -1), name="positions")
+    return np.asarray(encoded.codes, dtype=np.int64), int(encoded.clipped)
+
+
+def target_codes(scene: Scene) -> tuple[np.ndarray, int]:
+    """The human future of ``scene`` as (16,) int64 codes ``x1, y1, ..., x8, y8`` (rear axle, ego frame at t0),
+    and how many values lay outside [-100, 100] m and were clipped."""
+    codes, clipped = targets_from_scenes([scene])
+    return codes[0], clipped
+
+
+def targets_from_scenes(scenes: Sequence[Scene]) -> tuple[np.ndarray, int]:
+    """:func:`target_codes` of many scenes: (B, 16) int64 codes and the total clipped count."""
+    rows = []
+    for s in scenes:
+        human = s.human
+        if human is None:
+            raise ValueError(f"scene {s.meta.scene_id!r}: human is None; the WAM-Flow target is the human future")
+        if human.poses.shape[1] != HORIZON or abs(human.interval - INTERVAL) > 1e-9:
+            raise ValueError(f"scene {s.meta.scene_id!r}: human: expected {HORIZON} poses at {INTERVAL} s, "
+                             f"got {human.poses.shape[1]} at {human.interval} s")
+        rows.append(human.poses[0, :, :2])
+    if not rows:
+        raise ValueError("targets_from_scenes: expected at least one scene, got none")
+    return codes_from_positions(np.stack(rows))
+
+
+def poses_from_codes(codes) -> np.ndarray:
+    """(B, 2K) codes ``x1, y1, ...`` (numpy or torch) -> (B, K, 3) float64 rear-axle poses (x, y, heading), ego frame.
+
+    WAM-Flow predicts heading with a separate MLP (fudoki/janus/models/heading_mlp.py, TrajectoryHeadingMLP) whose
+    weights we do not have; here heading is
+    the direction of travel by finite differences, the first from the origin (the ego at t0). A step shorter
+    than :data:`MIN_HEADING_STEP` keeps the previous heading (0 before the first long step), so a standing
+    or creeping plan does not turn on the 0.01 m rounding of its positions.
+    """
+    if isinstance(codes, torch.Tensor):
+        codes = codes.detach().cpu().numpy()
+    codes = np.asarray(codes)
+    if codes.ndim != 2 or codes.shape[1] % 2:
+        raise ValueError(f"codes: expected shape (B, 2K), got {codes.shape}")
+    xy = np.asarray(decode(codes.astype(np.int64), name="codes"), dtype=np.float64).reshape(len(codes), -1, 2)
+    step = np.diff(xy, axis=1, prepend=np.zeros((len(xy), 1, 2)))
+    moving = np.hypot(step[..., 0], step[..., 1]) >= MIN_HEADING_STEP
+    heading = np.arctan2(step[..., 1], step[..., 0])
+    k = np.arange(xy.shape[1])
+    last = np.maximum.accumulate(np.where(moving, k, -1), axis=1)  # the latest long step at or before each pose
+    kept = np.where(last >= 0, np.take_along_axis(heading, np.maximum(last, 0), axis=1), 0.0)
+    return np.concatenate([xy, kept[..., None]], axis=-1)

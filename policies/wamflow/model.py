@@ -1,0 +1,317 @@
+"""The WAM-Flow model: a small transformer over raster, command, ego and answer tokens, with a head over the numbers.
+
+Sequence (``ModelConfig.context_length`` context tokens, then the answer)::
+
+    [ visual (raster_size/patch)^2 ] [ command ] [ vx vy ax ay ] [ x1 y1 ... x8 y8 ]
+
+- visual tokens: a patchify convolution (kernel = stride = ``patch``) over the 5-channel raster;
+- the command is a special token, the ego state and the answer are numeric codes that enter through the
+  shared :class:`~policies.wamflow.embedding.NumericEmbedding` (the metric space) and a linear map to d_model;
+- learned position and token-type embeddings; pre-norm blocks of our own (so the causal twin can keep a KV cache).
+
+``objective="dfm"`` (WAM-Flow, FUDOKI): full bidirectional attention; ``forward(inputs, x_t)`` gives the logits
+of x1 at every answer position. There is no time input: the model reads the noise level off x_t (FUDOKI's
+design). ``objective="ar"``: the same backbone, causal over the answer (context tokens see the context only;
+answer position i sees the context and answer positions <= i, whose input is the BOS-shifted answer
+``[SEP, a1, ..., a15]``), so position i predicts a_i from a_<i; :meth:`WamFlowModel.generate` decodes left to
+right with a KV cache.
+
+Unlike WAM-Flow's released forward (fudoki/janus/models/modeling_vlm.py, MultiModalityCausalLM.forward: only the last
+sample of a batch keeps its image), every
+operation here is batched over rows, with no per-sample loop.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, fields
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from policies.wamflow.embedding import NumericEmbedding
+from policies.wamflow.features import TorchInputs
+from policies.wamflow.path import categorical
+from policies.wamflow.tokenizer import NUM_CODES, Special
+
+OBJECTIVES = ("dfm", "ar")
+RASTER_CHANNELS = 5
+NUM_EGO = 4  # vx, vy, ax, ay
+TOKEN_TYPES = ("visual", "command", "ego", "answer")
+BOS = Special.SEP  # the AR answer's first input token
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The model's shape. Defaults: about 2.2 M parameters, 1.3 M of them the numeric table (20,001 x 64)."""
+
+    objective: str = "dfm"  # "dfm" (bidirectional) | "ar" (causal over the answer, left-to-right)
+    d_model: int = 128
+    layers: int = 4
+    heads: int = 4
+    mlp_ratio: int = 4
+    dropout: float = 0.0
+    embed_dim: int = 64  # numeric embedding width (the metric space)
+    raster_size: int = 96  # cells
+    raster_resolution: float = 1.0  # [m per cell]
+    patch: int = 12  # cells per visual token side
+    horizon: int = 8  # poses in the answer (2 * horizon numeric tokens)
+
+    def __post_init__(self) -> None:
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"ModelConfig.objective: expected one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
+        for name in ("d_model", "layers", "heads", "mlp_ratio", "embed_dim", "raster_size", "patch", "horizon"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"ModelConfig.{name}: expected a positive integer, got {value!r}")
+        if self.d_model % self.heads:
+            raise ValueError(f"ModelConfig.d_model: expected a multiple of heads={self.heads}, got {self.d_model}")
+        if self.raster_size % self.patch:
+            raise ValueError(f"ModelConfig.raster_size: expected a multiple of patch={self.patch}, got {self.raster_size}")
+        if not (isinstance(self.raster_resolution, (int, float)) and math.isfinite(self.raster_resolution)
+                and self.raster_resolution > 0):
+            raise ValueError(f"ModelConfig.raster_resolution: expected a positive number of metres, "
+                             f"got {self.raster_resolution!r}")
+        if not (isinstance(self.dropout, (int, float)) and 0.0 <= self.dropout < 1.0):
+            raise ValueError(f"ModelConfig.dropout: expected a number in [0, 1), got {self.dropout!r}")
+
+    @property
+    def visual_tokens(self) -> int:
+        return (self.raster_size // self.patch) ** 2
+
+    @property
+    def context_length(self) -> int:
+        return self.visual_tokens + 1 + NUM_EGO
+
+    @property
+    def answer_length(self) -> int:
+        return 2 * self.horizon
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(values: dict) -> ModelConfig:
+        """The config of ``values`` (e.g. a checkpoint's ``config.json["model"]``); unknown keys are a ValueError."""
+        if not isinstance(values, dict):
+            raise ValueError(f"model config: expected an object, got {type(values).__name__}")
+        known = {f.name for f in fields(ModelConfig)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"model config: unknown keys {unknown}; known: {', '.join(sorted(known))}")
+        return ModelConfig(**values)
+
+
+@dataclass
+class LayerCache:
+    """Keys and values of one block for the positions decoded so far: ``k``, ``v`` (B, heads, capacity, d_head)."""
+
+    k: torch.Tensor
+    v: torch.Tensor
+
+
+class Block(nn.Module):
+    """Pre-norm transformer block: x + attn(norm(x)), then x + mlp(norm(x))."""
+
+    def __init__(self, d_model: int, heads: int, mlp_ratio: int, dropout: float):
+        super().__init__()
+        self.heads, self.dropout = heads, dropout
+        self.norm1 = nn.LayerNorm(d_model)
+        self.qkv = nn.Linear(d_model, 3 * d_model)
+        self.proj = nn.Linear(d_model, d_model)
+        self.norm2 = nn.LayerNorm(d_model)
+        self.mlp = nn.Sequential(nn.Linear(d_model, mlp_ratio * d_model), nn.GELU(), nn.Linear(mlp_ratio * d_model, d_model))
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, h: torch.Tensor, mask: torch.Tensor | None = None, cache: LayerCache | None = None,
+                start: int = 0) -> torch.Tensor:
+        """``h`` (B, T, d) at positions start ... start + T - 1; ``mask`` (T, T_keys) bool, True = may attend.
+        With ``cache``, this block's keys and values are written at those positions and attention sees the
+        cache's positions 0 ... start + T - 1."""
+        b, t, d = h.shape
+        q, k, v = self.qkv(self.norm1(h)).view(b, t, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
+        if cache is not None:
+            cache.k[:, :, start:start + t] = k
+            cache.v[:, :, start:start + t] = v
+            k, v = cache.k[:, :, :start + t], cache.v[:, :, :start + t]
+        p = self.dropout if self.training else 0.0
+        a = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=p)
+        h = h + self.drop(self.proj(a.transpose(1, 2).reshape(b, t, d)))
+        return h + self.drop(self.mlp(self.norm2(h)))
+
+
+@dataclass(frozen=True)
+class Decoded:
+    """What :meth:`WamFlowModel.decode` returns: ``codes`` (B, L) long; ``log_probs`` (B, L) the log-probability of
+    each chosen code under the distribution it was drawn from (softmax(logits / T); the greedy code's under T = 1);
+    ``logits`` (B, L, NUM_CODES) each step's logits when asked for, else None."""
+
+    codes: torch.Tensor
+    log_probs: torch.Tensor
+    logits: torch.Tensor | None
+
+
+class WamFlowModel(nn.Module):
+    """See the module docstring. Initialisation draws from torch's global RNG (seed it with torch.manual_seed)."""
+
+    def __init__(self, config: ModelConfig):
+        super().__init__()
+        self.config = c = config
+        self.patchify = nn.Conv2d(RASTER_CHANNELS, c.d_model, kernel_size=c.patch, stride=c.patch)
+        self.special = nn.Embedding(len(Special), c.d_model)
+        self.numeric = NumericEmbedding(c.embed_dim)
+        self.numeric_in = nn.Linear(c.embed_dim, c.d_model)
+        length = c.context_length + c.answer_length
+        self.position = nn.Parameter(torch.randn(length, c.d_model) * 0.02)
+        self.token_type = nn.Embedding(len(TOKEN_TYPES), c.d_model)
+        counts = (c.visual_tokens, 1, NUM_EGO, c.answer_length)
+        self.register_buffer("type_ids", torch.repeat_interleave(torch.arange(4), torch.tensor(counts)), persistent=False)
+        self.blocks = nn.ModuleList(Block(c.d_model, c.heads, c.mlp_ratio, c.dropout) for _ in range(c.layers))
+        self.norm = nn.LayerNorm(c.d_model)
+        self.head = nn.Linear(c.d_model, c.embed_dim, bias=False)
+        # exp(log_scale) starts at 10: logits of unit-norm-ish queries against unit rows need a wide range.
+        self.log_scale = nn.Parameter(torch.tensor(math.log(10.0)))
+
+    # --- the pieces -------------------------------------------------------------------------------------------
+
+    def _context(self, inputs: TorchInputs) -> torch.Tensor:
+        """(B, context_length, d) embedded context tokens, before position and type embeddings."""
+        c = self.config
+        raster = inputs.raster
+        if raster.ndim != 4 or raster.shape[1:] != (RASTER_CHANNELS, c.raster_size, c.raster_size):
+            raise ValueError(f"inputs.raster: expected (B, {RASTER_CHANNELS}, {c.raster_size}, {c.raster_size}) "
+                             f"(the model's raster_size), got {tuple(raster.shape)}")
+        b = raster.shape[0]
+        if tuple(inputs.command.shape) != (b,) or tuple(inputs.ego.shape) != (b, NUM_EGO):
+            raise ValueError(f"inputs: expected command ({b},) and ego ({b}, {NUM_EGO}), "
+                             f"got {tuple(inputs.command.shape)} and {tuple(inputs.ego.shape)}")
+        visual = self.patchify(raster.to(self.position.dtype)).flatten(2).transpose(1, 2)
+        command = self.special(inputs.command - NUM_CODES)[:, None]
+        ego = self.numeric_in(self.numeric(inputs.ego))
+        return torch.cat([visual, command, ego], dim=1)
+
+    def _answer(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, L, d) embedded answer inputs: x itself (dfm) or the BOS-shifted x (ar)."""
+        if self.config.objective == "dfm":
+            return self.numeric_in(self.numeric(x))
+        bos = self.special.weight[BOS - NUM_CODES].expand(x.shape[0], 1, -1)
+        return torch.cat([bos, self.numeric_in(self.numeric(x[:, :-1]))], dim=1)
+
+    def _logits(self, h: torch.Tensor, table_unit: torch.Tensor | None = None) -> torch.Tensor:
+        """(..., d) hidden states -> (..., NUM_CODES) logits over the numeric slice.
+
+        Tied to the numeric embedding: logits = (W h) . unit(E)^T . exp(log_scale). The head has no table of its
+        own (20,001 x d_model saved, and the cost of one 20,001 x embed_dim product), and it inherits the
+        metric's smoothness: codes that lie close in the embedding get close logits, so a model unsure between
+        3.88 and 3.89 spreads its mass over neighbouring values rather than over arbitrary ones.
+        """
+        unit = self._table_unit() if table_unit is None else table_unit
+        return (self.head(self.norm(h)) * self.log_scale.exp()) @ unit.T  # scaling the query: no pass over the logits
+
+    def _table_unit(self) -> torch.Tensor:
+        """``numeric.unit()``; without autograd it is kept until the table changes (a sampler calls forward n times)."""
+        if torch.is_grad_enabled():
+            return self.numeric.unit()
+        weight = self.numeric.weight
+        key = (weight.data_ptr(), weight._version, weight.device, weight.dtype)
+        cached = getattr(self, "_unit_cache", None)
+        if cached is None or cached[0] != key:
+            cached = (key, self.numeric.unit().detach())
+            object.__setattr__(self, "_unit_cache", cached)  # not a buffer: never saved, never moved
+        return cached[1]
+
+    def _check_answer(self, x: torch.Tensor) -> None:
+        n = self.config.answer_length
+        if x.ndim != 2 or x.shape[1] != n or x.dtype != torch.long:
+            raise ValueError(f"x: expected (B, {n}) int64 numeric codes, got {tuple(x.shape)} {x.dtype}")
+        if x.numel() and (int(x.min()) < 0 or int(x.max()) >= NUM_CODES):
+            raise ValueError(f"x: expected numeric codes in [0, {NUM_CODES}), got [{int(x.min())}, {int(x.max())}]")
+
+    def causal_mask(self, rows: slice | None = None) -> torch.Tensor:
+        """(T, T_keys) bool, True = may attend: context tokens see the context; answer position i sees the
+        context and the answer up to i. ``rows`` picks query positions (keys: 0 ... rows.stop - 1)."""
+        n = self.config.context_length + self.config.answer_length
+        rows = rows or slice(0, n)
+        i = torch.arange(rows.start, rows.stop, device=self.position.device)[:, None]
+        j = torch.arange(rows.stop, device=self.position.device)[None, :]
+        return (j < self.config.context_length) | (j <= i)
+
+    # --- the model --------------------------------------------------------------------------------------------
+
+    def forward(self, inputs: TorchInputs, x: torch.Tensor) -> torch.Tensor:
+        """(B, answer_length) long codes -> (B, answer_length, NUM_CODES) logits.
+
+        dfm: logits of x1 at every answer position given x = x_t. ar: teacher-forced, given x = the answer
+        itself, position i predicts x[:, i] from x[:, :i].
+        """
+        self._check_answer(x)
+        h = torch.cat([self._context(inputs), self._answer(x)], dim=1)
+        h = h + self.position + self.token_type(self.type_ids)
+        mask = self.causal_mask() if self.config.objective == "ar" else None
+        for block in self.blocks:
+            h = block(h, mask)
+        return self._logits(h[:, self.config.context_length:])
+
+    @torch.inference_mode()
+    def decode(self, inputs: TorchInputs, generators: Sequence[torch.Generator] | None = None, temperature: float = 0.0,
+               keep_logits: bool = False) -> Decoded:
+        """ar only: left-to-right decoding with a KV cache (each block's keys and values are written once per
+        position; the prefix is never recomputed). Greedy at ``temperature`` 0; otherwise row b draws from
+        softmax(logits / temperature) with one uniform from ``generators[b]`` per step (inverse CDF), so a row's
+        result does not depend on the other rows of the batch."""
+        c = self.config
+        if c.objective != "ar":
+            raise ValueError(f"generate/decode: needs an 'ar' model, this one's objective is {c.objective!r} (use the sampler)")
+        if not (math.isfinite(temperature) and temperature >= 0):
+            raise ValueError(f"temperature: expected a finite number >= 0, got {temperature!r}")
+        context = self._context(inputs)
+        b = context.shape[0]
+        if temperature > 0 and (generators is None or len(generators) != b):
+            raise ValueError(f"generators: expected one per row ({b}) when temperature > 0, got "
+                             f"{None if generators is None else len(generators)}")
+        bias = self.position + self.token_type(self.type_ids)
+        n, length = c.context_length, c.answer_length
+        capacity = n + length  # the context, BOS and a1 ... a15 (the last answer is never an input)
+        shape = (b, c.heads, capacity, c.d_model // c.heads)
+        caches = [LayerCache(context.new_empty(shape), context.new_empty(shape)) for _ in self.blocks]
+        unit = self._table_unit()
+        bos = self.special.weight[BOS - NUM_CODES].expand(b, 1, -1)
+        h, start, mask = torch.cat([context, bos], dim=1) + bias[: n + 1], 0, self.causal_mask(slice(0, n + 1))
+        codes, log_probs, logits_kept = [], [], []
+        for i in range(length):
+            for block, cache in zip(self.blocks, caches):
+                h = block(h, mask, cache, start)
+            logits = self._logits(h[:, -1], unit)
+            code, log_prob = _choose(logits, generators, temperature)
+            codes.append(code)
+            log_probs.append(log_prob)
+            if keep_logits:
+                logits_kept.append(logits)
+            start, mask = n + i + 1, None  # the next input: the code just chosen, at position n + i + 1
+            h = self.numeric_in(self.numeric(code))[:, None] + bias[start:start + 1]
+        return Decoded(torch.stack(codes, 1), torch.stack(log_probs, 1), torch.stack(logits_kept, 1) if keep_logits else None)
+
+    def generate(self, inputs: TorchInputs, generators: Sequence[torch.Generator] | None = None,
+                 temperature: float = 0.0) -> torch.Tensor:
+        """ar only: (B, answer_length) long codes decoded left to right (see :meth:`decode`)."""
+        return self.decode(inputs, generators, temperature).codes
+
+
+def _choose(logits: torch.Tensor, generators: Sequence[torch.Generator] | None, temperature: float):
+    """(B, K) logits -> the chosen codes (B,) and their log-probabilities (B,): argmax at temperature 0, else an
+    inverse-CDF draw from softmax(logits / temperature) with one uniform per row from that row's generator."""
+    if temperature == 0:
+        log_p = torch.log_softmax(logits, dim=-1)
+        code = logits.argmax(dim=-1)
+        return code, log_p.gather(1, code[:, None])[:, 0]
+    log_p = torch.log_softmax(logits / temperature, dim=-1)
+    u = torch.stack([torch.rand((), generator=g, device=g.device) for g in generators]).to(logits.device)
+    code = categorical(log_p.exp(), u)
+    return code, log_p.gather(1, code[:, None])[:, 0]
+
+
+def num_parameters(model: nn.Module) -> int:
+    """The number of trainable and frozen parameters (the tied head counts once)."""
+    return sum(p.numel() for p in model.parameters())

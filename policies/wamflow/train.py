@@ -1,0 +1,387 @@
+"""``simbench train wamflow``: train the WAM-Flow model (or its AR twin) on a scene cache's expert scenes.
+
+Objective ``dfm`` (WAM-Flow §3, wamflow.md §4.2 and §10), two stages over one AdamW run:
+
+1. ``--stage1-steps``: the numeric embeddings, the head and the backbone learn with cross-entropy on x_1 given
+   x_t at t = 0 (the path is uniform there, so it needs no metric yet: x_t is uniform over the numeric slice),
+   plus ``--num-weight`` x the triplet-margin loss L_num (margin 0.05) with ``--embedding metric``; CE alone
+   with ``--embedding plain`` (the ablation: the table then starts value-blind, N(0, 1/dim) per element,
+   instead of the smooth initialisation, as a plain learned embedding would).
+2. ``--steps`` (SFT): the numeric table is frozen (it is the metric; WAM-Flow's ``train_llm_emb: false``);
+   t ~ U[0, 1 - 0.001) per sample, x_t ~ MetricPath.sample(x_1, t), CE on x_1 at the 16 answer positions.
+
+Objective ``ar``: teacher-forced next-token CE on the same data with the same backbone, for stage1 + steps
+steps, the whole model trained throughout (no path, no L_num, no frozen phase): the same optimizer steps and
+samples as the DFM run it is compared with.
+
+AdamW (betas 0.9, 0.95; weight decay 0.05 on matrices), gradient-norm clip 1.0, linear warm-up then cosine to
+10% of ``--lr`` over all steps (:mod:`policies.wamflow.optimization`). Every random draw of step s comes from
+generators seeded by (seed, s), so a run is a pure function of its settings and ``--resume`` continues bit-exactly
+(same ``--threads``: torch's CPU reductions may round differently with another thread count).
+
+Writes into ``--out``: ``model.safetensors`` + ``config.json`` (the checkpoint the policy loads, every
+``--checkpoint-every`` steps and at the end), ``trainer_state.safetensors`` (for ``--resume``), ``curves.csv`` and
+``curves.png``. Validation every ``--val-every`` steps: open-loop PDMS and L2 of ``--val-scenes`` held-out scenes
+(:mod:`policies.wamflow.validation`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from policies.wamflow import curves
+from policies.wamflow.checkpoint import CONFIG, save_checkpoint
+from policies.wamflow.data import DataError, FeatureConfig, TrainingSet, load_training_set, open_cache, validation_mask
+from policies.wamflow.model import ModelConfig, WamFlowModel, num_parameters
+from policies.wamflow.optimization import Recipe, freeze_table, make_optimizer, prepare_model, train_step
+from policies.wamflow.trainer_state import (
+    STATE_FILE,
+    ResumeError,
+    TrainerState,
+    read_state,
+    refuse_other_settings,
+    restore,
+    save_state,
+)
+from policies.wamflow.validation import Validator
+
+#: The flags that shape the weights: a --resume with any of them different is refused, naming it.
+WEIGHT_SETTINGS = ("objective", "embedding", "stage1_steps", "steps", "batch_size", "lr", "warmup", "num_weight",
+                   "seed", "val_fraction", "d_model", "layers", "heads", "embed_dim", "raster_size",
+                   "raster_resolution", "patch")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="simbench train wamflow", description=__doc__.split("\n\n")[0])
+    p.add_argument("--cache", required=True, type=Path, help="a scene cache built by 'simbench cache build' (stage-1 scenes)")
+    p.add_argument("--out", required=True, type=Path, help="the checkpoint folder (model.safetensors + config.json, curves)")
+    p.add_argument("--objective", choices=("dfm", "ar"), default="dfm")
+    p.add_argument("--embedding", choices=("metric", "plain"), default="metric",
+                   help="metric: stage 1 with CE + triplet L_num; plain: CE only, value-blind initial table (ablation)")
+    p.add_argument("--stage1-steps", type=_count, default=600, help="embedding stage steps (dfm)")
+    p.add_argument("--steps", type=_count, default=2400, help="SFT steps (dfm); ar trains stage1-steps + steps")
+    p.add_argument("--batch-size", type=_positive, default=64)
+    p.add_argument("--lr", type=_positive_float, default=1e-3, help="peak learning rate")
+    p.add_argument("--warmup", type=_count, default=200, help="linear warm-up steps")
+    p.add_argument("--num-weight", type=_nonnegative_float, default=1.0, help="weight of L_num in stage 1 (paper: 1)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--val-fraction", type=float, default=0.1, help="share of scenarios held out for validation")
+    p.add_argument("--checkpoint-every", type=_positive, default=250, metavar="N")
+    p.add_argument("--val-every", type=_positive, default=250, metavar="K")
+    p.add_argument("--val-scenes", type=_count, default=64, metavar="M", help="held-out scenes scored per validation")
+    p.add_argument("--val-steps", type=_positive, default=5, metavar="n", help="sampler steps for validation plans")
+    p.add_argument("--log-every", type=_positive, default=25, help="steps per curves.csv row")
+    p.add_argument("--threads", type=_count, default=0, help="torch threads (0: torch's default)")
+    p.add_argument("--workers", type=_count, default=2, help="processes computing features on a first run")
+    p.add_argument("--features", type=Path, default=None, help="features folder (default: CACHE/wamflow-features)")
+    p.add_argument("--max-minutes", type=_positive_float, default=None, help="stop and checkpoint after this wall time")
+    p.add_argument("--stop-at", type=_positive, default=None, metavar="STEP",
+                   help="stop and checkpoint after this step (as a spent --max-minutes); --resume continues")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    defaults = ModelConfig()
+    for name in ("d_model", "layers", "heads", "embed_dim", "raster_size", "patch"):
+        p.add_argument("--" + name.replace("_", "-"), type=_positive, default=getattr(defaults, name))
+    p.add_argument("--raster-resolution", type=_positive_float, default=defaults.raster_resolution, help="m per cell")
+    return p
+
+
+class UsageError(ValueError):
+    """Settings that cannot train (a model config that does not fit, no steps at all)."""
+
+
+@dataclass
+class Run:
+    """What the loop needs: settings, data, model, optimizer and where to write."""
+
+    args: argparse.Namespace
+    recipe: Recipe
+    settings: dict
+    train: TrainingSet
+    train_rows: np.ndarray
+    held_out: list[str]  # the validation scenarios
+    validator: Validator | None
+    model: WamFlowModel
+    optimizer: torch.optim.AdamW
+    step: int = 0
+    wall_s: float = 0.0
+    last: dict = field(default_factory=dict)
+
+    @property
+    def total(self) -> int:
+        return self.recipe.total
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as e:  # argparse already printed the usage error
+        return int(e.code or 0)
+    deterministic = torch.utils.deterministic
+    previous = (torch.get_num_threads(), torch.are_deterministic_algorithms_enabled(), deterministic.fill_uninitialized_memory)
+    try:
+        if args.threads:
+            torch.set_num_threads(args.threads)
+        torch.use_deterministic_algorithms(True)
+        deterministic.fill_uninitialized_memory = False  # NaN-filling every new tensor costs ~10% and guards no op we use
+        return _train(args)
+    except (DataError, ResumeError, UsageError) as e:
+        print(f"simbench train wamflow: {e}", file=sys.stderr)
+        return 2
+    finally:
+        torch.set_num_threads(previous[0])
+        torch.use_deterministic_algorithms(previous[1])
+        deterministic.fill_uninitialized_memory = previous[2]
+
+
+def _train(args: argparse.Namespace) -> int:
+    started = time.monotonic()
+    config = _model_config(args)
+    cache = open_cache(args.cache)
+    _check_out(Path(args.out), args.resume)
+    with _progress() as progress:
+        task = progress.add_task("features", total=None, info="")
+        data = load_training_set(cache.folder, FeatureConfig.of(config), args.features, args.workers,
+                                 lambda done, total: progress.update(task, completed=done, total=total))
+        progress.remove_task(task)
+    run = _setup(args, config, data, cache)
+    print(_describe(run), file=sys.stderr)
+    if run.step >= run.total:
+        print(f"{args.out}: already trained {run.step} steps; checkpoint rewritten", file=sys.stderr)
+        _checkpoint(run, 0.0)
+        return 0
+    stopped = _loop(run, started)
+    if stopped:
+        print(f"stopped at step {run.step} of {run.total}; continue with --resume", file=sys.stderr)
+    return 0
+
+
+def _setup(args, config: ModelConfig, data: TrainingSet, cache) -> Run:
+    out, recipe = Path(args.out), _recipe(args)
+    settings = {k: getattr(args, k) for k in WEIGHT_SETTINGS}
+    state = None
+    if args.resume:
+        state, tensors, groups = read_state(out)
+        refuse_other_settings(out, state, data.data_hash, settings)
+    held = _held_out(args, data, state)
+    train_rows = np.flatnonzero(~held)
+    if not len(train_rows):
+        raise DataError(f"{cache.folder}: no training scenes left after holding out --val-fraction {args.val_fraction}")
+    torch.manual_seed(args.seed)
+    model = WamFlowModel(config)
+    prepare_model(model, recipe)
+    optimizer = make_optimizer(model, args.lr)
+    validator = Validator.build(cache, data, np.flatnonzero(held), args.val_scenes, args.val_steps, args.seed)
+    held_out = sorted(set(data.scenario_ids[held].tolist()))
+    run = Run(args, recipe, settings, data, train_rows, held_out, validator, model, optimizer)
+    if state is not None:
+        if recipe.stage(state.step) == "sft":
+            freeze_table(model)
+        restore(tensors, groups, model, optimizer)
+        run.step, run.wall_s, run.last = state.step, state.wall_s, state.info
+        curves.truncate_after(out / curves.CURVES_CSV, state.step)
+    out.mkdir(parents=True, exist_ok=True)
+    return run
+
+
+def _held_out(args, data: TrainingSet, state: TrainerState | None) -> np.ndarray:
+    """(N,) bool: the validation rows: a resumed run's recorded scenarios, else ``validation_mask``'s. A state that
+    predates the record is checked against the training-scene count its checkpoint wrote."""
+    if state is not None and state.held_out is not None:
+        return np.isin(data.scenario_ids, np.array(state.held_out, dtype=data.scenario_ids.dtype))
+    held = validation_mask(data.scenario_ids, args.val_fraction)
+    if state is not None:
+        try:
+            recorded = json.loads((Path(args.out) / CONFIG).read_text())["trained"]["data"]["train_scenes"]
+        except (OSError, ValueError, KeyError, TypeError):
+            recorded = None
+        if recorded is not None and recorded != int((~held).sum()):
+            raise ResumeError(f"--resume: {args.out} trained on {recorded} scenes, this version's validation split leaves "
+                              f"{int((~held).sum())} (the held-out rule changed); start a new run in another --out")
+    return held
+
+
+def _check_out(out: Path, resume: bool) -> None:
+    if resume:
+        if not (out / STATE_FILE).is_file():
+            raise ResumeError(f"--resume: {out / STATE_FILE} is missing: {out} holds no run to resume (drop --resume)")
+    elif (out / STATE_FILE).exists() or (out / CONFIG).exists():
+        raise ResumeError(f"{out} already holds a checkpoint; pass --resume to continue its run, or choose another --out")
+
+
+def _loop(run: Run, started: float) -> bool:
+    """Train from ``run.step`` to ``run.total``; True when --max-minutes stopped it first."""
+    args, out = run.args, Path(run.args.out)
+    window, window_time, session_start = [], 0.0, time.monotonic()
+    with _progress() as progress:
+        task = progress.add_task(run.recipe.stage(run.step), total=run.total, completed=run.step, info="")
+        while run.step < run.total:
+            t0 = time.perf_counter()
+            window.append(train_step(run.model, run.optimizer, run.train, run.train_rows, run.recipe, run.step))
+            window_time += time.perf_counter() - t0
+            run.step += 1
+            out_of_time = (args.max_minutes is not None and time.monotonic() - started > 60 * args.max_minutes) or (
+                args.stop_at is not None and run.step >= args.stop_at)
+            due_val = run.validator is not None and (run.step % args.val_every == 0 or run.step == run.total)
+            due_save = run.step % args.checkpoint_every == 0 or run.step == run.total or out_of_time
+            stage_end = run.recipe.stage(run.step) != run.recipe.stage(run.step - 1)
+            if due_save or due_val or stage_end or run.step % args.log_every == 0:
+                row = _row(run, window, window_time)
+                if due_val:
+                    row["val_pdms"], row["val_l2"] = run.validator.evaluate(run.model)
+                    run.last |= {"val_pdms": row["val_pdms"], "val_l2": row["val_l2"], "val_step": run.step}
+                curves.append_row(out / curves.CURVES_CSV, row)
+                run.last |= {k: row[k] for k in ("loss", "ce", "l_num") if row.get(k) is not None}
+                progress.update(task, completed=run.step, description=row["stage"], info=_info(row))
+                window, window_time = [], 0.0
+            if due_save:
+                _checkpoint(run, time.monotonic() - session_start)
+            if out_of_time:
+                return run.step < run.total
+    return False
+
+
+def _model_config(args) -> ModelConfig:
+    try:
+        return ModelConfig(objective=args.objective, d_model=args.d_model, layers=args.layers, heads=args.heads,
+                           embed_dim=args.embed_dim, raster_size=args.raster_size,
+                           raster_resolution=args.raster_resolution, patch=args.patch)
+    except ValueError as e:
+        raise UsageError(f"model size flags: {e}") from None
+
+
+def _recipe(args) -> Recipe:
+    if args.stage1_steps + args.steps < 1:
+        raise UsageError("--stage1-steps + --steps: expected at least 1 step in all, got 0")
+    return Recipe(args.objective, args.embedding, args.stage1_steps, args.steps, args.batch_size, args.lr, args.warmup,
+                  args.num_weight, args.seed)
+
+
+def _row(run: Run, window: list[dict], seconds: float) -> dict:
+    mean = {k: sum(w[k] for w in window) / len(window) for k in window[0]}
+    samples = len(window) * run.args.batch_size
+    last = run.step - 1
+    return {"step": run.step, "stage": run.recipe.stage(last), "lr": run.recipe.lr_at(last),
+            "samples_per_s": samples / seconds if seconds > 0 else None, **mean}
+
+
+def _checkpoint(run: Run, session_s: float) -> None:
+    out = Path(run.args.out)
+    wall = run.wall_s + session_s
+    state = TrainerState(run.step, wall, run.train.data_hash, run.settings, run.last, run.held_out)
+    save_state(out, state, run.model, run.optimizer)
+    save_checkpoint(out, run.model, _meta(run, wall))
+    curves.plot_curves(out / curves.CURVES_CSV, out / curves.CURVES_PNG)
+
+
+def _meta(run: Run, wall_s: float) -> dict:
+    a, data = run.args, run.train
+    held = len(data) - len(run.train_rows)
+    return {
+        "data_hash": data.data_hash,
+        "git_revision": git_revision(),
+        "steps": run.step,
+        "objective": a.objective,
+        "embedding": a.embedding if a.objective == "dfm" else "plain",
+        "trained": {
+            "command": "simbench train wamflow " + " ".join(_flags(a)),
+            "settings": run.settings,
+            "total_steps": run.total,
+            "wall_s": round(wall_s, 1),
+            "machine": machine(run.args.threads),
+            "parameters": num_parameters(run.model),
+            "data": {"cache": str(a.cache), "scenes": len(data), "train_scenes": len(run.train_rows), "val_scenes": held,
+                     "target_values_clipped": int(data.target_clipped.sum()),
+                     "scenes_with_clipped_targets": int((data.target_clipped > 0).sum()),
+                     "ego_values_clipped": data.input_clipped},
+            "final": run.last,
+        },
+    }
+
+
+def git_revision() -> str:
+    """``git rev-parse HEAD`` of the repository this file is in, or "unknown"."""
+    try:
+        done = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, capture_output=True,
+                              text=True, timeout=10, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return done.stdout.strip() if done.returncode == 0 and done.stdout.strip() else "unknown"
+
+
+def machine(threads: int) -> dict:
+    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+            "cpu_count": os.cpu_count(), "torch": torch.__version__,
+            "threads": threads or torch.get_num_threads()}
+
+
+def _flags(args) -> list[str]:
+    skip = {"resume"}
+    return [f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k not in skip and v is not None]
+
+
+def _describe(run: Run) -> str:
+    data, n_val = run.train, len(run.train) - len(run.train_rows)
+    val = f"{n_val} scenes held out by scenario" + (f", {len(run.validator)} scored every {run.args.val_every} steps"
+                                                     if run.validator else "")
+    return (f"wamflow {run.args.objective}: {num_parameters(run.model):,} parameters; {len(run.train_rows)} training scenes, "
+            f"{val}; {data.clip_report()}; step {run.step} of {run.total}")
+
+
+def _info(row: dict) -> str:
+    parts = [f"loss {row['loss']:.3f}"]
+    if row.get("samples_per_s"):
+        parts.append(f"{row['samples_per_s']:.0f} samples/s")
+    if row.get("val_pdms") is not None:
+        parts.append(f"val PDMS {row['val_pdms']:.3f}")
+    return "  ".join(parts)
+
+
+def _progress():
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
+                    TimeElapsedColumn(), TimeRemainingColumn(), console=Console(stderr=True), transient=False)
+
+
+def _count(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text}")
+    return value
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text}")
+    return value
+
+
+def _nonnegative_float(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text}")
+    return value
+
+
+__all__ = ["WEIGHT_SETTINGS", "build_parser", "git_revision", "machine", "main"]

@@ -1,0 +1,81 @@
+"""The compiled point-in-polygon queries on Delaunay-flipped triangles against the numpy queries on earcut's
+triangles (the code they replaced, kept in benchmarks/legacy_scoring.py), on scenes shaped like real ones."""
+
+from __future__ import annotations
+
+import functools
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simbench.scene.polygon_index import PolygonIndex, triangulate
+from simbench.scene.record import Ragged
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import legacy_scoring  # noqa: E402
+from scenes import curved_scene  # noqa: E402
+
+
+@functools.cache
+def _indexes(which: str) -> tuple[PolygonIndex, PolygonIndex, Ragged]:
+    scene = curved_scene()
+    rings = scene.map.lanes.polygons if which == "lanes" else scene.map.areas.polygons
+    new = PolygonIndex.build(rings)
+    with legacy_scoring.legacy_path():
+        old = PolygonIndex.build(rings)
+    return new, old, rings
+
+
+def _points(rings: Ragged, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Points anywhere and near the outlines but on no vertex, and (second) the polygons' vertices."""
+    rng = np.random.default_rng(seed)
+    vertices = rings.values
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    anywhere = np.vstack([
+        rng.uniform(lo, hi, (20_000, 2)),
+        vertices[rng.integers(0, len(vertices), 3_000)] + rng.normal(0, 0.3, (3_000, 2)),
+        ((vertices + np.roll(vertices, -1, axis=0)) / 2)[:2_000],  # on (most) edges, give or take rounding
+    ])
+    exact_vertex = np.isin(anywhere.view(np.complex128).ravel(), vertices.view(np.complex128).ravel())
+    return anywhere[~exact_vertex], vertices
+
+
+@pytest.mark.parametrize("which", ["lanes", "areas"])
+def test_compiled_queries_match_the_numpy_ones(which):
+    new, old, rings = _indexes(which)
+    points, vertices = _points(rings)
+    # The same answers as the numpy queries, on the flipped triangles and on earcut's own.
+    for reference in (new, old):
+        got, want = new.contains(points), legacy_scoring.contains(reference, points)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        mask = np.arange(new.num_polygons) % 3 == 0
+        assert np.array_equal(new.contains_any(points), legacy_scoring.contains_any(reference, points))
+        assert np.array_equal(new.contains_any(points, mask), legacy_scoring.contains_any(reference, points, mask))
+    assert len(np.unique(new.contains(points)[0])) > 1000
+    # A vertex is on its polygon's boundary, so outside it, also where rounding puts it a hair off an edge's
+    # line (the numpy queries called a few of them inside, on either triangulation).
+    owner = np.repeat(np.arange(len(rings)), np.diff(rings.offsets))
+    point, polygon = new.contains(vertices)
+    assert not np.any(owner[point] == polygon)
+
+
+def test_flipped_triangles_are_small_and_tile_each_polygon():
+    new, old, rings = _indexes("lanes")
+    extent = lambda t: (t.max(axis=1) - t.min(axis=1)).max(axis=1)  # noqa: E731
+    assert np.median(extent(old.triangles)) > 10.0 and extent(new.triangles).max() < 4.0  # earcut's fans vs strips
+    area = lambda t: 0.5 * np.abs(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]))  # noqa: E731
+    for k in range(0, len(rings), 7):
+        np.testing.assert_allclose(area(new.triangles[new.polygon == k]).sum(), area(old.triangles[old.polygon == k]).sum(),
+                                   rtol=1e-12)
+    tris, boundary, owner = triangulate(rings)
+    assert boundary.sum() == sum(len(rings[k]) for k in range(len(rings)))  # every outline edge, once
+
+
+def test_non_finite_and_off_grid_points_are_outside():
+    new, old, _ = _indexes("areas")
+    points = np.array([[np.nan, 0.0], [0.0, np.inf], [-np.inf, -np.inf], [1e9, 1e9], [0.0, 0.0]])
+    assert new.contains_any(points)[:4].tolist() == [False] * 4
+    assert np.array_equal(new.contains_any(points), legacy_scoring.contains_any(old, points))
+    assert new.contains(points[:4])[0].tolist() == []

@@ -1,0 +1,106 @@
+"""PreparedScene: the reference and human rows scored once give bit-identical scores to the Scene path."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from test_api import _busy_scene as grid_of_plans_scene
+from test_api import _plans as grid_of_plans
+from test_metrics_scenes import _busy_scene as busy_scene
+from test_metrics_scenes import _plans as busy_plans
+
+from simbench import NAVSIM_V1_1, NAVSIM_V2_2, PreparedScene, SceneIndex, Trajectory, score_trajectories
+from simbench.scene.builder import agent, constant_speed_plan, make_scene, straight_road
+
+PRESETS = ("navsim-v1.1", "navsim-v2.2")
+
+
+def assert_identical(a, b):
+    assert a.preset == b.preset
+    for name in ("raw", "filtered", "first_step"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert list(x) == list(y), name
+        for k in x:
+            assert x[k].dtype == y[k].dtype and np.array_equal(x[k], y[k]), (name, k, x[k], y[k])
+    for name in ("score", "progress", "states"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
+def _human_off_road_scene():
+    # The human leaves the road too: the filter turns the plans' raw DAC 0 into 1 (v2.2).
+    return make_scene(straight_road(lanes=2), ego_y=-1.0, ego_speed=5.0, human=constant_speed_plan(5.0))
+
+
+def _slow_reference_scene():
+    # The reference stops: its progress is below the 5 m threshold.
+    road = straight_road(lanes=2, oncoming_lanes=1)
+    return make_scene(road, ego_speed=2.0, agents=[agent("lead", x=15.0)], reference=constant_speed_plan(0.0))
+
+
+def _no_reference_scene():
+    return dataclasses.replace(_slow_reference_scene(), reference=None, human=constant_speed_plan(2.0))
+
+
+SCENES = {
+    "busy": (busy_scene, busy_plans),
+    "grid64": (grid_of_plans_scene, lambda: Trajectory(grid_of_plans())),
+    "human_off_road": (_human_off_road_scene, lambda: Trajectory(busy_plans().poses[[1, 2, 5]])),
+    "slow_reference": (_slow_reference_scene, busy_plans),
+    "no_reference": (_no_reference_scene, busy_plans),
+}
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+@pytest.mark.parametrize("scene_name", sorted(SCENES))
+@pytest.mark.parametrize("ep_normalisation", ["reference", "batch"])
+def test_prepared_scene_scores_are_bit_identical(scene_name, preset, ep_normalisation):
+    make, plans_of = SCENES[scene_name]
+    index = SceneIndex.build(make())
+    plans = plans_of()
+    prepared = PreparedScene.build(index, preset)
+    expected = score_trajectories(index, plans, preset, ep_normalisation=ep_normalisation)
+    assert_identical(score_trajectories(prepared, plans, ep_normalisation=ep_normalisation), expected)
+    # Every plan alone, and a group of 3, score what they score in the full call (pairwise EP).
+    if ep_normalisation == "reference":
+        for rows in ([0], [0, 1, 2], [plans.num_trajectories - 1]):
+            assert_identical(score_trajectories(prepared, plans[rows], preset), score_trajectories(index, plans[rows], preset))
+            assert np.array_equal(score_trajectories(prepared, plans[rows]).score, expected.score[rows])
+
+
+def test_the_filter_and_ep_normalisation_matter_in_these_scenes():
+    # Otherwise the bit-identity test above would not exercise them.
+    v22 = score_trajectories(PreparedScene.build(busy_scene(), "navsim-v2.2"), busy_plans())
+    assert any(not np.array_equal(v22.raw[n], v22.filtered[n]) for n in v22.raw)
+    off_road = score_trajectories(PreparedScene.build(_human_off_road_scene(), NAVSIM_V2_2), constant_speed_plan(5.0))
+    assert off_road.raw["dac"].tolist() == [0.0] and off_road.filtered["dac"].tolist() == [1.0]
+    ep = score_trajectories(PreparedScene.build(busy_scene(), "navsim-v1.1"), busy_plans()).raw["ep"]
+    assert np.any((ep > 0.0) & (ep < 1.0)) and ep.max() == 1.0
+    assert PreparedScene.build(_no_reference_scene()).reference_progress is None
+    assert PreparedScene.build(_slow_reference_scene()).reference_progress < NAVSIM_V1_1.progress_threshold
+    assert PreparedScene.build(busy_scene(), "navsim-v1.1").human is None  # no human filter in v1.1
+    assert PreparedScene.build(busy_scene(), "navsim-v2.2").human is not None
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_prepared_scene_with_previous_states_for_ec(preset):
+    index = SceneIndex.build(busy_scene())
+    plans = busy_plans()
+    previous = score_trajectories(make_scene(straight_road(lanes=2, oncoming_lanes=1), ego_x=-4.0, ego_speed=8.0), plans).states
+    prepared = PreparedScene.build(index, preset)
+    expected = score_trajectories(index, plans, preset, previous_states=previous)
+    assert_identical(score_trajectories(prepared, plans, previous_states=previous), expected)
+    assert ("ec" in expected.raw) == (preset == "navsim-v2.2")
+
+
+def test_prepared_scene_accepts_other_weights_and_rejects_other_rows():
+    scene = busy_scene()
+    prepared = PreparedScene.build(scene, NAVSIM_V2_2)
+    reweighted = dataclasses.replace(NAVSIM_V2_2, name="custom", weights=(("ep", 5.0), ("ttc", 20.0), ("lk", 2.0)))
+    assert_identical(score_trajectories(prepared, busy_plans(), reweighted), score_trajectories(scene, busy_plans(), reweighted))
+    with pytest.raises(ValueError, match="built for 'navsim-v2.2'.*'navsim-v1.1'"):
+        score_trajectories(prepared, busy_plans(), "navsim-v1.1")
+    with pytest.raises(ValueError, match="build one per preset"):
+        score_trajectories(prepared, busy_plans(), dataclasses.replace(NAVSIM_V2_2, progress_threshold=1.0))
+    assert score_trajectories(PreparedScene.build(scene), busy_plans()).preset == "navsim-v1.1"

@@ -1,0 +1,195 @@
+"""``simbench train wamflow`` end to end on a tiny hand-built cache: checkpoint, curves, determinism, resume, errors."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from safetensors.numpy import load_file
+
+from policies.wamflow import curves, train
+from policies.wamflow.checkpoint import load_checkpoint
+from policies.wamflow.data import FeatureConfig, load_training_set, validation_mask
+from policies.wamflow.optimization import batch_rows, lr_at
+from policies.wamflow.train import main
+from simbench import SceneMeta, Trajectory, load_scene
+from simbench.scene.binary_form import save_scene_binary
+from simbench.scene.cache import CacheEntry, CacheOptions, init_cache, record_scenario
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "scenarios" / "examples" / "lead_vehicle.json"
+TINY = ["--raster-size", "24", "--raster-resolution", "4", "--patch", "12", "--d-model", "32", "--layers", "1",
+        "--heads", "2", "--embed-dim", "16", "--batch-size", "8", "--workers", "0", "--threads", "1"]
+TIMES = 0.5 * np.arange(1, 9)
+
+
+def _scene(scenario: int, k: int):
+    """The example scene with the ego at speed v and the human driving straight on at v: scenario ``s<scenario>``."""
+    base = load_scene(EXAMPLE)
+    v = 4.0 + scenario + 0.5 * k
+    human = np.zeros((1, 8, 3))
+    human[0, :, 0] = v * TIMES
+    ego = replace(base.ego, velocity=np.array([v, 0.0]))
+    meta = SceneMeta(f"s{scenario}@{k:04d}", f"s{scenario}", scenario, 0.5 * k)
+    return replace(base, meta=meta, ego=ego, human=Trajectory(human, 0.5))
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory) -> Path:
+    """6 scenarios x 3 scenes: a cache as ``simbench cache build`` lays it out."""
+    folder = tmp_path_factory.mktemp("tiny-cache")
+    init_cache(folder, CacheOptions(reference_policy="given", reference_preset=""), resume=False)
+    for scenario in range(6):
+        entries = []
+        for k in range(3):
+            scene = _scene(scenario, k)
+            relative = f"scenes/s{scenario}/{5 * k:04d}.bin"
+            save_scene_binary(scene.validate(), folder / relative)
+            entry = CacheEntry(scene.meta.scene_id, f"s{scenario}", "straight", scenario, "train", 5 * k, relative)
+            entries.append(asdict(entry))
+        record_scenario(folder, f"s{scenario}", "ok", entries)
+    return folder
+
+
+def _train(cache: Path, out: Path, *extra: str) -> int:
+    argv = ["--cache", str(cache), "--out", str(out), "--features", str(cache.parent / "features"), *TINY,
+            "--stage1-steps", "3", "--steps", "3", "--checkpoint-every", "6", "--val-every", "6", "--val-scenes", "2",
+            "--val-steps", "2", "--log-every", "1", "--warmup", "2", "--val-fraction", "0.2", *extra]
+    return main(argv)
+
+
+def _weights(out: Path) -> dict[str, np.ndarray]:
+    return load_file(str(out / "model.safetensors"))
+
+
+def _losses(out: Path) -> list[tuple]:
+    return [(r["step"], r["stage"], r["loss"], r["ce"], r["l_num"], r["lr"]) for r in curves.read_rows(out / "curves.csv")]
+
+
+@pytest.fixture(scope="module")
+def straight(cache, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("run") / "straight"
+    assert _train(cache, out) == 0
+    return out
+
+
+def test_training_writes_a_loadable_checkpoint_curves_and_a_plot(straight, cache):
+    model, config = load_checkpoint(straight)
+    assert config["steps"] == 6 and config["objective"] == "dfm" and config["embedding"] == "metric"
+    assert config["model"]["d_model"] == 32 and config["data_hash"] == load_training_set(
+        cache, FeatureConfig(24, 4.0), cache.parent / "features").data_hash
+    trained = config["trained"]
+    assert trained["data"]["scenes"] == 18 and 0 < trained["data"]["val_scenes"] < 18
+    assert 0.0 <= trained["final"]["val_pdms"] <= 1.0 and trained["final"]["val_l2"] >= 0.0
+    assert {"platform", "cpu_count", "torch"} <= set(trained["machine"])
+    rows = curves.read_rows(straight / "curves.csv")
+    assert [r["step"] for r in rows] == [1, 2, 3, 4, 5, 6]
+    assert [r["stage"] for r in rows] == ["stage1"] * 3 + ["sft"] * 3
+    assert all(r["l_num"] is not None for r in rows[:3]) and all(r["l_num"] is None for r in rows[3:])
+    assert [r["val_pdms"] is not None for r in rows] == [False] * 5 + [True]
+    assert (straight / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_same_seed_gives_the_same_weights_and_another_seed_others(straight, cache, tmp_path):
+    again, other = tmp_path / "again", tmp_path / "other"
+    assert _train(cache, again) == 0 and _train(cache, other, "--seed", "1") == 0
+    w, w_again, w_other = _weights(straight), _weights(again), _weights(other)
+    assert all(np.array_equal(w[k], w_again[k]) for k in w)
+    assert not all(np.array_equal(w[k], w_other[k]) for k in w)
+    assert _losses(straight) == _losses(again)
+
+
+def test_resume_continues_exactly_where_a_stopped_run_left_off(straight, cache, tmp_path, monkeypatch):
+    out = tmp_path / "halves"
+    assert _train(cache, out, "--stop-at", "4") == 0  # one SFT step in, the numeric table frozen since step 3
+    assert load_checkpoint(out)[1]["steps"] == 4 and [r["step"] for r in curves.read_rows(out / "curves.csv")][-1] == 4
+    at_4 = _weights(out)
+    # the resumed run keeps its recorded validation scenarios, whatever the held-out rule says now
+    monkeypatch.setattr(train, "validation_mask", lambda scenario_ids, fraction: scenario_ids == "s0")
+    assert _train(cache, out, "--resume") == 0
+    w, w_resumed = _weights(straight), _weights(out)
+    assert all(np.array_equal(w[k], w_resumed[k]) for k in w)
+    assert _losses(straight) == _losses(out)
+    # SFT leaves the numeric table (the metric) as stage 1 left it, and trains the rest
+    assert np.array_equal(at_4["numeric.weight"], w["numeric.weight"])
+    assert not np.array_equal(at_4["head.weight"], w["head.weight"])
+
+
+def test_a_spent_wall_budget_stops_cleanly_with_a_checkpoint(cache, tmp_path, capsys):
+    out = tmp_path / "budget"
+    assert _train(cache, out, "--max-minutes", "1e-9") == 0
+    assert load_checkpoint(out)[1]["steps"] == 1 and (out / "trainer_state.safetensors").exists()
+    assert "--resume" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("variant", [["--objective", "ar"], ["--embedding", "plain"]], ids=["ar", "plain"])
+def test_the_ar_twin_and_the_plain_ablation_train_without_l_num(variant, cache, tmp_path):
+    out = tmp_path / variant[1]
+    assert _train(cache, out, *variant, "--stage1-steps", "1", "--steps", "1") == 0
+    model, config = load_checkpoint(out)
+    assert config["objective"] == model.config.objective == ("ar" if "ar" in variant else "dfm")
+    assert config["embedding"] == "plain" and config["steps"] == 2
+    rows = curves.read_rows(out / "curves.csv")
+    assert all(r["l_num"] is None for r in rows) and rows[-1]["val_pdms"] is not None
+    assert [r["stage"] for r in rows] == (["ar", "ar"] if "ar" in variant else ["stage1", "sft"])
+
+
+def test_resume_with_another_setting_is_refused_naming_it(straight, cache, capsys):
+    capsys.readouterr()
+    assert _train(cache, straight, "--resume", "--lr", "0.01") == 2
+    err = capsys.readouterr().err
+    assert "--lr 0.001 there, 0.01 now" in err and str(straight) in err
+
+
+def test_a_new_run_into_a_trained_folder_and_a_resume_of_nothing_are_refused(straight, cache, tmp_path, capsys):
+    capsys.readouterr()
+    assert _train(cache, straight) == 2
+    assert "already holds a checkpoint" in capsys.readouterr().err
+    assert _train(cache, tmp_path / "empty", "--resume") == 2
+    assert "holds no run to resume" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kind", ["missing", "not a cache"])
+def test_a_missing_or_non_cache_folder_is_a_clear_error(kind, tmp_path, capsys):
+    folder = tmp_path / "nothing"
+    if kind == "not a cache":
+        folder.mkdir()
+        (folder / "readme.txt").write_text("hello")
+    assert main(["--cache", str(folder), "--out", str(tmp_path / "out"), *TINY]) == 2
+    err = capsys.readouterr().err
+    assert str(folder) in err and "Traceback" not in err
+
+
+def test_validation_holds_out_whole_scenarios():
+    scenarios = np.array([f"s{i // 4}" for i in range(80)])  # 20 scenarios of 4 scenes
+    held = validation_mask(scenarios, 0.3)
+    assert held.any() and not held.all()
+    for name in set(scenarios):
+        assert len(set(held[scenarios == name])) == 1  # a scenario is all in or all out
+    assert np.array_equal(validation_mask(scenarios[::-1], 0.3), held[::-1])  # order does not matter
+    assert validation_mask(scenarios[:8], 0.01).sum() == 4 and not validation_mask(scenarios, 0.0).any()
+
+
+def test_batches_visit_every_row_once_per_epoch_and_the_schedule_warms_up_then_decays():
+    rows = np.concatenate([batch_rows(10, 4, s, seed=3) for s in range(5)])  # 20 draws = 2 epochs
+    assert sorted(rows[:10]) == list(range(10)) and sorted(rows[10:]) == list(range(10))
+    assert np.array_equal(batch_rows(10, 4, 2, seed=3), batch_rows(10, 4, 2, seed=3))
+    lrs = [lr_at(s, 100, 1e-3, 10) for s in range(100)]
+    assert lrs[0] == pytest.approx(1e-4) and lrs[9] == pytest.approx(1e-3)
+    assert all(a >= b for a, b in zip(lrs[9:], lrs[10:])) and lrs[-1] == pytest.approx(1e-4, rel=0.05)
+
+
+def test_the_features_are_stored_once_and_read_back_equal(cache, tmp_path):
+    config = FeatureConfig(24, 4.0)
+    first = load_training_set(cache, config, tmp_path)
+    (stored,) = tmp_path.glob("*.npz")
+    mtime = stored.stat().st_mtime_ns
+    again = load_training_set(cache, config, tmp_path)
+    assert stored.stat().st_mtime_ns == mtime
+    assert np.array_equal(first.raster_bits, again.raster_bits) and np.array_equal(first.target, again.target)
+    inputs = again.inputs(np.arange(3))
+    assert inputs.raster.shape == (3, 5, 24, 24) and set(np.unique(inputs.raster)) <= {0, 1}
+    assert again.target[0, 0] == 10000 + 200  # scene s0@0000: x1 = 4 m/s x 0.5 s = 2.00 m
+    assert json.dumps(again.clip_report())

@@ -5,10 +5,29 @@ Rewards are presets of ``simbench.presets`` (``REWARDS``, ``reward_spec``); adva
 (``group_advantages``). The HTTP server, client and trainer adapters build on these.
 """
 
-from rewards.advantages import ADVANTAGES, group_advantages
-from rewards.batch import RewardBatch, RewardScorer, score_batch
-from rewards.errors import RewardInputError, UnknownScene
-from rewards.specs import REWARDS, RewardSpec, reward_spec
+import importlib
+
+# Imported on first use (PEP 562), so that a trainer importing only ``rewards.client`` or an adapter does not
+# load the scorer and all of simbench (about 3 s).
+_WHERE = {
+    "ADVANTAGES": "rewards.advantages",
+    "group_advantages": "rewards.advantages",
+    "RewardBatch": "rewards.batch",
+    "RewardScorer": "rewards.batch",
+    "score_batch": "rewards.batch",
+    "RewardInputError": "rewards.errors",
+    "UnknownScene": "rewards.errors",
+    "REWARDS": "rewards.specs",
+    "RewardSpec": "rewards.specs",
+    "reward_spec": "rewards.specs",
+}
+
+
+def __getattr__(name: str):
+    if name not in _WHERE:
+        raise AttributeError(f"module 'rewards' has no attribute {name!r}")
+    return getattr(importlib.import_module(_WHERE[name]), name)
+
 
 __all__ = [
     "ADVANTAGES",

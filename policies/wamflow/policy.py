@@ -62,7 +62,7 @@ class WamFlowOptions:
     the module doc)."""
 
     checkpoint: str = ""
-    steps: int = 5
+    steps: int = 1  # the best of n = 1..10 for the shipped checkpoint, open and closed loop (docs/wamflow.md)
     temperature: float = 0.0
     device: str = "cpu"
     batch_size: int = 32

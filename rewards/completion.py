@@ -6,9 +6,9 @@ t = 0.5 ... 4.0 s. The reward reads them strictly: special tokens (``<...>``) ar
 ``MAX_COORDINATE`` must remain, or the completion is unparsable (:class:`CompletionError`). WAM-Flow's
 own inference parser pads a short answer; a reward must not, or it would pay for a malformed one.
 
-Headings [rad] are finite differences of the positions, with the origin (the ego's rear axle at t0,
-heading 0) before the first pose: central differences inside, a backward difference at the last pose,
-and the previous heading kept where the step is shorter than ``MIN_STEP`` (a stopped ego).
+Headings [rad] come from ``simbench.waypoint_headings``, the rule the ``wamflow`` policy plans with (each
+step's direction, the first from the origin; a step under ``MIN_STEP`` keeps the previous heading), so a
+completion is scored as the policy would have driven it.
 """
 
 from __future__ import annotations
@@ -19,9 +19,10 @@ import re
 import numpy as np
 
 from rewards.protocol import MAX_COORDINATE, NUM_POSES
+from simbench import waypoint_headings
 
 NUM_NUMBERS = 2 * NUM_POSES
-MIN_STEP = 0.01  # [m] a central-difference chord shorter than this keeps the previous heading
+MIN_STEP = 0.05  # [m] a step shorter than this keeps the previous heading (the wamflow policy's value)
 ASSISTANT = "Assistant:"  # WAM-Flow's (FUDOKI's) template: the answer follows the last one
 _SPECIAL_TOKEN = re.compile(r"<[^<>\n]{1,80}>")
 _NUMBER = re.compile(r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?")
@@ -58,12 +59,7 @@ def parse_completion(text: str) -> np.ndarray:
 
 def headings(xy: np.ndarray) -> np.ndarray:
     """Headings ``(K,)`` [rad] of positions ``(K, 2)`` that start after the origin (see the module docstring)."""
-    points = np.concatenate([np.zeros((1, 2)), xy])
-    chords = np.concatenate([points[2:] - points[:-2], points[-1:] - points[-2:-1]])  # central, then backward
-    angle = np.arctan2(chords[:, 1], chords[:, 0])
-    moving = np.hypot(chords[:, 0], chords[:, 1]) >= MIN_STEP
-    last_moving = np.maximum.accumulate(np.where(moving, np.arange(len(angle)), -1))  # forward fill
-    return np.where(last_moving >= 0, angle[np.maximum(last_moving, 0)], 0.0)
+    return waypoint_headings(xy, MIN_STEP)
 
 
 def scene_id_of_label(label: str) -> str:

@@ -7,7 +7,7 @@ This module is the public API: what a policy, a reward service or a user script 
 """
 
 from simbench.collision import BoxCollider
-from simbench.geometry import box_corners, polyline_poses, polyline_project, to_local, to_world, wrap_angle
+from simbench.geometry import box_corners, polyline_poses, polyline_project, to_local, to_world, waypoint_headings, wrap_angle
 from simbench.policy import Policy, ScenarioInfo, drives_in_sumo, load_policy, make_policy, plan_batch
 from simbench.presets import NAVSIM_V1_1, NAVSIM_V2_2, PRESETS, Preset, preset
 from simbench.scene import (
@@ -101,6 +101,7 @@ __all__ = [
     "to_local",
     "to_world",
     "trajectory_from_json",
+    "waypoint_headings",
     "wrap_angle",
     "write_scene_cache",
 ]

@@ -272,3 +272,17 @@ def polyline_poses(line: np.ndarray, arc: np.ndarray) -> np.ndarray:
     a = np.clip(arc, 0.0, cum[-1])
     k = np.clip(np.searchsorted(cum, a, side="right") - 1, 0, len(seg) - 1)
     return np.stack([np.interp(a, cum, line[:, 0]), np.interp(a, cum, line[:, 1]), heading[k]], axis=-1)
+
+
+def waypoint_headings(xy: np.ndarray, min_step: float = 0.05) -> np.ndarray:
+    """Headings ``(..., K)`` [rad] of waypoints ``(..., K, 2)`` that follow the origin (the rear axle at t0, heading
+    0, ego frame): the direction of each step from the previous waypoint, the first from the origin. A step shorter
+    than ``min_step`` [m] keeps the previous heading (0 before the first long step), so a standing or creeping plan
+    does not turn on its positions' rounding. For plans given as positions only (WAM-Flow's output)."""
+    xy = np.asarray(xy, dtype=np.float64)
+    step = np.diff(xy, axis=-2, prepend=np.zeros(xy.shape[:-2] + (1, 2)))
+    heading = np.arctan2(step[..., 1], step[..., 0])
+    k = np.arange(xy.shape[-2])
+    last = np.maximum.accumulate(np.where(np.hypot(step[..., 0], step[..., 1]) >= min_step, k, -1), axis=-1)
+    return np.where(last >= 0, np.take_along_axis(heading, np.maximum(last, 0), axis=-1), 0.0)
+

@@ -300,13 +300,23 @@ def test_get_reward_refusals_name_the_field(http, body, status, field):
     assert r.status_code == status and r.json()["field"] == field, r.text
 
 
+def test_a_completion_scores_as_the_wamflow_policy_plans_it():
+    from policies.wamflow.features import poses_from_codes
+    from policies.wamflow.tokenizer import encode
+
+    xy = np.array([[0.02, 0.0], [0.03, 0.01], [1.5, 0.2], [3.0, 0.6], [4.4, 1.2], [5.7, 2.0], [6.8, 3.0], [7.7, 4.1]])
+    planned = poses_from_codes(encode(xy.reshape(1, 16)).codes)[0]
+    parsed = parse_completion(",".join(f"{v:.2f}" for v in planned[:, :2].ravel()))
+    assert np.array_equal(parsed, planned)
+
+
 def test_completion_text_is_read_strictly():
     plan = parse_completion(WAMFLOW_ANSWER)
     assert plan.shape == (8, 3) and plan[0, 0] == 3.88 and plan[7, 1] == -0.11
     assert np.all(np.abs(plan[:, 2]) < 0.02)  # nearly straight ahead
     assert np.array_equal(parse_completion(f"Trajectory: {WAMFLOW_ANSWER} Driving decision: keep lane 2"), plan)
     left = parse_completion(",".join(f"{x:.2f},{y:.2f}" for x, y in [(2 * k, 0.2 * k * k) for k in range(1, 9)]))
-    assert np.all(np.diff(left[:, 2]) > 0) and left[0, 2] == pytest.approx(math.atan2(0.8, 4.0))  # central, from the origin
+    assert np.all(np.diff(left[:, 2]) > 0) and left[0, 2] == pytest.approx(math.atan2(0.2, 2.0))  # from the origin
     stopped = parse_completion(",".join(["1.00,1.00"] + ["1.00,1.00"] * 7))
     assert np.all(stopped[:, 2] == stopped[0, 2])  # a stopped ego keeps its heading
     assert completion_text("Q Assistant: A", "Q") == " Assistant: A" and completion_text("x Assistant: 1,2") == " 1,2"

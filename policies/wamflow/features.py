@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from policies.wamflow.tokenizer import command_token, decode, encode
-from simbench import Observation, Scene
+from simbench import Observation, Scene, waypoint_headings
 
 if TYPE_CHECKING:
     from policies.wamflow.model import ModelConfig
@@ -138,10 +138,4 @@ def poses_from_codes(codes) -> np.ndarray:
     if codes.ndim != 2 or codes.shape[1] % 2:
         raise ValueError(f"codes: expected shape (B, 2K), got {codes.shape}")
     xy = np.asarray(decode(codes.astype(np.int64), name="codes"), dtype=np.float64).reshape(len(codes), -1, 2)
-    step = np.diff(xy, axis=1, prepend=np.zeros((len(xy), 1, 2)))
-    moving = np.hypot(step[..., 0], step[..., 1]) >= MIN_HEADING_STEP
-    heading = np.arctan2(step[..., 1], step[..., 0])
-    k = np.arange(xy.shape[1])
-    last = np.maximum.accumulate(np.where(moving, k, -1), axis=1)  # the latest long step at or before each pose
-    kept = np.where(last >= 0, np.take_along_axis(heading, np.maximum(last, 0), axis=1), 0.0)
-    return np.concatenate([xy, kept[..., None]], axis=-1)
+    return np.concatenate([xy, waypoint_headings(xy, MIN_HEADING_STEP)[..., None]], axis=-1)

@@ -1,7 +1,13 @@
-"""Closed-loop speed: real-time factor, SUMO's step cost by vehicle count, and where the wall time goes.
+"""Closed-loop speed: SUMO's step cost, what the loop and its scoring add to it, and PDM-Closed's plan cost.
 
-Run: ``python benchmarks/bench_closed_loop.py [--scenarios N]``. Ratios are against SUMO's own step
-cost measured in the same run (machines here are shared and noisy).
+Run: ``python benchmarks/bench_closed_loop.py [--scenarios N] [--period S]``. Two traffic settings, each in one run:
+the test suite's first N scenarios (one per family by default: its own light traffic) and a real network, SUMO's
+DRT map (``tools/game/DRT/osm.net.xml``, 2.6 x 3.3 km, 21 traffic lights) filled by randomTrips to about 100
+vehicles. For each: SUMO ms per step, the snapshot (recording agents and lights), the observation and the scoring
+(the run's metrics and every plan's NAVSIM score with its PDM-Closed references), the ratio (snapshot + scoring) /
+SUMO step and the real-time factor with scoring. PDM-Closed's plan cost is timed on the runs' own observations,
+against the numpy leader search it replaced (benchmarks/legacy_pdm_closed.py), in the same run: machines here are
+shared and noisy, so the ratios are what to read.
 """
 
 from __future__ import annotations
@@ -16,14 +22,23 @@ from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(__file__))
 
+import sumolib  # noqa: E402
+from legacy_pdm_closed import legacy_proposals  # noqa: E402
+
+import policies.pdm_closed as pdm_closed  # noqa: E402
 from simbench.policy import make_policy  # noqa: E402
+from simbench.scene.index import SceneIndex  # noqa: E402
+from simbench.scene.observation import observation_from_scene  # noqa: E402
 from simbench.sim import episode as episode_module  # noqa: E402
 from simbench.sim.episode import run_episode  # noqa: E402
-from simbench.sim.episode_scoring import score_episode  # noqa: E402
+from simbench.sim.episode_scoring import scene_at, score_episode  # noqa: E402
 from simbench.sim.scenario import Background, Ego, GridNetwork, NetworkSpec, RandomTrips, ScenarioSpec  # noqa: E402
 from simbench.sim.suites import load_scenario, load_suite  # noqa: E402
-from simbench.sim.sumo_build import build  # noqa: E402
+from simbench.sim.sumo_build import build, sumo_home  # noqa: E402
 from simbench.sim.sumo_world import SumoWorld  # noqa: E402
+from simbench.tracking import Tracker  # noqa: E402
+
+DRT = sumo_home() / "tools" / "game" / "DRT" / "osm.net.xml"
 
 
 class Timers:
@@ -63,64 +78,110 @@ def step_cost(period: float, cache: Path) -> tuple[float, float]:
         return sum(counts) / len(counts), (time.perf_counter() - t0) / 300 * 1e3
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--scenarios", type=int, default=0, help="first N scenarios of the test suite (0 = all)")
-    args = parser.parse_args()
-    cache = Path(tempfile.mkdtemp(prefix="simbench-bench-"))
+def drt_spec(period: float, duration: float) -> ScenarioSpec:
+    """The ego across SUMO's DRT network (a fringe-to-fringe shortest path of passenger edges), among random trips."""
+    net = sumolib.net.readNet(str(DRT))
+    sources = sorted((e for e in net.getEdges() if e.is_fringe() and e.allows("passenger") and not e.getIncoming()),
+                     key=lambda e: e.getID())
+    sinks = sorted((e for e in net.getEdges() if e.is_fringe() and e.allows("passenger") and not e.getOutgoing()),
+                   key=lambda e: e.getID())
+    routes = [net.getShortestPath(a, b, vClass="passenger") for a in sources for b in sinks]
+    path, _ = max((r for r in routes if r[0]), key=lambda r: r[1])  # the longest of them: the ego never runs out of route
+    lane = next(k for k, lane in enumerate(path[0].getLanes()) if lane.allows("passenger"))
+    return ScenarioSpec(
+        family="bench_drt", description="", tests="", duration=duration, seed=7,
+        network=NetworkSpec(file=DRT.name),
+        ego=Ego(route=tuple(e.getID() for e in path), position=5.0, speed=8.0, lane=lane),
+        background=Background(random_trips=RandomTrips(period=period, end=duration + 400.0), warmup=300.0),
+    )
 
-    print("SUMO step cost (libsumo, 0.1 s steps, 5x5 grid, 2 lanes, traffic lights):")
-    unit = None
-    for period in (2.0, 0.5, 0.22):  # about 50, 200 and 500 vehicles
-        vehicles, ms = step_cost(period, cache)
-        unit = unit or ms / max(vehicles, 1)
-        print(f"  {vehicles:6.0f} vehicles: {ms:6.2f} ms/step ({ms / max(vehicles, 1) * 1e3:.1f} us per vehicle)")
 
-    timers = Timers()
+def instrument(timers: Timers) -> None:
+    """Wrap the loop's parts (SUMO step, snapshot, observation, tracker) so that their time adds up in ``timers``."""
     world = episode_module.SumoWorld
-    world.step = timers.wrap("sumo step (moveToXY, step, setPreviousSpeed)", world.step)
-    world._record = timers.wrap("snapshot (recording agents, lights)", world._record)
+    world.step = timers.wrap("step", world.step)
+    world._record = timers.wrap("snapshot", world._record)
     episode_module.observe = timers.wrap("observation", episode_module.observe)
-    policy = make_policy("constant_velocity")
-    policy.plan = timers.wrap("planning", policy.plan)
-    from simbench.tracking import Tracker
-
     Tracker.simulate_plan = timers.wrap("tracker", Tracker.simulate_plan)
 
-    ids = load_suite("test").scenario_ids
-    ids = ids[: args.scenarios] if args.scenarios else ids
-    simulated, wall_episodes, wall_scoring, vehicles = 0.0, 0.0, 0.0, []
-    for scenario_id in ids:
-        spec, folder = load_scenario(scenario_id)
+
+def closed_loop(label: str, scenarios: list, timers: Timers, cache: Path) -> list:
+    """Run and score each ``(spec, folder)`` with constant_velocity; print the per-step costs; return the logs."""
+    timers.total.clear()
+    policy = make_policy("constant_velocity")
+    simulated = wall_episodes = wall_scoring = 0.0
+    vehicles, logs = [], []
+    for spec, folder in scenarios:
         built = build(spec, folder, cache)
         t0 = time.perf_counter()
         log = run_episode(built, policy)
         t1 = time.perf_counter()
         score_episode(log, reference_progress=100.0)
-        t2 = time.perf_counter()
-        simulated += log.duration
-        wall_episodes += t1 - t0
-        wall_scoring += t2 - t1
+        wall_scoring += time.perf_counter() - t1
+        simulated, wall_episodes = simulated + log.duration, wall_episodes + t1 - t0
         vehicles.append(log.agents.valid.sum(axis=1).mean())
-    record = timers.total.pop("snapshot (recording agents, lights)", 0.0)
-    timers.total["sumo step (moveToXY, step, setPreviousSpeed)"] -= record  # step() includes the recording
-    total = wall_episodes + wall_scoring
-    print(f"\nconstant_velocity on {len(ids)} test scenarios ({sum(vehicles) / len(vehicles):.0f} agents on average):")
-    print(
-        f"  simulated {simulated:.0f} s in {wall_episodes:.1f} s of episodes: real-time factor {simulated / wall_episodes:.0f}x "
-        f"({simulated / total:.0f}x including scoring)"
-    )
-    print("  share of wall time:")
-    timers.total["scoring (episode and every plan)"] = wall_scoring
-    timers.total["snapshot (recording agents, lights)"] = record
-    for label, seconds in sorted(timers.total.items(), key=lambda kv: -kv[1]):
-        print(f"    {label:48} {seconds:7.2f} s  {seconds / total:6.1%}")
-    sumo = timers.total["sumo step (moveToXY, step, setPreviousSpeed)"]
+        logs.append(log)
     steps = simulated / 0.1
-    print(
-        f"  per step: SUMO {sumo / steps * 1e3:.3f} ms, snapshot {record / steps * 1e3:.3f} ms, "
-        f"scoring {wall_scoring / steps * 1e3:.3f} ms; (snapshot + scoring) / SUMO = {(record + wall_scoring) / sumo:.2f}"
-    )
+    snapshot = timers.total["snapshot"]
+    sumo = timers.total["step"] - snapshot  # step() includes the recording
+    per_step = {k: v / steps * 1e3 for k, v in (("sumo", sumo), ("snapshot", snapshot), ("scoring", wall_scoring),
+                                                ("observation", timers.total["observation"]))}
+    print(f"\n{label}: {len(logs)} runs, {simulated:.0f} s simulated, {sum(vehicles) / len(vehicles):.0f} agents on average")
+    print(f"  per step: SUMO {per_step['sumo']:.3f} ms, snapshot {per_step['snapshot']:.3f} ms, observation "
+          f"{per_step['observation']:.3f} ms, scoring {per_step['scoring']:.3f} ms")
+    print(f"  (snapshot + scoring) / SUMO step = {(snapshot + wall_scoring) / sumo:.2f}")
+    with_scoring = simulated / (wall_episodes + wall_scoring)
+    print(f"  real-time factor {simulated / wall_episodes:.0f}x without scoring, {with_scoring:.0f}x with scoring")
+    return logs
+
+
+def pdm_plan_cost(logs: list, limit: int = 40) -> tuple[float, float]:
+    """PDM-Closed's ms per plan on up to ``limit`` observations of ``logs`` (replans in order): now and with the legacy
+    proposals and no map cache; the plans must agree bit for bit."""
+    observations = [observation_from_scene(scene_at(log, p.step)) for log in logs for p in log.plans][:limit]
+    planner = make_policy("pdm_closed")
+    planner.plan(observations[0])  # compile
+    t0 = time.perf_counter()
+    now = [planner.plan(o).poses for o in observations]
+    t_now = (time.perf_counter() - t0) / len(observations)
+    saved = pdm_closed.proposals, pdm_closed.MapIndexCache.index
+    pdm_closed.proposals = legacy_proposals
+    pdm_closed.MapIndexCache.index = lambda self, scene: SceneIndex.build(scene)
+    try:
+        t0 = time.perf_counter()
+        before = [planner.plan(o).poses for o in observations]
+        t_before = (time.perf_counter() - t0) / len(observations)
+    finally:
+        pdm_closed.proposals, pdm_closed.MapIndexCache.index = saved
+    if any((a != b).any() for a, b in zip(now, before)):
+        raise AssertionError("PDM-Closed's plans differ from the legacy proposals'")
+    return t_now * 1e3, t_before * 1e3
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--scenarios", type=int, default=12, help="first N test scenarios (0: all; 12: a family each)")
+    parser.add_argument("--period", type=float, default=1.2, help="[s] between random trips on the DRT network (~100 vehicles)")
+    parser.add_argument("--duration", type=float, default=40.0, help="[s] of the DRT run")
+    args = parser.parse_args()
+    cache = Path(tempfile.mkdtemp(prefix="simbench-bench-"))
+
+    print("SUMO step cost (libsumo, 0.1 s steps, 5x5 grid, 2 lanes, traffic lights):")
+    for period in (2.0, 0.5, 0.22):  # about 50, 200 and 500 vehicles
+        vehicles, ms = step_cost(period, cache)
+        print(f"  {vehicles:6.0f} vehicles: {ms:6.2f} ms/step ({ms / max(vehicles, 1) * 1e3:.1f} us per vehicle)")
+
+    timers = Timers()
+    instrument(timers)
+    ids = load_suite("test").scenario_ids
+    ids = ids[: args.scenarios] if args.scenarios else ids
+    suite = closed_loop(f"test suite, constant_velocity ({len(ids)} scenarios)", [load_scenario(i) for i in ids], timers, cache)
+    drt = closed_loop(f"DRT network (randomTrips every {args.period:g} s), constant_velocity",
+                      [(drt_spec(args.period, args.duration), DRT.parent)], timers, cache)
+    print("\nPDM-Closed plan (15 proposals scored, from the runs' observations), now vs the numpy leader search:")
+    for label, logs in (("test suite", suite), ("DRT network", drt)):
+        now, before = pdm_plan_cost(logs)
+        print(f"  {label:12} {now:6.2f} ms/plan (before: {before:6.2f} ms, {before / now:.1f}x faster; plans identical)")
 
 
 if __name__ == "__main__":

@@ -13,8 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from policies.pdm_closed.forecast import forecast_scene
+from policies.pdm_closed.map_cache import MapIndexCache
 from policies.pdm_closed.proposals import CORRECTED, LATERAL_OFFSETS, NAVSIM, SPEED_FRACTIONS, Quirks, proposals
-from simbench import PRESETS, STEP, Observation, ScenarioInfo, SceneIndex, Trajectory, polyline_project, score_trajectories
+from simbench import PRESETS, STEP, Observation, ScenarioInfo, Trajectory, polyline_project, score_trajectories
 
 __all__ = ["LATERAL_OFFSETS", "PDMClosed", "PDMClosedCorrected", "PDMClosedOptions", "SPEED_FRACTIONS", "current_speed_limit"]
 
@@ -60,9 +61,11 @@ class PDMClosed:
         self.options = options if options is not None else PDMClosedOptions()
         self.preset, self.num_poses, self.quirks = self.options.preset, self.options.num_poses, quirks
         self.last_scores = None  # the Scores of the latest call, for inspection
+        self._maps = MapIndexCache()  # the map index of the latest call, reused while the observed map stays the same
 
     def reset(self, scenario: ScenarioInfo) -> None:
         self.last_scores = None
+        self._maps = MapIndexCache()
 
     def candidates(self, observation: Observation) -> Trajectory:
         """All 15 proposals ``(15, num_poses, 3)`` at 0.1 s, each with its own t0 pose (``Trajectory.start``):
@@ -80,7 +83,7 @@ class PDMClosed:
         scene = forecast_scene(observation)
         local = proposals(scene, current_speed_limit(observation), self.num_poses, self.quirks).in_ego_frame(scene.ego.pose)
         candidates = Trajectory(local[:, 1:], STEP, start=local[:, 0])
-        index = SceneIndex.build(scene)  # once for every preset's scoring
+        index = self._maps.index(scene)  # once for every preset's scoring
         out = {}
         for preset in presets:
             self.last_scores = score_trajectories(index, candidates, preset, ep_normalisation="batch")

@@ -8,9 +8,11 @@ exact segment geometry in numpy: every polygon's edges against every edge of the
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from policies.pdm_closed.path import drop_collinear
 
@@ -121,22 +123,98 @@ class Polygons:
 def corridor_hits(polygons: Polygons, line: np.ndarray, half_width: float) -> np.ndarray:
     """Which polygons intersect the corridor: ``line`` ``(L, 2)`` buffered by ``half_width`` with square caps
     (shapely's ``buffer(half_width, cap_style=square)``: the round buffer plus a square beyond each end)."""
-    hit = np.zeros(len(polygons), bool)
     line = drop_collinear(np.asarray(line, dtype=np.float64))
-    lo, hi = line.min(axis=0) - 2 * half_width, line.max(axis=0) + 2 * half_width
-    box_lo = np.where(polygons.mask[..., None], polygons.vertices, np.inf).min(axis=1)
-    box_hi = np.where(polygons.mask[..., None], polygons.vertices, -np.inf).max(axis=1)
-    near = np.flatnonzero(np.all((box_hi >= lo) & (box_lo <= hi), axis=1))  # only these can reach the corridor
-    if len(near) == 0:
-        return hit
-    polygons = Polygons(polygons.vertices[near], polygons.mask[near])
-    found = polygons.distance_to_polyline(line) <= half_width
+    caps = []
     for end, before in ((line[0], line[1]), (line[-1], line[-2])):
         direction = (end - before) / max(np.linalg.norm(end - before), _EPS)
         normal = np.array([-direction[1], direction[0]]) * half_width
         outward = direction * half_width
-        cap = np.array([end + normal, end - normal, end - normal + outward, end + normal + outward])
-        found |= polygons.distance_to_ring(cap) == 0.0
-    hit[near] = found
+        caps.append([end + normal, end - normal, end - normal + outward, end + normal + outward])
+    return _corridor_hits(np.ascontiguousarray(polygons.vertices), polygons.mask, np.ascontiguousarray(line), np.array(caps),
+                          float(half_width))
+
+
+@njit(cache=True)
+def _corridor_hits(vertices, mask, line, caps, half_width):
+    """:func:`corridor_hits` over padded rings ``(N, M, 2)``: the numpy formulation's arithmetic, polygon by polygon."""
+    n_count, m_count = vertices.shape[0], vertices.shape[1]
+    hit = np.zeros(n_count, np.bool_)
+    lo_x, lo_y = line[:, 0].min() - 2 * half_width, line[:, 1].min() - 2 * half_width
+    hi_x, hi_y = line[:, 0].max() + 2 * half_width, line[:, 1].max() + 2 * half_width
+    for n in range(n_count):
+        box_lo_x = box_lo_y = np.inf
+        box_hi_x = box_hi_y = -np.inf
+        for m in range(m_count):
+            if mask[n, m]:
+                box_lo_x, box_lo_y = min(box_lo_x, vertices[n, m, 0]), min(box_lo_y, vertices[n, m, 1])
+                box_hi_x, box_hi_y = max(box_hi_x, vertices[n, m, 0]), max(box_hi_y, vertices[n, m, 1])
+        if not (box_hi_x >= lo_x and box_lo_x <= hi_x and box_hi_y >= lo_y and box_lo_y <= hi_y):
+            continue  # only polygons near the corridor's bounding box can reach it
+        ring = vertices[n]
+        d = np.inf
+        for i in range(m_count):
+            for k in range(len(line) - 1):
+                e = segment_distance_2d(ring[i, 0], ring[i, 1], ring[(i + 1) % m_count, 0], ring[(i + 1) % m_count, 1],
+                                        line[k, 0], line[k, 1], line[k + 1, 0], line[k + 1, 1])
+                d = min(d, e)
+        if ring_contains(ring, line[0, 0], line[0, 1]):
+            d = 0.0
+        hit[n] = d <= half_width or ring_distance(ring, caps[0]) == 0.0 or ring_distance(ring, caps[1]) == 0.0
     return hit
 
+
+@njit(cache=True, inline="always")
+def _point_segment_2d(px, py, ax, ay, bx, by):
+    abx, aby = bx - ax, by - ay
+    t = ((px - ax) * abx + (py - ay) * aby) / max(abx * abx + aby * aby, _EPS)
+    t = min(max(t, 0.0), 1.0)
+    dx, dy = ax + t * abx - px, ay + t * aby - py
+    return math.sqrt(dx * dx + dy * dy)
+
+
+@njit(cache=True, inline="always")
+def _orientation_2d(ax, ay, bx, by, cx, cy):
+    return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+
+
+@njit(cache=True, inline="always")
+def segment_distance_2d(a0x, a0y, a1x, a1y, b0x, b0y, b1x, b1y):
+    """:func:`segment_distance` for one pair of segments, with its arithmetic (compiled code calls this)."""
+    d = min(min(_point_segment_2d(a0x, a0y, b0x, b0y, b1x, b1y), _point_segment_2d(a1x, a1y, b0x, b0y, b1x, b1y)),
+            min(_point_segment_2d(b0x, b0y, a0x, a0y, a1x, a1y), _point_segment_2d(b1x, b1y, a0x, a0y, a1x, a1y)))
+    a_splits_b = _orientation_2d(a0x, a0y, a1x, a1y, b0x, b0y) * _orientation_2d(a0x, a0y, a1x, a1y, b1x, b1y) < 0
+    if a_splits_b and _orientation_2d(b0x, b0y, b1x, b1y, a0x, a0y) * _orientation_2d(b0x, b0y, b1x, b1y, a1x, a1y) < 0:
+        return 0.0
+    return d
+
+
+@njit(cache=True, inline="always")
+def ring_contains(ring, px, py):
+    """Whether ``ring`` ``(M, 2)`` (padded or not) holds the point strictly inside: :meth:`Polygons.contains` for one."""
+    m = ring.shape[0]
+    inside = False
+    for k in range(m):
+        ax, ay = ring[k, 0], ring[k, 1]
+        bx, by = ring[(k + 1) % m, 0], ring[(k + 1) % m, 1]
+        if (ay > py) != (by > py):
+            if px < ax + (py - ay) * (bx - ax) / (by - ay):
+                inside = not inside
+    return inside
+
+
+@njit(cache=True)
+def ring_distance(ring, other):
+    """:meth:`Polygons.distance_to_rings` for one polygon ``(M, 2)`` (padded) and one ring ``(K, 2)``: 0 where they meet."""
+    m, k_count = ring.shape[0], other.shape[0]
+    best = np.inf
+    for i in range(m):
+        a0x, a0y, a1x, a1y = ring[i, 0], ring[i, 1], ring[(i + 1) % m, 0], ring[(i + 1) % m, 1]
+        for k in range(k_count):
+            b0x, b0y = other[k, 0], other[k, 1]
+            b1x, b1y = other[(k + 1) % k_count, 0], other[(k + 1) % k_count, 1]
+            d = segment_distance_2d(a0x, a0y, a1x, a1y, b0x, b0y, b1x, b1y)
+            if d < best:
+                best = d
+    if ring_contains(ring, other[0, 0], other[0, 1]) or ring_contains(other, ring[0, 0], ring[0, 1]):
+        return 0.0
+    return best

@@ -21,12 +21,14 @@ Three of NAVSIM's behaviours look like bugs. They are reproduced by default (:da
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from policies.pdm_closed.obstacles import Polygons, corridor_hits
-from policies.pdm_closed.path import PDMPath
+from policies.pdm_closed.obstacles import Polygons, corridor_hits, ring_distance
+from policies.pdm_closed.path import MIN_DISTANCE, PDMPath
+from policies.pdm_closed.unroll import unroll
 from simbench import PACIFICA, STEP, AgentType, Scene, box_corners, rear_axle_to_center, to_local
 
 SPEED_FRACTIONS = (0.2, 0.4, 0.6, 0.8, 1.0)
@@ -36,6 +38,7 @@ LEADER_UPDATE_STEPS = 2
 FALLBACK_SPEED = 15.0  # [m/s] target speed when the lane has no speed limit
 CORRIDOR_HORIZON = 5.0  # [s] at the fastest target speed: NAVSIM's 50-pose output trajectory
 PROGRESS, SPEED, REAR = 0, 1, 2  # the leader row (NAVSIM's LeadingAgentIndex)
+_IDM = (MIN_GAP, HEADWAY, ACCEL, DECEL, EXPONENT, 2.0 * np.sqrt(ACCEL * DECEL), STEP)  # unroll's constants
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,10 +112,12 @@ class Obstacles:
         mask[: boxes.shape[1], :4] = True
         mask[boxes.shape[1] :, : rings.mask.shape[1]] = rings.mask[: len(red)]
         polygons = tuple(Polygons(v, mask) for v in vertices)
+        n = vertices.shape[1]
+        centroids = Polygons(vertices.reshape(-1, m, 2), np.tile(mask, (len(frames), 1))).centroids().reshape(len(frames), n, 2)
         speed = np.linalg.norm(a.velocity[0, valid], axis=1)
         speed[a.kind[valid] == AgentType.STATIC] = 0.0
         return cls(
-            tuple(frames), polygons, np.stack([p.centroids() for p in polygons]),
+            tuple(frames), polygons, centroids,
             np.concatenate([np.zeros(boxes.shape[1], bool), np.ones(len(red), bool)]),
             np.concatenate([speed, np.zeros(len(red))]), np.concatenate([a.heading[0, valid], np.zeros(len(red))]),
         )
@@ -136,36 +141,9 @@ def initially_ignored(scene: Scene, obstacles: Obstacles) -> np.ndarray:
     lights whose polygon holds the whole ego box. ``(N,)`` bool; ``obstacles`` must start at frame 0."""
     polygons = obstacles.polygons[0]
     box = ego_box(scene.ego.pose)
-    touching = polygons.distance_to_ring(box) == 0.0
+    touching = np.array([ring_distance(ring, box) == 0.0 for ring in polygons.vertices], bool)
     within = polygons.contains(box).all(axis=1)
     return np.where(obstacles.light, within, touching)
-
-
-def _leader_rows(obstacles: Obstacles, k: int, candidates: np.ndarray, path: PDMPath, x: np.ndarray, poses: np.ndarray,
-                 quirks: Quirks) -> np.ndarray:
-    """Leader rows ``(J, 3)`` at search frame index ``k`` for proposals at arc lengths ``x`` and rear-axle poses ``(J, 3)``."""
-    idx = np.flatnonzero(candidates)
-    progress = path.project(obstacles.centroids[k, idx]) if len(idx) else np.zeros(0)
-    polygons = obstacles.polygons[k]
-    distance = Polygons(polygons.vertices[idx], polygons.mask[idx]).distance_to_rings(ego_box(poses))  # (n, J)
-    out = np.zeros((len(x), 3))
-    row = np.zeros(3)
-    for j in range(len(x)):
-        if not quirks.shared_leader_row:
-            row = np.zeros(3)
-        ahead = np.flatnonzero(progress > x[j])
-        if len(ahead):
-            nearest = ahead[int(np.argmin(distance[ahead, j]))]
-            row[PROGRESS] = x[j] + distance[nearest, j]
-            obstacle = idx[nearest]
-            if not obstacles.light[obstacle]:
-                row[SPEED] = obstacles.speed[obstacle] * np.cos(obstacles.heading[obstacle] - poses[j, 2])
-        elif quirks.leader_at_path_end:
-            row[PROGRESS], row[REAR] = path.length, PACIFICA.length / 2
-        else:
-            row[:] = (np.inf, 0.0, 0.0)
-        out[j] = row
-    return out
 
 
 def search_frames(num_poses: int, quirks: Quirks) -> tuple[int, ...]:
@@ -174,28 +152,66 @@ def search_frames(num_poses: int, quirks: Quirks) -> tuple[int, ...]:
     return tuple(t for t in range(first, num_poses + 1) if t % LEADER_UPDATE_STEPS == 0 or t == 1)
 
 
+def unroll_paths(
+    scene: Scene, paths: tuple[PDMPath, ...], targets: np.ndarray, num_poses: int, obstacles: Obstacles, ignored: np.ndarray,
+    quirks: Quirks = NAVSIM,
+) -> np.ndarray:
+    """Rear-axle poses ``(P * J, num_poses + 1, 3)``, path-major, of the IDM profiles ``targets`` [m/s] ``(J,)`` along
+    each of ``paths``, all proposals advanced together by the compiled :func:`.unroll.unroll`.
+
+    ``obstacles`` at :func:`search_frames`; ``ignored`` ``(N,)`` the obstacles NAVSIM drops."""
+    reach = abs(float(np.max(targets))) * CORRIDOR_HORIZON
+    f, n = len(obstacles.frames), len(obstacles.light)
+    points = np.vstack([scene.ego.pose[None, :2], obstacles.centroids.reshape(-1, 2)])  # projected together: one index
+    x0 = np.zeros(len(paths))
+    candidates = np.zeros((len(paths), f, n), bool)
+    progress = np.zeros((len(paths), f, n))
+    for p, path in enumerate(paths):
+        arc = path.project(points)
+        x0[p], progress[p] = arc[0], arc[1:].reshape(f, n)
+        candidates[p] = obstacles.in_corridor(path.substring(x0[p], x0[p] + reach), PACIFICA.width / 2) & ~ignored
+    search = np.full(num_poses + 1, -1, np.int64)
+    for k, t in enumerate(obstacles.frames):
+        if t <= num_poses:
+            search[t] = k
+    vertices = np.stack([polygons.vertices for polygons in obstacles.polygons])
+    padded = _padded(paths)
+    return unroll(
+        *padded, x0, float(scene.ego.velocity[0]), np.asarray(targets, dtype=np.float64), search, vertices, candidates,
+        progress, obstacles.light, obstacles.speed, obstacles.heading, quirks.shared_leader_row, quirks.leader_at_path_end,
+        PACIFICA.rear_axle_to_center, PACIFICA.length, PACIFICA.width, MIN_DISTANCE, _IDM,
+    )
+
+
 def unroll_path(
     scene: Scene, path: PDMPath, targets: np.ndarray, num_poses: int, obstacles: Obstacles, ignored: np.ndarray,
     quirks: Quirks = NAVSIM,
 ) -> np.ndarray:
-    """Rear-axle poses ``(J, num_poses + 1, 3)`` of the IDM profiles ``targets`` [m/s] ``(J,)`` along ``path``.
+    """Rear-axle poses ``(J, num_poses + 1, 3)`` of the IDM profiles ``targets`` [m/s] ``(J,)`` along ``path``."""
+    return unroll_paths(scene, (path,), targets, num_poses, obstacles, ignored, quirks)
 
-    ``obstacles`` at :func:`search_frames`; ``ignored`` ``(N,)`` the obstacles NAVSIM drops."""
-    j = len(targets)
-    x = np.full(j, path.project(scene.ego.pose[:2]))
-    v = np.full(j, float(scene.ego.velocity[0]))
-    poses = np.zeros((j, num_poses + 1, 3))
-    poses[:, 0] = path.interpolate(x)
-    leader = np.zeros((j, 3))  # row 0: never filled
-    ahead_line = path.substring(x[0], x[0] + abs(float(np.max(targets))) * CORRIDOR_HORIZON)
-    candidates = obstacles.in_corridor(ahead_line, PACIFICA.width / 2) & ~ignored  # (F, N)
-    search = {t: k for k, t in enumerate(obstacles.frames)}
-    for t in range(1, num_poses + 1):
-        if t in search:
-            leader = _leader_rows(obstacles, search[t], candidates[search[t]], path, x, poses[:, t - 1], quirks)
-        x, v = idm_step(x, v, leader, targets)
-        poses[:, t] = path.interpolate(x)
-    return poses
+
+def _padded(paths: tuple[PDMPath, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The paths' arc lengths ``(P, C)`` and vertex poses ``(P, C, 3)`` padded to the longest, and their lengths ``(P,)``."""
+    counts = np.array([len(path.progress) for path in paths], np.int64)
+    progress = np.zeros((len(paths), counts.max()))
+    poses = np.zeros((len(paths), counts.max(), 3))
+    for p, path in enumerate(paths):
+        progress[p, : counts[p]], poses[p, : counts[p]] = path.progress, path.poses
+    return progress, poses, counts
+
+
+@functools.lru_cache(maxsize=8)
+def _route_paths(centerline: bytes) -> tuple[PDMPath, ...]:
+    """The three paths (LATERAL_OFFSETS) along a route centreline given as its float64 bytes: they stay the same
+    between an episode's replans, so they are built once."""
+    centre = PDMPath.from_points(np.frombuffer(centerline, dtype=np.float64).reshape(-1, 2))
+    return tuple(centre if offset == 0.0 else centre.parallel(offset) for offset in LATERAL_OFFSETS)
+
+
+def route_paths(centerline: np.ndarray) -> tuple[PDMPath, ...]:
+    """PDM-Closed's three paths along ``centerline`` ``(C, 2)`` (the centre, then LATERAL_OFFSETS), cached by content."""
+    return _route_paths(np.ascontiguousarray(centerline, dtype=np.float64).tobytes())
 
 
 def target_speeds(speed_limit: float) -> np.ndarray:
@@ -206,14 +222,10 @@ def target_speeds(speed_limit: float) -> np.ndarray:
 
 def proposals(scene: Scene, speed_limit: float, num_poses: int = 40, quirks: Quirks = NAVSIM) -> Proposals:
     """PDM-Closed's 15 proposals in ``scene`` (its forecast) for the lane's ``speed_limit`` [m/s] (NaN: none known)."""
-    centre = PDMPath.from_points(scene.map.centerline)
-    paths = tuple(centre if offset == 0.0 else centre.parallel(offset) for offset in LATERAL_OFFSETS)
     targets = target_speeds(speed_limit)
-    frames = search_frames(num_poses, quirks)
-    obstacles = Obstacles.of(scene, frames)
+    obstacles = Obstacles.of(scene, search_frames(num_poses, quirks))
     ignored = initially_ignored(scene, Obstacles.of(scene, (0,)))
-    poses = np.concatenate([unroll_path(scene, path, targets, num_poses, obstacles, ignored, quirks) for path in paths])
-    return Proposals(poses)
+    return Proposals(unroll_paths(scene, route_paths(scene.map.centerline), targets, num_poses, obstacles, ignored, quirks))
 
 
 __all__ = [
@@ -228,7 +240,9 @@ __all__ = [
     "idm_step",
     "initially_ignored",
     "proposals",
+    "route_paths",
     "search_frames",
     "target_speeds",
     "unroll_path",
+    "unroll_paths",
 ]

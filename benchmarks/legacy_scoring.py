@@ -95,12 +95,14 @@ def legacy_path():
     """Within the block, indexes are built and queried as before the compiled indexes."""
     saved = [
         (polygon_index, "delaunay_flips", polygon_index.delaunay_flips),
+        (polygon_index, "_ring_faces", polygon_index._ring_faces),
         (PolygonIndex, "contains", PolygonIndex.contains),
         (PolygonIndex, "contains_any", PolygonIndex.contains_any),
         (PolylineIndex, "project", PolylineIndex.project),
         (scene_index, "candidate_pairs", scene_index.candidate_pairs),
     ]
     polygon_index.delaunay_flips = lambda ring, faces: faces
+    polygon_index._ring_faces = polygon_index._ring_faces.__wrapped__  # uncached: the cache holds flipped triangles
     PolygonIndex.contains, PolygonIndex.contains_any = contains, contains_any
     PolylineIndex.project = project
     scene_index.candidate_pairs = candidate_pairs

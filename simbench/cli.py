@@ -21,6 +21,7 @@ from simbench.presets import PRESETS
 from simbench.report.compare import compare_runs
 from simbench.report.pages import write_report
 from simbench.report.progress import Tally, progress_bar
+from simbench.report.solvability import markdown, solvability
 from simbench.report.summary import two_stage_sentence
 from simbench.report.table import compare_table, eval_table, scores_table, summary_table
 from simbench.scene.cache import CacheOptions, SceneCache
@@ -28,6 +29,7 @@ from simbench.scene.files import load_scene
 from simbench.scene.trajectory_json import load_trajectories
 from simbench.scoring import score_trajectories
 from simbench.sim.scenario import load_spec
+from simbench.sim.scenario_facts import scenario_facts
 from simbench.sim.suites import family_files, load_scenario, load_suite
 from simbench.sim.sumo_build import build
 from simbench.util.typed_yaml import SpecError
@@ -157,16 +159,33 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_solvability(args: argparse.Namespace) -> int:
+    try:
+        report = solvability([Path(d) for d in args.run_dirs])
+    except (FileNotFoundError, ValueError) as e:
+        print(f"simbench solvability: {e}", file=sys.stderr)
+        return 2
+    if args.json:
+        json.dump(report, sys.stdout, indent=1, default=lambda p: dataclasses.asdict(p) | {"share": p.share})
+        print()
+    else:
+        print(markdown(report), end="")
+        unsolved = [f for f, row in report["families"].items() if not row["solved"]]
+        if unsolved:
+            print(f"no run passes every multiplier in any seed of: {', '.join(unsolved)}")
+    return 0
+
+
 def cmd_scenarios(args: argparse.Namespace) -> int:
     try:
         if args.action == "list":
             return _list_families(args.suite)
         spec, spec_dir = load_scenario(args.id)
-        if args.action == "show":
-            print(json.dumps(dataclasses.asdict(spec), indent=1, default=str))
-            return 0
-
         built = build(spec, spec_dir)
+        if args.action == "show":  # the built spec: a route drawn per seed is known once the network is compiled
+            facts = scenario_facts(built).as_dict()
+            print(json.dumps({"facts": facts, "spec": dataclasses.asdict(built.spec)}, indent=1, default=str))
+            return 0
         print(f"{built.folder}\n  sumo-gui -c {built.config_file}\n  netedit {built.net_file}")
         return 0
     except (ValueError, OSError, RuntimeError) as e:
@@ -352,6 +371,11 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("run_b")
     compare.add_argument("--json", action="store_true", help="print the comparison as JSON")
     compare.set_defaults(run=cmd_compare)
+
+    solv = sub.add_parser("solvability", help="per family, the share of seeds in which each run passes every multiplier")
+    solv.add_argument("run_dirs", nargs="+", help="closed-loop run folders over the same suite, e.g. expert and pdm_closed")
+    solv.add_argument("--json", action="store_true", help="print the report as JSON")
+    solv.set_defaults(run=cmd_solvability)
 
     scen = sub.add_parser("scenarios", help="list, show or build the scenarios (built in and on $SIMBENCH_SCENARIOS)")
     scen_sub = scen.add_subparsers(dest="action", required=True)

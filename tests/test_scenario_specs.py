@@ -48,7 +48,8 @@ def test_a_good_spec_resolves_its_parameters_per_seed(tmp_path):
 @pytest.mark.parametrize(
     "change, message",
     [
-        (lambda d: d["ego"].pop("route"), r"tiny\.yaml: ego\.route: required field is missing \(expected list of str\)"),
+        (lambda d: d["ego"].pop("route"),
+         r"tiny\.yaml: ego\.route: expected exactly one of route \(a list of edge ids\) and draw_route, got neither"),
         (lambda d: d["ego"].__setitem__("lane_count", 2), r"ego\.lane_count: unknown key 'lane_count' \(did you mean 'lane'\?\)"),
         (lambda d: d.__setitem__("duration", "long"), r"duration: expected a number, got 'long'"),
         (
@@ -57,7 +58,7 @@ def test_a_good_spec_resolves_its_parameters_per_seed(tmp_path):
         ),
         (
             lambda d: d["actors"][0].__setitem__("kind", "truck"),
-            r"actors\[0\]\.kind: expected one of 'vehicle', 'parked', 'pedestrian', got 'truck'",
+            r"actors\[0\]\.kind: expected one of 'vehicle', 'parked', 'bicycle', 'pedestrian', got 'truck'",
         ),
         (
             lambda d: d["actors"][0].__setitem__("speed", "$sped"),
@@ -70,7 +71,7 @@ def test_a_good_spec_resolves_its_parameters_per_seed(tmp_path):
         ),
         (
             lambda d: d["actors"][0].__setitem__("type", "bus"),
-            r"actors\[0\]\.type: expected one of the vehicle types \['car'\], got 'bus'",
+            r"actors\[0\]\.type: expected one of the vehicle types \['bicycle', 'car'\], got 'bus'",
         ),
     ],
 )
@@ -101,7 +102,7 @@ def test_parameter_draws_do_not_depend_on_the_process():
 
 def test_suites_list_valid_ids_and_never_share_seeds():
     smoke, test, train = (load_suite(n) for n in ("smoke", "test", "train"))
-    families = set(family_files())
+    families = set(family_files(BUILTIN))  # the synthetic families; the real-network ones have suites of their own
     assert {parse_scenario_id(s)[0] for s in smoke.scenario_ids} == families
     assert len(test.scenario_ids) >= 100 and len(train.scenario_ids) >= 500
     seeds = {
@@ -112,7 +113,7 @@ def test_suites_list_valid_ids_and_never_share_seeds():
 
 
 def test_unknown_suite_and_bad_id_are_clear():
-    with pytest.raises(SpecError, match="unknown suite 'nightly'; known: smoke, test, train"):
+    with pytest.raises(SpecError, match="unknown suite 'nightly'; known: real, smoke, test, train, train-real"):
         load_suite("nightly")
     with pytest.raises(SpecError, match="expected FAMILY-SEED"):
         parse_scenario_id("braking lead")
@@ -163,7 +164,8 @@ def test_scenarios_list_lists_every_family_and_a_broken_ones_error_on_its_line(t
     monkeypatch.setenv("SIMBENCH_SCENARIOS", str(tmp_path))
     assert main(["scenarios", "list"]) == 2
     lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
-    assert set(lines) == {"broken", "renamed"} | set(family_files(BUILTIN))  # the built-in ones too
+    builtin = set(family_files(BUILTIN)) | set(family_files(BUILTIN / "real"))
+    assert set(lines) == {"broken", "renamed"} | builtin  # the built-in ones too
     assert "BROKEN: " in lines["broken"] and "broken.yaml: line 3, column 1: not valid YAML" in lines["broken"]
     assert "family: expected 'renamed' (the file's name), got 'tiny'" in lines["renamed"]
     assert lines["braking_lead"].split(None, 1)[1].startswith("Two-lane road")
@@ -223,7 +225,8 @@ def test_a_flow_of_rate_zero_is_no_flow(tmp_path, fixture_scenarios):
             r"traffic_lights\[0\]\.phases\[0\]\.state: expected one SUMO link state \(r, y, g, G, s, u, o, O\) per",
         ),
         (lambda d: d["network"].update(plain=None, file="maps/town.net.xml"), r"network\.file: no such file 'maps/town\.net"),
-        (lambda d: d["network"].update(plain=None, file="town.shp"), r"network\.file: expected a \.net\.xml, \.osm, \.xodr file"),
+        (lambda d: d["network"].update(plain=None, file="town.shp"),
+         r"network\.file: expected a \.net\.xml, \.net\.xml\.gz, \.osm, \.xodr file"),
         (lambda d: d["actors"][0].__setitem__("id", "ego"), r"actors\[0\]\.id: expected an id other than 'ego'"),
         (lambda d: d["parameters"].__setitem__("k", {"choice": []}), r"parameters\.k\.choice: expected a non-empty list"),
         (lambda d: d["actors"][0].__setitem__("speed", "$speed / 0"), r"actors\[0\]\.speed: cannot evaluate '\$speed / 0'"),

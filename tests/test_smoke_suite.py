@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from simbench.eval.closed_loop import RunConfig, run_suite
-from simbench.sim.suites import family_files, load_suite
+from simbench.sim.suites import builtin_root, family_files, load_suite
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +25,7 @@ def test_every_smoke_family_runs_end_to_end(smoke_runs, policy):
     records, summary = smoke_runs[policy]
     errors = {r["scenario_id"]: r["error"].splitlines()[0] for r in records if r["status"] != "ok"}
     assert not errors, errors
-    assert set(summary["families"]) == set(family_files())
+    assert set(summary["families"]) == set(family_files(builtin_root()))  # the synthetic families
     for r in records:
         assert r["plans"] > 0 and r["duration_s"] > 0
         assert r["plan_reference"] == ("pdm_closed" if policy == "idm" else "none (EP against the plan's own progress)")

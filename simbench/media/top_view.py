@@ -18,6 +18,7 @@ from simbench.geometry import box_corners, to_world
 from simbench.media.palette import (
     AGENT_COLORS,
     BACKGROUND,
+    BICYCLE_MARK,
     CONNECTOR,
     EGO,
     FUTURE_COLORS,
@@ -42,6 +43,7 @@ LEGEND_MARGIN = 8  # [px] from the picture's left and bottom edges to the legend
 LEGEND_PAD = 6  # [px] inside the legend box
 LEGEND_ROW = 16  # [px] one entry
 SWATCH = (22, 10)  # [px] width, height of an entry's swatch
+PEDESTRIAN_RADIUS = 0.4  # [m] smallest disc drawn for a pedestrian
 FUTURE_LABELS = {"human": "human future", "pdm_closed": "PDM-Closed future"}  # ``paths`` names -> legend text
 
 
@@ -86,6 +88,22 @@ def _on_picture(points: list[tuple[float, float]]) -> bool:
     """Whether the bounding box of ``points`` [px] overlaps the picture."""
     xs, ys = [x for x, _ in points], [y for _, y in points]
     return bool(points) and max(xs) >= 0 and min(xs) < SIZE[0] and max(ys) >= 0 and min(ys) < SIZE[1]
+
+
+def _draw_agent(draw: ImageDraw.ImageDraw, kind: AgentType, box: list[tuple[float, float]], center: tuple[float, float],
+                marked: bool) -> None:
+    """One agent in its kind's colour and shape: a box (vehicles, static objects), a box with a line from its centre to
+    its front (bicycles), or a disc at least PEDESTRIAN_RADIUS across (pedestrians, whose boxes are a few pixels)."""
+    outline, width = (HIGHLIGHT, 3) if marked else (None, 1)
+    color = AGENT_COLORS[kind]
+    if kind == AgentType.PEDESTRIAN:
+        r = max(PEDESTRIAN_RADIUS * PIXELS_PER_METRE, max(np.hypot(x - center[0], y - center[1]) for x, y in box))
+        draw.ellipse([center[0] - r, center[1] - r, center[0] + r, center[1] + r], fill=color, outline=outline, width=width)
+        return
+    draw.polygon(box, fill=color, outline=outline, width=width)
+    if kind == AgentType.BICYCLE:  # corners 0 and 3 are the front ones (box_corners)
+        front = ((box[0][0] + box[3][0]) / 2, (box[0][1] + box[3][1]) / 2)
+        draw.line([center, front], fill=BICYCLE_MARK, width=2)
 
 
 def draw_top_view(log: EpisodeLog, step: int, path: Path, title: str = "", highlight: str | None = None,
@@ -154,12 +172,7 @@ def draw_top_view(log: EpisodeLog, step: int, path: Path, title: str = "", highl
         for k, n in enumerate(valid.tolist()):
             marked = agents.ids[n] == highlight
             box = px(corners[k])
-            draw.polygon(
-                box,
-                fill=AGENT_COLORS[AgentType(int(agents.kind[n]))],
-                outline=HIGHLIGHT if marked else None,
-                width=3 if marked else 1,
-            )
+            _draw_agent(draw, AgentType(int(agents.kind[n])), box, px(agents.center[frame, n])[0], marked)
             if marked and _on_picture(box):
                 drawn["hit"] = LegendEntry("agent hit", HIGHLIGHT, "outline")
             x, y = px(agents.center[frame, n])[0]

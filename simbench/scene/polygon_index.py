@@ -10,6 +10,7 @@ shapely's ``contains`` (NAVSIM's test): points on the polygon boundary are outsi
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import mapbox_earcut
@@ -175,28 +176,41 @@ def triangulate(polygons: Ragged) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         ring = np.array(polygons[k], dtype=np.float64)  # a writable copy: earcut refuses read-only (memory-mapped) arrays
         if len(ring) > 3 and np.array_equal(ring[0], ring[-1]):
             ring = ring[:-1]
-        n = len(ring)
-        if n < 3:
+        if len(ring) < 3:
             continue
-        faces = np.asarray(mapbox_earcut.triangulate_float64(ring, np.array([n], dtype=np.uint32)), dtype=np.int64)
-        faces = faces.reshape(-1, 3)
+        faces, boundary = _ring_faces(ring.tobytes())
         if len(faces) == 0:
             continue
-        corners = ring[faces]  # (f, 3, 2)
-        # Orient every triangle counter-clockwise so "inside" is the left of each edge.
-        cross = _cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-        flip = cross < 0
-        faces[flip] = faces[flip][:, ::-1]
-        faces = delaunay_flips(ring, faces)
-        corners = ring[faces]
-        nxt = np.roll(faces, -1, axis=1)
-        gap = (nxt - faces) % n
-        tris.append(corners)
-        bounds.append((gap == 1) | (gap == n - 1))
+        tris.append(ring[faces])
+        bounds.append(boundary)
         owners.append(np.full(len(faces), k, dtype=np.int64))
     if not tris:
         return np.zeros((0, 3, 2)), np.zeros((0, 3), bool), np.zeros(0, np.int64)
     return np.concatenate(tris), np.concatenate(bounds), np.concatenate(owners)
+
+
+@functools.lru_cache(maxsize=1 << 16)
+def _ring_faces(ring_bytes: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """The triangles ``(f, 3)`` (vertex indices, counter-clockwise, Delaunay-flipped) of one ring ``(n, 2)`` given as
+    bytes, and which of their edges lie on the outline. Kept per process: the scenes of one episode (and the plans
+    scored in them) crop the same map's polygons again and again, and triangulating them was most of an index build."""
+    ring = np.frombuffer(ring_bytes, dtype=np.float64).reshape(-1, 2).copy()
+    n = len(ring)
+    faces = np.asarray(mapbox_earcut.triangulate_float64(ring, np.array([n], dtype=np.uint32)), dtype=np.int64)
+    faces = faces.reshape(-1, 3)
+    if len(faces) == 0:
+        return faces, np.zeros((0, 3), bool)
+    corners = ring[faces]  # (f, 3, 2)
+    # Orient every triangle counter-clockwise so "inside" is the left of each edge.
+    cross = _cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    flip = cross < 0
+    faces[flip] = faces[flip][:, ::-1]
+    faces = delaunay_flips(ring, faces)
+    gap = (np.roll(faces, -1, axis=1) - faces) % n
+    boundary = (gap == 1) | (gap == n - 1)
+    faces.flags.writeable = False
+    boundary.flags.writeable = False
+    return faces, boundary
 
 
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -32,7 +32,8 @@ _SIGNAL_STATES = "rygGsuoO"  # SUMO's link states: red, yellow, green minor/majo
 DEPART_LANES = ("random", "free", "allowed", "best", "best_prob", "first")  # or a lane index
 DEPART_SPEEDS = ("random", "max", "desired", "speedLimit", "last", "avg")  # or a speed [m/s]
 MAX_FLOW_RATE = 3.6e6  # [veh/h] one vehicle per millisecond, SUMO's time resolution (higher rates: "invalid repetition rate")
-NETWORK_FILE_SUFFIXES = (".net.xml", ".osm", ".xodr")
+NETWORK_FILE_SUFFIXES = (".net.xml", ".net.xml.gz", ".osm", ".xodr")
+MAX_WALKING_SPEED = 6.0  # [m/s] a running pedestrian
 
 
 def _check_sumo_id(field: str, value: str) -> None:
@@ -116,11 +117,29 @@ class Connection:
 
 
 @dataclass(frozen=True, slots=True)
+class Crossing:
+    """A pedestrian crossing at ``node`` over ``edges`` (edges of that node, each with a sidewalk beside it), ``width``
+    metres wide. ``priority``: a zebra, where vehicles yield to pedestrians; without it pedestrians wait for a gap."""
+
+    node: str
+    edges: tuple[str, ...]
+    priority: bool = True
+    width: float = 4.0  # [m]
+
+    def __post_init__(self) -> None:
+        _check_sumo_id("node", self.node)
+        _check_ids("edges", self.edges)
+        _check_range(self, "width", 0.0, low_open=True, unit="m")
+
+
+@dataclass(frozen=True, slots=True)
 class PlainNetwork:
     nodes: tuple[Node, ...]
     edges: tuple[Edge, ...]
     connections: tuple[Connection, ...] = ()
-    crossings: bool = False  # pedestrian crossings at junctions (netconvert --crossings.guess)
+    # true: netconvert guesses crossings at junctions (--crossings.guess; pedestrians there yield to vehicles);
+    # a list: exactly these crossings (a zebra is one with priority)
+    crossings: bool | tuple[Crossing, ...] = False
     junction_radius: float = 10.0  # [m] netconvert's turning radius at junctions (its default, 4 m, makes
     # junction shapes so tight that a 5.2 m car's corner leaves them in an ordinary left turn)
 
@@ -253,16 +272,20 @@ def _is_speed(text: str) -> bool:
 
 @dataclass(frozen=True, slots=True)
 class RandomTrips:
-    """SUMO's randomTrips.py, seeded with the scenario seed: a trip every ``period`` seconds."""
+    """SUMO's randomTrips.py, seeded with the scenario seed: a trip every ``period`` seconds, or
+    ``density`` trips per hour and kilometre of lane (randomTrips' ``--insertion-density``)."""
 
-    period: float
+    period: float | None = None
+    density: float | None = None  # [veh/h/km]
     end: float = 300.0
     fringe_factor: float = 5.0
     min_distance: float = 100.0
     type: str = "car"
 
     def __post_init__(self) -> None:
+        _require_exactly_one(self, ("period", "density"))
         _check_range(self, "period", 0.0, low_open=True, unit="s")
+        _check_range(self, "density", 0.0, low_open=True, unit="veh/h/km")
         _check_range(self, "end", 0.0, low_open=True, unit="s")
         _check_range(self, "fringe_factor", 0.0)
         _check_range(self, "min_distance", 0.0, unit="m")
@@ -272,6 +295,12 @@ class RandomTrips:
 class Background:
     flows: tuple[Flow, ...] = ()
     random_trips: RandomTrips | None = None
+    # [s] SUMO runs the background this long before the ego and the actors depart, so that a network
+    # filled by random trips from its fringe is in a steady state when the scenario starts
+    warmup: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_range(self, "warmup", 0.0, unit="s")
 
 
 @dataclass(frozen=True, slots=True)
@@ -293,9 +322,10 @@ class Trigger:
 @dataclass(frozen=True, slots=True)
 class Action:
     """``brake`` to ``speed`` at ``decel``; ``cut_in`` to ``lane`` over ``duration``; ``set_speed``;
-    ``run_red_light`` (ignore signals and right of way from now on)."""
+    ``run_red_light`` (ignore signals and right of way from now on); ``jaywalk`` (pedestrians only): step off the
+    sidewalk at right angles to the edge, across its carriageway, walking at ``speed`` for ``duration``, then stand."""
 
-    kind: Literal["brake", "cut_in", "set_speed", "run_red_light"]
+    kind: Literal["brake", "cut_in", "set_speed", "run_red_light", "jaywalk"]
     speed: float = 0.0
     decel: float = 6.0
     lane: int = 0
@@ -306,6 +336,9 @@ class Action:
         _check_range(self, "decel", 0.0, low_open=True, unit="m/s^2")
         _check_range(self, "lane", 0)
         _check_range(self, "duration", 0.0, low_open=True, unit="s")
+        if self.kind == "jaywalk" and not 0.0 < self.speed <= MAX_WALKING_SPEED:
+            raise FieldError("speed", f"expected a walking speed > 0 and <= {MAX_WALKING_SPEED:g} m/s for jaywalk, "
+                                      f"got {self.speed:g}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -316,17 +349,19 @@ class ScriptedEvent:
 
 @dataclass(frozen=True, slots=True)
 class Actor:
-    """A scripted vehicle, a vehicle parked on its lane (``parked``: it blocks the lane), or a
-    pedestrian walking ``route`` (edges with sidewalks) from ``depart``."""
+    """A scripted vehicle, a vehicle parked on its lane (``parked``: it blocks the lane), a cyclist riding
+    on the carriageway (``bicycle``: a vehicle of vClass bicycle), or a pedestrian walking ``route`` (edges with
+    sidewalks) from ``depart``. A pedestrian with a ``jaywalk`` event stands at ``position`` on its sidewalk until
+    the event fires. ``type``: a vehicle type, by default ``car`` (``bicycle`` for a cyclist); none for pedestrians."""
 
     id: str
-    kind: Literal["vehicle", "parked", "pedestrian"]
+    kind: Literal["vehicle", "parked", "bicycle", "pedestrian"]
     route: tuple[str, ...]
     position: float = 0.0
     lane: int = 0
     speed: float = 0.0
     depart: float = 0.0
-    type: str = "car"
+    type: str | None = None
     events: tuple[ScriptedEvent, ...] = ()
 
     def __post_init__(self) -> None:
@@ -338,18 +373,54 @@ class Actor:
         _check_range(self, "lane", 0)
         _check_range(self, "speed", 0.0, unit="m/s")
         _check_range(self, "depart", 0.0, unit="s")
+        if self.kind == "pedestrian" and self.type is not None:
+            raise FieldError("type", f"expected no type for a pedestrian (SUMO's default person), got {self.type!r}")
+        if self.type is None and self.kind != "pedestrian":
+            object.__setattr__(self, "type", BICYCLE_TYPE.id if self.kind == "bicycle" else "car")
+        jaywalks = [k for k, e in enumerate(self.events) if e.do.kind == "jaywalk"]
+        if self.kind == "pedestrian" and (len(jaywalks) != len(self.events) or len(jaywalks) > 1):
+            raise FieldError("events", f"expected at most one event for a pedestrian, a jaywalk, got "
+                                       f"{[e.do.kind for e in self.events]}")
+        if self.kind != "pedestrian" and jaywalks:
+            raise FieldError(f"events[{jaywalks[0]}].do.kind", f"expected a vehicle action (jaywalk is for pedestrians) "
+                                                               f"for a {self.kind} actor, got 'jaywalk'")
+
+
+@dataclass(frozen=True, slots=True)
+class RouteDraw:
+    """The ego's route drawn per seed on the compiled network: from an edge where traffic enters the
+    network (no passenger edge leads into it) to one where it leaves, the shortest path between them,
+    crossing ``junctions`` junctions (nodes joining three or more roads) with at least one left or
+    right turn where ``turn``, and ``length`` metres long from the ego's start."""
+
+    junctions: tuple[int, int] = (2, 8)
+    length: tuple[float, float] = (150.0, 600.0)  # [m]
+    turn: bool = True
+
+    def __post_init__(self) -> None:
+        low, high = self.junctions
+        if not 1 <= low <= high:
+            raise FieldError("junctions", f"expected [min, max] with 1 <= min <= max, got {list(self.junctions)}")
+        low, high = self.length
+        if not (0.0 < low <= high and math.isfinite(high)):
+            raise FieldError("length", f"expected [min, max] metres with 0 < min <= max, got {list(self.length)}")
 
 
 @dataclass(frozen=True, slots=True)
 class Ego:
-    route: tuple[str, ...]  # edge ids through every junction the ego will cross
-    position: float  # [m] along the first edge (rear axle)
+    route: tuple[str, ...] = ()  # edge ids through every junction the ego will cross
+    position: float = 0.0  # [m] along the first edge (rear axle)
     lane: int = 0
     speed: float = 10.0
     goal: float | None = None  # [m] along the last edge; None = its end
+    draw_route: RouteDraw | None = None  # instead of ``route``: drawn per seed (file networks)
 
     def __post_init__(self) -> None:
-        _check_ids("route", self.route)
+        if bool(self.route) == (self.draw_route is not None):
+            raise FieldError("route", "expected exactly one of route (a list of edge ids) and draw_route, "
+                             f"got {'both' if self.route else 'neither'}")
+        if self.route:
+            _check_ids("route", self.route)
         _check_range(self, "position", 0.0, unit="m")  # SUMO reads a negative departPos from the edge's end
         _check_range(self, "lane", 0)
         _check_range(self, "speed", 0.0, unit="m/s")
@@ -404,7 +475,11 @@ class ScenarioSpec:
         return hashlib.sha256(blob).hexdigest()[:16]
 
 
-DEFAULT_TYPES = (VehicleType("car"),)
+#: A cyclist: 1.75 m x 0.65 m, 7 m/s top speed, gentle accelerations (SUMO's bicycle defaults are 1.6 x 0.65, 5.56 m/s).
+BICYCLE_TYPE = VehicleType("bicycle", length=1.75, width=0.65, accel=1.2, decel=3.0, max_speed=7.0, sigma=0.2, min_gap=1.0,
+                           vclass="bicycle")
+#: Types every spec may name; a routes file declares ``car`` always and the others where used.
+DEFAULT_TYPES = (VehicleType("car"), BICYCLE_TYPE)
 
 
 _OPERATORS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul, ast.Div: operator.truediv}
@@ -484,6 +559,9 @@ def load_spec(path: str | Path, seed: int = 0) -> ScenarioSpec:
     _check_references(spec, source)
     if spec.network.file is not None and not (path.parent / spec.network.file).is_file():
         raise SpecError(f"{source}: network.file: no such file {spec.network.file!r} (relative to {path.parent})")
+    if spec.ego.draw_route is not None and spec.network.file is None:
+        raise SpecError(f"{source}: ego.draw_route: expected a file network (network.file); plain and grid networks "
+                        "name the ego's route (ego.route)")
     return spec
 
 
@@ -510,6 +588,12 @@ def _check_references(spec: ScenarioSpec, source: str) -> None:
     for where, name in typed:
         if name not in types:
             raise SpecError(f"{source}: {where}: expected one of the vehicle types {sorted(types)}, got {name!r}")
+    classes = {t.id: t.vclass for t in DEFAULT_TYPES} | {t.id: t.vclass for t in spec.vehicle_types}
+    for i, a in enumerate(spec.actors):
+        if a.kind == "bicycle" and classes[a.type] != "bicycle":
+            cycles = sorted(k for k, v in classes.items() if v == "bicycle")
+            raise SpecError(f"{source}: actors[{i}].type: expected a vehicle type of vclass bicycle for a bicycle actor "
+                            f"({', '.join(cycles)}), got {a.type!r} (vclass {classes[a.type]})")
     if spec.network.grid is not None and spec.traffic_lights and not spec.network.grid.traffic_lights:
         raise SpecError(f"{source}: traffic_lights: expected none, as the grid has no traffic lights to programme "
                         "(network.grid.traffic_lights: false)")
@@ -541,6 +625,18 @@ def _check_plain_references(spec: ScenarioSpec, plain: PlainNetwork, source: str
                 raise SpecError(
                     f"{source}: network.plain.connections[{i}].{end.rstrip('_')}: expected an edge id, got {getattr(c, end)!r}"
                 )
+    for i, crossing in enumerate(plain.crossings if isinstance(plain.crossings, tuple) else ()):
+        where = f"{source}: network.plain.crossings[{i}]"
+        if crossing.node not in nodes:
+            raise SpecError(f"{where}.node: expected a node id, got {crossing.node!r}")
+        touching = {e.id: e for e in plain.edges if crossing.node in (e.from_, e.to)}
+        for k, edge in enumerate(crossing.edges):
+            if edge not in touching:
+                raise SpecError(f"{where}.edges[{k}]: expected an edge of node {crossing.node!r} "
+                                f"({', '.join(sorted(touching)) or 'it has none'}), got {edge!r}")
+        if not any(touching[edge].sidewalk > 0 for edge in crossing.edges):
+            raise SpecError(f"{where}.edges: expected an edge with a sidewalk among {list(crossing.edges)} "
+                            "(a crossing joins sidewalks), got none")
     for i, tl in enumerate(spec.traffic_lights):
         node = nodes.get(tl.junction)
         if node is None or node.type != "traffic_light":

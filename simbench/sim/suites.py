@@ -35,10 +35,11 @@ def builtin_root() -> Path:
 
 
 def scenario_roots() -> tuple[Path, ...]:
-    """The search path: each folder of ``$SIMBENCH_SCENARIOS`` in order, then the built-in ``scenarios/`` folder."""
+    """The search path: each folder of ``$SIMBENCH_SCENARIOS`` in order, then the built-in ``scenarios/`` folder
+    and its ``real/`` folder (the real-network families and their suites, ``real`` and ``train-real``)."""
     extra = [Path(p) for p in os.environ.get(SEARCH_PATH_VARIABLE, "").split(os.pathsep) if p]
     roots: list[Path] = []
-    for root in [*extra, builtin_root()]:
+    for root in [*extra, builtin_root(), builtin_root() / "real"]:
         if root.resolve() not in [r.resolve() for r in roots]:
             roots.append(root)
     return tuple(roots)

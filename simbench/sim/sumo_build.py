@@ -12,22 +12,24 @@ second netconvert pass adds them to the net, after the net's own programmes, so 
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
 import sys
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 import sumo  # the eclipse-sumo wheel; importing it also sets SUMO_HOME for the tools
 import sumolib
 
+from simbench.sim.route_draw import draw_route, lanes_through, route_rng
 from simbench.sim.scenario import DEFAULT_TYPES, EGO_ID, ScenarioSpec, VehicleType
 from simbench.states import PACIFICA, STEP
 
-BUILD_VERSION = 5  # bump when the generated files change
+BUILD_VERSION = 10  # bump when the generated files change
 TLS_PROGRAM = "simbench"  # programID of the spec's traffic-light programmes
 EGO_TYPE = "simbench_ego"
 #: Options shared by libsumo runs and the generated .sumocfg (SUMO's sumo options: https://sumo.dlr.de/docs/sumo.html).
@@ -37,9 +39,33 @@ SUMO_OPTIONS = {
     "collision.check-junctions": "true",
     "collision.mingap-factor": "0",
     "time-to-teleport": "-1",
+    # Lane changes move a vehicle sideways over 3 s (SUMO's continuous lane-change model) instead of in one
+    # step; a scripted cut_in sets its own duration through the vehicle's maxSpeedLat (sumo_world.SumoWorld._act).
+    # Not the sublane model (--lateral-resolution): that swaps in another lane-change model (SL2015) for all
+    # traffic, and SUMO still does not register a moveToXY ego on a second lane, so the shadow stays needed.
+    "lanechange.duration": "3.0",
     "no-step-log": "true",
     "no-warnings": "true",
 }
+
+
+DRAWN_ROUTE_FILE = "ego_route.json"  # the ego route drawn at build time (ego.draw_route)
+#: netconvert options for OpenStreetMap, as SUMO's osmWebWizard imports a map: roads only, traffic
+#: lights where OSM tags signals (joined per junction), clusters of OSM nodes joined into one junction.
+OSM_IMPORT = (
+    "--keep-edges.by-vclass", "passenger", "--geometry.remove", "true",
+    "--ramps.guess", "true", "--roundabouts.guess", "true", "--junctions.join", "true",
+    "--tls.guess-signals", "true", "--tls.discard-simple", "true", "--tls.join", "true",
+)
+
+
+#: netconvert's lanes through junctions, for every network kind (a file network gets a netconvert pass of its own):
+#: 20 intermediate points (SUMO: 5), and a speed limit for an average lateral acceleration of 3 m/s^2 (SUMO: 5.5).
+#: SUMO moves a vehicle along the polyline and takes its angle from the chord between its front and back: on a 5-point
+#: left turn the segments (~9 m) are longer than a car, so the heading holds still, then turns at ~1 rad/s for 0.5 s
+#: at each vertex, and the expert failed comfort in an ordinary protected left turn. At 5.5 m/s^2 SUMO's driver takes
+#: a 4 m corner at 6 m/s (1.5 rad/s); people keep to ~3 m/s^2 in town.
+JUNCTION_LANES = ("--junctions.internal-link-detail", "20", "--junctions.limit-turn-speed", "3.0")
 
 
 def default_cache_dir() -> Path:
@@ -79,12 +105,17 @@ def build(spec: ScenarioSpec, spec_dir: Path, cache_dir: Path | None = None) -> 
     key = f"{spec.scenario_id}-{spec.content_hash()}-v{BUILD_VERSION}-{sumo_version()}"
     folder = cache_dir / "built" / key
     if (folder / "scenario.sumocfg").exists():
-        return BuiltScenario(spec, folder)
+        return BuiltScenario(_with_drawn_route(spec, folder), folder)
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{key}."))
     try:
         _write_network(spec, spec_dir, tmp)
-        _write_routes(spec, tmp)
+        if spec.ego.draw_route is not None:
+            net = sumolib.net.readNet(str(tmp / "net.net.xml"), withInternal=True)
+            route = draw_route(net, spec.ego.draw_route, route_rng(spec.family, spec.seed), spec.ego.position)
+            lane = _start_lane(net, route, spec.ego.lane)
+            (tmp / DRAWN_ROUTE_FILE).write_text(json.dumps({"route": list(route), "lane": lane}) + "\n")
+        _write_routes(_with_drawn_route(spec, tmp), tmp)
         _write_config(tmp)
         try:
             tmp.rename(folder)
@@ -93,7 +124,22 @@ def build(spec: ScenarioSpec, spec_dir: Path, cache_dir: Path | None = None) -> 
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    return BuiltScenario(spec, folder)
+    return BuiltScenario(_with_drawn_route(spec, folder), folder)
+
+
+def _start_lane(net, route: tuple[str, ...], wanted: int) -> int:
+    """The lane of the route's first edge to start on: a car lane (lane 0 may be a sidewalk) from which the route is
+    driven without a lane change where there is one (else one that reaches the second edge); ``wanted`` or the next up."""
+    lanes = sorted(lanes_through(net, route, lambda ln: ln.allows("passenger"))[0])
+    return min((k for k in lanes if k >= wanted), default=lanes[-1])
+
+
+def _with_drawn_route(spec: ScenarioSpec, folder: Path) -> ScenarioSpec:
+    """``spec`` with the ego route drawn at build time (``ego.draw_route``) written in as ``ego.route``."""
+    if spec.ego.draw_route is None:
+        return spec
+    drawn = json.loads((folder / DRAWN_ROUTE_FILE).read_text())
+    return replace(spec, ego=replace(spec.ego, route=tuple(drawn["route"]), lane=drawn["lane"], draw_route=None))
 
 
 def _run(cmd: list[str], what: str) -> None:
@@ -106,7 +152,7 @@ def _run(cmd: list[str], what: str) -> None:
 def _write_network(spec: ScenarioSpec, spec_dir: Path, out: Path) -> None:
     bin_dir = sumo_home() / "bin"
     net = out / "net.net.xml"
-    common = ["--offset.disable-normalization", "true", "--no-turnarounds", "true", "-o", str(net)]
+    common = ["--offset.disable-normalization", "true", "--no-turnarounds", "true", *JUNCTION_LANES, "-o", str(net)]
     n = spec.network
     if n.plain is not None:
         nodes = "".join(f'  <node id={quoteattr(x.id)} x="{x.x}" y="{x.y}" type="{x.type}"/>\n' for x in n.plain.nodes)
@@ -122,10 +168,13 @@ def _write_network(spec: ScenarioSpec, spec_dir: Path, out: Path) -> None:
         for c in n.plain.connections:
             lanes = f' fromLane="{c.from_lane}" toLane="{c.to_lane}"' if c.from_lane >= 0 else ""
             cons += f"  <connection from={quoteattr(c.from_)} to={quoteattr(c.to)}{lanes}/>\n"
+        for x in n.plain.crossings if isinstance(n.plain.crossings, tuple) else ():  # a zebra: priority="true"
+            cons += (f'  <crossing node={quoteattr(x.node)} edges={quoteattr(" ".join(x.edges))} '
+                     f'priority="{str(x.priority).lower()}" width="{x.width}"/>\n')
         (out / "plain.con.xml").write_text(f"<connections>\n{cons}</connections>\n")
         cmd = [str(bin_dir / "netconvert"), "-n", str(out / "plain.nod.xml"), "-e", str(out / "plain.edg.xml"),
                "-x", str(out / "plain.con.xml")]
-        if n.plain.crossings:
+        if n.plain.crossings is True:
             cmd += ["--crossings.guess", "true"]
         cmd += ["--default.junctions.radius", str(n.plain.junction_radius)]
         if spec.traffic_lights:
@@ -136,7 +185,8 @@ def _write_network(spec: ScenarioSpec, spec_dir: Path, out: Path) -> None:
     elif n.grid is not None:
         g = n.grid
         cmd = [str(bin_dir / "netgenerate"), "--grid", "--grid.number", str(g.number), "--grid.length", str(g.length),
-               "-L", str(g.lanes), "--default.speed", str(g.speed), "--no-turnarounds", "true", "-o", str(net)]
+               "-L", str(g.lanes), "--default.speed", str(g.speed), "--no-turnarounds", "true", *JUNCTION_LANES,
+               "-o", str(net)]
         if g.traffic_lights:
             cmd += ["--tls.guess", "true"]
         _run(cmd, "netgenerate")
@@ -144,10 +194,11 @@ def _write_network(spec: ScenarioSpec, spec_dir: Path, out: Path) -> None:
         source = (spec_dir / n.file).resolve()
         if not source.exists():
             raise FileNotFoundError(f"network.file: {source} does not exist")
-        if source.name.endswith(".net.xml"):
-            shutil.copy(source, net)
+        if source.name.endswith((".net.xml", ".net.xml.gz")):  # netconvert reads both; it rebuilds the junction lanes
+            _run([str(bin_dir / "netconvert"), "-s", str(source), "--offset.disable-normalization", "true",
+                  *JUNCTION_LANES, "-o", str(net)], "netconvert (SUMO network)")
         elif source.suffix == ".osm":
-            _run([str(bin_dir / "netconvert"), "--osm-files", str(source)] + common, "netconvert (OpenStreetMap)")
+            _run([str(bin_dir / "netconvert"), "--osm-files", str(source), *OSM_IMPORT] + common, "netconvert (OpenStreetMap)")
         elif source.suffix == ".xodr":
             _run([str(bin_dir / "netconvert"), "--opendrive-files", str(source)] + common, "netconvert (OpenDRIVE)")
         else:
@@ -163,7 +214,7 @@ def _add_traffic_lights(spec: ScenarioSpec, out: Path) -> None:
     _check_traffic_lights(spec, base)  # netconvert's own errors name link indices, not the spec's fields
     _write_tls(spec, out)
     _run([str(sumo_home() / "bin" / "netconvert"), "-s", str(base), "--tllogic-files", str(out / "tls.tll.xml"),
-          "--offset.disable-normalization", "true", "-o", str(net)], "netconvert (traffic lights)")
+          "--offset.disable-normalization", "true", *JUNCTION_LANES, "-o", str(net)], "netconvert (traffic lights)")
     base.unlink()
 
 
@@ -201,25 +252,37 @@ def _vtype_xml(t: VehicleType) -> str:
     )
 
 
+def _used_types(spec: ScenarioSpec) -> dict[str, VehicleType]:
+    """The spec's vehicle types, ``car``, and the other default types its actors and flows name."""
+    used = {a.type for a in spec.actors} | {f.type for f in spec.background.flows} | {"car"}
+    if spec.background.random_trips is not None:
+        used.add(spec.background.random_trips.type)
+    return {t.id: t for t in DEFAULT_TYPES if t.id in used} | {t.id: t for t in spec.vehicle_types}
+
+
 def _write_routes(spec: ScenarioSpec, out: Path) -> None:
-    types = {t.id: t for t in DEFAULT_TYPES} | {t.id: t for t in spec.vehicle_types}
+    types = _used_types(spec)
     xml = ["<routes>\n"] + [_vtype_xml(t) for t in types.values()]
     # The expert ego drives with SUMO's IDM (smooth accelerations: a human-like history for HC) rather
-    # than Krauss, whose bang-bang accelerations fail every jerk bound.
+    # than Krauss, whose bang-bang accelerations fail every jerk bound; speedFactor 1: at the speed limit, not
+    # SUMO's default draw around it (which let the expert take 4 m corners too fast for comfort).
     xml.append(
         f'  <vType id="{EGO_TYPE}" length="{PACIFICA.length}" width="{PACIFICA.width}" minGap="2.0" accel="2.0" '
-        f'decel="3.5" emergencyDecel="9.0" tau="1.2" maxSpeed="40" carFollowModel="IDM" delta="4"/>\n'
+        f'decel="3.5" emergencyDecel="9.0" tau="1.2" maxSpeed="40" speedFactor="1" carFollowModel="IDM" delta="4"/>\n'
     )
     flows = [f for f in spec.background.flows if f.rate > 0]  # rate 0: no flow (SUMO refuses a zero rate)
     for f in flows:
         xml.append(f'  <route id="route_{f.id}" edges="{" ".join(f.route)}"/>\n')
     departures = []  # (depart, xml) sorted: SUMO reads route files in departure order
-    ego = spec.ego
+    ego, warmup = spec.ego, spec.background.warmup  # the scenario's t = 0 is SUMO's t = warmup
+    # SUMO refuses a departSpeed above what the speed limits of the lanes ahead allow it to brake for ("slow lane
+    # ahead"); on a real network a drawn route may start so. The ego departs at its speed all the same and brakes.
+    checks = ' insertionChecks="collision leaderGap followerGap junction stop arrivalSpeed pedestrian"' if warmup > 0 else ""
     departures.append(
         (
-            0.0,
-            f'  <vehicle id="{EGO_ID}" type="{EGO_TYPE}" depart="0" departLane="{ego.lane}" '
-            f'departPos="{ego.position + PACIFICA.front:.3f}" departSpeed="{ego.speed}">\n'
+            warmup,
+            f'  <vehicle id="{EGO_ID}" type="{EGO_TYPE}" depart="{warmup}" departLane="{ego.lane}" '
+            f'departPos="{ego.position + PACIFICA.front:.3f}" departSpeed="{ego.speed}"{checks}>\n'
             f'    <route edges="{" ".join(ego.route)}"/>\n  </vehicle>\n',
         )
     )
@@ -227,8 +290,8 @@ def _write_routes(spec: ScenarioSpec, out: Path) -> None:
         if a.kind == "pedestrian":
             departures.append(
                 (
-                    a.depart,
-                    f'  <person id={quoteattr(a.id)} depart="{a.depart}" departPos="{a.position}">\n'
+                    a.depart + warmup,
+                    f'  <person id={quoteattr(a.id)} depart="{a.depart + warmup}" departPos="{a.position}">\n'
                     f'    <walk edges="{" ".join(a.route)}"/>\n  </person>\n',
                 )
             )
@@ -239,8 +302,8 @@ def _write_routes(spec: ScenarioSpec, out: Path) -> None:
             stop = f'    <stop lane="{a.route[0]}_{a.lane}" endPos="{front:.3f}" duration="100000"/>\n'
         departures.append(
             (
-                a.depart,
-                f'  <vehicle id={quoteattr(a.id)} type="{a.type}" depart="{a.depart}" departLane="{a.lane}" '
+                a.depart + warmup,
+                f'  <vehicle id={quoteattr(a.id)} type="{a.type}" depart="{a.depart + warmup}" departLane="{a.lane}" '
                 f'departPos="{front:.3f}" departSpeed="{a.speed}">\n'
                 f'    <route edges="{" ".join(a.route)}"/>\n{stop}  </vehicle>\n',
             )
@@ -248,8 +311,9 @@ def _write_routes(spec: ScenarioSpec, out: Path) -> None:
     for f in flows:
         departures.append(
             (
-                f.begin,
-                f'  <flow id={quoteattr(f.id)} type="{f.type}" route="route_{f.id}" begin="{f.begin}" end="{f.end}" '
+                f.begin + warmup,
+                f'  <flow id={quoteattr(f.id)} type="{f.type}" route="route_{f.id}" begin="{f.begin + warmup}" '
+                f'end="{f.end + warmup}" '
                 f'vehsPerHour="{f.rate}" departLane="{f.depart_lane}" departSpeed="{f.depart_speed}"/>\n',
             )
         )
@@ -280,8 +344,7 @@ def _random_trips(spec: ScenarioSpec, out: Path) -> None:
             str(out / "trips.trips.xml"),
             "--seed",
             str(spec.seed),
-            "-p",
-            str(rt.period),
+            *(("-p", str(rt.period)) if rt.period is not None else ("--insertion-density", str(rt.density))),
             "-e",
             str(rt.end),
             "--fringe-factor",

@@ -3,21 +3,29 @@
 - lanes: every lane a passenger car may use, junction-internal lanes as connectors; polygons are
   the centreline offset by +-width/2;
 - roadblocks: one polygon per normal edge (its drivable lanes together); intersections: junction
-  shapes; SUMO has no car parks here;
+  shapes, the internal lanes and the joints between lanes; SUMO has no car parks here. Lane polygons end square
+  to their last segment, and netconvert cuts junction shapes obliquely, so where a path bends at a joint (a curved
+  ring edge meeting its junction lane, 5 degrees and more) the two caps open a wedge on the outside of the bend
+  that no polygon covered: slivers up to ~0.3 m deep, where even SUMO's own driver left the drivable area. Each
+  joint is closed by the hull of the two lanes' half-width discs about it (``_joints``), so every point within
+  half a lane width of a centreline is drivable (tests/test_drivable_area.py);
 - route: the ego's lane chain along its route edges through the connecting internal lanes; the
   reference centreline (EP, LK) is that chain's centre polyline.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import sumolib
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from simbench.scene.builder import lane_polygon
 from simbench.scene.record import AreaKind, Areas, Lanes, MapGeometry, Ragged
+from simbench.sim.route_draw import lanes_through
 
 
 @dataclass(frozen=True, slots=True)
@@ -33,13 +41,43 @@ def _drivable(lane) -> bool:
     return lane.allows("passenger") and lane.getEdge().getFunction() not in ("crossing", "walkingarea")
 
 
+MAP_RADIUS = 200.0  # [m] the map keeps what lies this close to the ego's route (a city network is kilometres wide)
+
+
 def load_net(net_file: Path):
     return sumolib.net.readNet(str(net_file), withInternal=True, withPrograms=True)
 
 
-def extract_map(net, route_edges: tuple[str, ...], start_lane: int) -> SumoMap:
-    """Lanes, areas, route and centreline of ``net`` for an ego driving ``route_edges`` from lane ``start_lane``."""
-    lanes = [ln for e in net.getEdges(withInternal=True) for ln in e.getLanes() if _drivable(ln)]
+def scenario_map(net_file: Path, route_edges: tuple[str, ...], start_lane: int) -> SumoMap:
+    """:func:`extract_map` of a built scenario's network, kept per process: the reference run and the policy's run of a
+    scenario, and every episode a worker runs on it again, share one parse and one extraction (seconds on a city)."""
+    stat = Path(net_file).stat()
+    return _scenario_map(str(net_file), stat.st_mtime_ns, stat.st_size, tuple(route_edges), start_lane)
+
+
+@functools.lru_cache(maxsize=4)
+def _scenario_map(net_file: str, mtime_ns: int, size: int, route_edges: tuple[str, ...], start_lane: int) -> SumoMap:
+    return extract_map(load_net(Path(net_file)), route_edges, start_lane)
+
+
+def _near_route(net, route_edges: tuple[str, ...], radius: float):
+    """A test ``near(points (N, 2)) -> bool``: whether any point lies within ``radius`` of the route's lane shapes."""
+    points = np.concatenate([np.asarray(ln.getShape(), dtype=np.float64)[:, :2]
+                             for e in route_edges for ln in net.getEdge(e).getLanes()])
+    tree = cKDTree(points)
+
+    def near(shape: np.ndarray) -> bool:
+        distance, _ = tree.query(np.asarray(shape, dtype=np.float64)[:, :2], distance_upper_bound=radius)
+        return bool(np.isfinite(distance).any())
+
+    return near
+
+
+def extract_map(net, route_edges: tuple[str, ...], start_lane: int, radius: float = MAP_RADIUS) -> SumoMap:
+    """Lanes, areas, route and centreline of ``net`` within ``radius`` of ``route_edges``, for an ego driving them from
+    lane ``start_lane``. Lane shapes are kept whole (a lane with a point that close is kept)."""
+    near = _near_route(net, route_edges, radius)
+    lanes = [ln for e in net.getEdges(withInternal=True) for ln in e.getLanes() if _drivable(ln) and near(ln.getShape())]
     index = {ln.getID(): k for k, ln in enumerate(lanes)}
     successors = [[] for _ in lanes]
     for k, ln in enumerate(lanes):
@@ -65,22 +103,35 @@ def extract_map(net, route_edges: tuple[str, ...], start_lane: int) -> SumoMap:
         is_connector=np.array([ln.getEdge().getFunction() == "internal" for ln in lanes]),
         speed_limit=np.array([ln.getSpeed() for ln in lanes], dtype=np.float64),
     )
-    geometry = MapGeometry(table, _areas(net), np.array(chain, dtype=np.int64), table.chain_centerline(chain))
+    geometry = MapGeometry(table, _areas(net, near), np.array(chain, dtype=np.int64), table.chain_centerline(chain))
     return SumoMap(geometry, index, turn_at)
 
 
 def _route_chain(net, route_edges, start_lane: int, index: dict[str, int]) -> tuple[list[int], dict[str, str]]:
-    """Lane indices along the route (normal lanes and the internal lanes between them), and turn directions."""
+    """Lane indices along the route (normal lanes and the internal lanes between them), and turn directions.
+
+    At each junction the chain takes, of the connections onto the next edge, the nearest one into a lane from which
+    the rest of the route needs no lane change (:func:`~simbench.sim.route_draw.lanes_through`), so a change happens
+    only where the road forces one; there the chain moves to the lane that connects from the start of the edge (a
+    step in the reference at the junction before it, where LK does not count), not at its end.
+    """
+    through = lanes_through(net, tuple(route_edges), lambda ln: ln.getID() in index)
     edge = net.getEdge(route_edges[0])
     lane = edge.getLanes()[min(start_lane, len(edge.getLanes()) - 1)]
     chain, turns = [index[lane.getID()]], {}
-    for nxt in route_edges[1:]:
-        options = [c for c in lane.getOutgoing() if c.getToLane().getEdge().getID() == nxt]
-        if not options:  # change lanes on this edge to one that connects
-            for other in lane.getEdge().getLanes():
-                options = [c for c in other.getOutgoing() if c.getToLane().getEdge().getID() == nxt]
-                if options:
-                    break
+    for k, nxt in enumerate(route_edges[1:], start=1):
+        def onto(source, good=True):  # connections from ``source`` onto car lanes of ``nxt`` (good: that drive on through)
+            return [c for c in source.getOutgoing() if c.getToLane().getEdge().getID() == nxt and c.getToLane().getID() in index
+                    and (not good or c.getToLane().getIndex() in through[k])]
+
+        options = onto(lane) or onto(lane, good=False)
+        if not options:  # change lanes on this edge: to the nearest one that connects
+            others = sorted((ln for ln in lane.getEdge().getLanes() if ln.getID() in index and onto(ln)),
+                            key=lambda ln: abs(ln.getIndex() - lane.getIndex()))
+            if others:
+                lane = others[0]
+                chain[-1] = index[lane.getID()]
+                options = onto(lane)
         if not options:
             raise ValueError(f"route: no connection from edge {lane.getEdge().getID()!r} to {nxt!r}")
         conn = min(options, key=lambda c: abs(c.getToLane().getIndex() - lane.getIndex()))
@@ -96,11 +147,14 @@ def _route_chain(net, route_edges, start_lane: int, index: dict[str, int]) -> tu
     return chain, turns
 
 
-def _areas(net) -> Areas:
+def _areas(net, near=None) -> Areas:
+    """NAVSIM's drivable layers: edge roadblocks, junction shapes, internal lanes and the joints between lanes;
+    only those with a point ``near`` the route (:func:`_near_route`; None: all)."""
+    near = near or (lambda shape: True)
     ids, kinds, rings = [], [], []
     for edge in net.getEdges(withInternal=False):
         drivable = [ln for ln in edge.getLanes() if _drivable(ln)]
-        if not drivable:
+        if not drivable or not any(near(ln.getShape()) for ln in drivable):
             continue
         right, left = drivable[0], drivable[-1]  # SUMO lane 0 is the rightmost
         right_border = lane_polygon(np.asarray(right.getShape())[:, :2], right.getWidth())
@@ -112,19 +166,94 @@ def _areas(net) -> Areas:
         rings.append(ring)
     for node in net.getNodes():
         shape = np.asarray(node.getShape(), dtype=np.float64)
-        if node.getType() == "dead_end" or len(shape) < 3:
+        if node.getType() == "dead_end" or len(shape) < 3 or not near(shape):
             continue
         ids.append(f"junction:{node.getID()}")
         kinds.append(AreaKind.INTERSECTION)
         rings.append(shape[:, :2])
-    # SUMO's junction shapes do not meet curved edges exactly (slivers up to ~0.65 m); the internal
-    # lanes, which lie inside the junction, are counted as intersection area too to close them.
+    # Internal lanes lie inside their junction, but SUMO's junction shapes do not always reach them.
     for edge in net.getEdges(withInternal=True):
         if edge.getFunction() != "internal":
             continue
         for lane in edge.getLanes():
-            if _drivable(lane) and len(lane.getShape()) >= 2:
+            if _drivable(lane) and len(lane.getShape()) >= 2 and near(lane.getShape()):
                 ids.append(f"internal:{lane.getID()}")
                 kinds.append(AreaKind.INTERSECTION)
                 rings.append(lane_polygon(np.asarray(lane.getShape(), dtype=np.float64)[:, :2], lane.getWidth()))
+    for name, ring in _joints(net, near):
+        ids.append(name)
+        kinds.append(AreaKind.INTERSECTION)
+        rings.append(ring)
     return Areas(tuple(ids), np.array(kinds, dtype=np.int8), Ragged.from_rows(rings))
+
+
+JOINT_STEP = np.radians(5.0)  # [rad] arc sampling of a joint: the chord leaves at most w/2 (1 - cos 2.5 deg), 2 mm at 4.5 m
+JOINT_MIN_TURN = np.radians(0.05)  # [rad] below (and with the ends within 1 mm) two lanes' caps meet without a wedge
+
+
+def _joints(net, near=None) -> list[tuple[str, np.ndarray]]:
+    """A polygon at each place where a drivable lane ends and the next one begins (lane to internal lane, internal lane
+    to internal or normal lane, lane to lane where a junction has no internal lanes) whose end caps leave a wedge.
+
+    Each lane polygon ends square to its own last (first) segment; where the path turns at the joint, the two caps open
+    a wedge on the outside of the turn (and the junction shape, cut obliquely by netconvert, need not cover it). The
+    joint is the convex hull of the two lanes' half-width discs about the joint, sampled between the caps' directions:
+    exactly the part of the road (the points within half a lane width of the centreline) that neither cap reaches.
+    """
+    joints = []
+    for edge in net.getEdges(withInternal=True):
+        for lane in edge.getLanes():
+            if not _drivable(lane) or len(lane.getShape()) < 2 or (near is not None and not near(lane.getShape())):
+                continue
+            nexts = {}
+            for c in lane.getOutgoing():
+                via = c.getViaLaneID()
+                target = net.getLane(via) if via else c.getToLane()
+                if edge.getFunction() == "internal":
+                    target = c.getToLane()
+                if _drivable(target) and len(target.getShape()) >= 2:
+                    nexts[target.getID()] = target
+            for target in nexts.values():
+                ring = _joint_ring(np.asarray(lane.getShape(), dtype=np.float64)[:, :2], lane.getWidth(),
+                                   np.asarray(target.getShape(), dtype=np.float64)[:, :2], target.getWidth())
+                if ring is not None:
+                    joints.append((f"joint:{lane.getID()}>{target.getID()}", ring))
+    return joints
+
+
+def _direction(p: np.ndarray, end: bool) -> np.ndarray | None:
+    """Unit direction of a polyline's last (``end``) or first segment of non-zero length; None if it has none."""
+    steps = np.diff(p, axis=0)
+    lengths = np.hypot(steps[:, 0], steps[:, 1])
+    moving = np.flatnonzero(lengths > 0)
+    if len(moving) == 0:
+        return None
+    k = moving[-1] if end else moving[0]
+    return steps[k] / lengths[k]
+
+
+def _joint_ring(a: np.ndarray, width_a: float, b: np.ndarray, width_b: float) -> np.ndarray | None:
+    """The joint between the end of centreline ``a`` and the start of ``b`` (see :func:`_joints`), or None if no wedge."""
+    da, db = _direction(a, end=True), _direction(b, end=False)
+    if da is None or db is None:
+        return None
+    pa, pb = a[-1], b[0]
+    turn = float(np.arctan2(da[0] * db[1] - da[1] * db[0], da @ db))  # signed, (-pi, pi]
+    if abs(turn) < JOINT_MIN_TURN and np.hypot(*(pb - pa)) < 1e-3:
+        return None
+    heading = np.arctan2(da[1], da[0]) + np.linspace(0.0, turn, int(np.ceil(abs(turn) / JOINT_STEP)) + 1)
+    normal = np.stack([-np.sin(heading), np.cos(heading)], axis=1)
+    points = np.concatenate([pa + side * normal * w / 2 for side in (1.0, -1.0) for w in (width_a, width_b)]
+                            + [pb + side * normal * width_b / 2 for side in (1.0, -1.0)])
+    return _convex_hull(points)
+
+
+def _convex_hull(points: np.ndarray) -> np.ndarray:
+    """Counter-clockwise convex hull ``(K, 2)`` of ``points`` ``(N, 2)`` (scipy's Qhull; 2-D hulls come anticlockwise)."""
+    pts = np.unique(np.round(points, 9), axis=0)
+    if len(pts) < 3:
+        return pts
+    try:
+        return pts[ConvexHull(pts).vertices]
+    except QhullError:  # all points on one line: no area to add
+        return pts[[0, -1]]

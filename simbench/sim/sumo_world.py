@@ -9,10 +9,11 @@ The ego is inserted by the routes file on a route through the whole scenario (so
 yield to it), then SUMO's control of it is switched off and it is moved every step with
 ``moveToXY(keepRoute=2)`` to the tracker's state, with ``setPreviousSpeed`` after the step.
 
-SUMO registers a vehicle on one lane only, so an ego straddling two lanes is invisible to the
-second lane's traffic. While the ego's box reaches into a lane other than its own, the world keeps
-a *shadow* vehicle (the ego's size, never recorded or scored) on that lane, level with the ego, so
-that followers there brake for it as they would for the ego.
+SUMO registers a vehicle moved by ``moveToXY`` on one lane only (its own lane changes, continuous
+with ``--lanechange.duration``, do occupy both lanes; SUMO issue #7496), so an ego straddling two
+lanes is invisible to the second lane's traffic. While the ego's box reaches into a lane other than
+its own, the world keeps a *shadow* vehicle (the ego's size, never recorded or scored) on that lane,
+level with the ego, so that followers there brake for it as they would for the ego.
 """
 
 from __future__ import annotations
@@ -25,13 +26,15 @@ import numpy as np
 
 from simbench.geometry import polyline_project, wrap_angle
 from simbench.scene.record import AgentTracks, AgentType, NavigationCommand, Ragged, RedLights
+from simbench.sim.jaywalkers import JaywalkerControl
 from simbench.sim.scenario import ScenarioSpec
 from simbench.sim.sumo_build import EGO_ID, SUMO_OPTIONS, BuiltScenario, route_files
-from simbench.sim.sumo_map import SumoMap, extract_map, load_net
+from simbench.sim.sumo_map import SumoMap, scenario_map
 from simbench.states import PACIFICA, STATE_SIZE, STEP, rear_axle_to_center
 from simbench.states import StateIndex as S
 
 SHADOW_ID = "ego.shadow"
+INSERTION_WAIT = 100  # [steps] after a warm-up, how long the ego may wait for a gap to enter the network
 
 
 def heading_from_sumo(angle_deg: float) -> float:
@@ -111,11 +114,12 @@ class SumoWorld:
         self.shadow = shadow  # keep the straddling ego visible to the second lane (see the module docstring)
         self.recorder = EpisodeRecorder()
         self.step_index = 0
-        self.map: SumoMap = extract_map(load_net(built.net_file), self.spec.ego.route, self.spec.ego.lane)
+        self.map: SumoMap = scenario_map(built.net_file, self.spec.ego.route, self.spec.ego.lane)
         self._events_done: set[tuple[str, int]] = set()
         self._collisions: list[dict] = []
         self._shadow_lane: str | None = None
         self._red_links: list[tuple[str, int, str]] = []
+        self._jaywalkers: JaywalkerControl | None = None
 
     # -- lifecycle -------------------------------------------------------------------------------
 
@@ -126,7 +130,15 @@ class SumoWorld:
         cmd += ["--seed", str(self.spec.seed)]
         self.sumo.start(cmd)
         self._red_links = self._red_light_links()
-        self.sumo.simulationStep()  # inserts the ego and the t = 0 actors
+        jaywalkers = {a.id for a in self.spec.actors if a.kind == "pedestrian" and a.events}
+        self._jaywalkers = JaywalkerControl(self.sumo, jaywalkers, heading_to_sumo, self._lane_of)
+        warmup = self.spec.background.warmup
+        self.sumo.simulationStep(warmup if warmup > 0 else 0.0)  # inserts the ego and the t = 0 actors
+        for _ in range(INSERTION_WAIT if warmup > 0 else 0):  # after a warm-up, traffic may hold the ego back
+            if EGO_ID in self.sumo.vehicle.getIDList():
+                break
+            self.sumo.simulationStep()
+        self._jaywalkers.register_new()
         if EGO_ID not in self.sumo.vehicle.getIDList():
             raise RuntimeError(
                 f"{self.spec.scenario_id}: SUMO could not insert the ego "
@@ -165,6 +177,7 @@ class SumoWorld:
     def step(self, ego_next: np.ndarray | None = None) -> None:
         """Advance 0.1 s. ``ego_next``: the ego's state after the step (rear axle); None in expert mode."""
         if self.expert:
+            self._jaywalkers.move(self.time + STEP)
             self.sumo.simulationStep()
             self._ego = self._read_ego(previous=self._ego)
         else:
@@ -173,10 +186,12 @@ class SumoWorld:
             self.sumo.vehicle.moveToXY(EGO_ID, "", -1, fx, fy, heading_to_sumo(heading), keepRoute=2)
             if self.shadow:
                 self._place_shadow(ego_next)
+            self._jaywalkers.move(self.time + STEP)
             self.sumo.simulationStep()
             self.sumo.vehicle.setPreviousSpeed(EGO_ID, float(max(ego_next[S.VELOCITY_X], 0.0)), float(ego_next[S.ACCELERATION_X]))
             self._ego = np.array(ego_next, dtype=np.float64)
         self.step_index += 1
+        self._jaywalkers.register_new()
         self._collisions += self._ego_collisions()
         self._fire_events()
         self._record()
@@ -257,9 +272,9 @@ class SumoWorld:
     # -- scripted actors ---------------------------------------------------------------------------
 
     def _fire_events(self) -> None:
-        vehicles = set(self.sumo.vehicle.getIDList())
+        present = set(self.sumo.vehicle.getIDList()) | set(self._jaywalkers.walkers)
         for actor in self.spec.actors:
-            if actor.id not in vehicles:
+            if actor.id not in present:
                 continue
             for k, event in enumerate(actor.events):
                 if (actor.id, k) in self._events_done or not self._triggered(actor.id, event.when):
@@ -270,13 +285,17 @@ class SumoWorld:
     def _triggered(self, actor_id: str, when) -> bool:
         if when.time is not None:
             return self.time >= when.time - 1e-9
-        ax, ay = self.sumo.vehicle.getPosition(actor_id)
+        walker = self._jaywalkers.walkers.get(actor_id)
+        if walker is not None:
+            (ax, ay), speed = walker.position(self.time), float(np.hypot(*walker.velocity(self.time, STEP)))
+        else:
+            (ax, ay), speed = self.sumo.vehicle.getPosition(actor_id), self.sumo.vehicle.getSpeed(actor_id)
         ego = self._ego
         center = rear_axle_to_center(ego[:3], PACIFICA)
         distance = math.hypot(ax - center[0], ay - center[1])
         if when.distance is not None:
             return distance <= when.distance
-        closing = ego[S.VELOCITY_X] - self.sumo.vehicle.getSpeed(actor_id)
+        closing = ego[S.VELOCITY_X] - speed
         return closing > 0 and distance / closing <= when.ttc
 
     def _act(self, actor_id: str, action) -> None:
@@ -285,13 +304,26 @@ class SumoWorld:
             v.setEmergencyDecel(actor_id, max(action.decel, v.getEmergencyDecel(actor_id)))
             v.setDecel(actor_id, action.decel)
             v.setSpeed(actor_id, action.speed)
-        elif action.kind == "cut_in":
+        elif action.kind == "cut_in":  # sideways at a constant speed, lane centre to lane centre in `duration`
             v.setLaneChangeMode(actor_id, 0)
-            v.changeLane(actor_id, action.lane, action.duration)
+            v.setMaxSpeedLat(actor_id, max(self._lane_offset(actor_id, action.lane), 0.1) / action.duration)
+            v.changeLane(actor_id, action.lane, action.duration)  # SUMO's duration: how long the request stands
         elif action.kind == "set_speed":
             v.setSpeed(actor_id, action.speed)
         elif action.kind == "run_red_light":
             v.setSpeedMode(actor_id, 7)  # keep safe speed and accel limits; ignore lights and right of way
+        elif action.kind == "jaywalk":
+            self._jaywalkers.step_out(actor_id, action.speed, action.duration, self.time)
+
+    def _lane_offset(self, vehicle_id: str, lane: int) -> float:
+        """Lateral distance [m] from a vehicle's lane centre to the centre of lane index ``lane`` of its edge
+        (0 if that lane does not exist: SUMO then ignores the change)."""
+        edge, own = self.sumo.vehicle.getRoadID(vehicle_id), self.sumo.vehicle.getLaneIndex(vehicle_id)
+        if not 0 <= lane < self.sumo.edge.getLaneNumber(edge):
+            return 0.0
+        low, high = sorted((own, lane))
+        widths = [self.sumo.lane.getWidth(f"{edge}_{k}") for k in range(low, high + 1)]
+        return sum(widths) - (widths[0] + widths[-1]) / 2
 
     # -- recording -------------------------------------------------------------------------------
 
@@ -299,7 +331,7 @@ class SumoWorld:
         v, p = self.sumo.vehicle, self.sumo.person
         agents = {}
         for vid in v.getIDList():
-            if vid in (EGO_ID, SHADOW_ID):
+            if vid in (EGO_ID, SHADOW_ID) or self._jaywalkers.is_shadow(vid):
                 continue
             fx, fy = v.getPosition(vid)
             heading = heading_from_sumo(v.getAngle(vid))
@@ -312,16 +344,10 @@ class SumoWorld:
             x, y = p.getPosition(pid)
             heading = heading_from_sumo(p.getAngle(pid))
             speed = p.getSpeed(pid)
-            agents[pid] = (
-                AgentType.PEDESTRIAN,
-                p.getLength(pid),
-                p.getWidth(pid),
-                x,
-                y,
-                heading,
-                speed * math.cos(heading),
-                speed * math.sin(heading),
-            )
+            vx, vy = speed * math.cos(heading), speed * math.sin(heading)
+            if pid in self._jaywalkers.walkers:  # SUMO reports speed 0 for a person it does not move
+                vx, vy = self._jaywalkers.walkers[pid].velocity(self.time, STEP)
+            agents[pid] = (AgentType.PEDESTRIAN, p.getLength(pid), p.getWidth(pid), x, y, heading, vx, vy)
         self.recorder.add_frame(agents, self._red_now())
 
     def _red_light_links(self) -> list[tuple[str, int, str]]:
@@ -358,7 +384,8 @@ class SumoWorld:
     def _ego_collisions(self) -> list[dict]:
         out = []
         for c in self.sumo.simulation.getCollisions():
-            if EGO_ID in (c.collider, c.victim) and SHADOW_ID not in (c.collider, c.victim):
+            shadow = SHADOW_ID in (c.collider, c.victim) or any(map(self._jaywalkers.is_shadow, (c.collider, c.victim)))
+            if EGO_ID in (c.collider, c.victim) and not shadow:
                 out.append({"step": self.step_index, "collider": c.collider, "victim": c.victim, "type": c.type})
         return out
 

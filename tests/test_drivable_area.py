@@ -1,0 +1,149 @@
+"""The drivable area has no gaps between edges, junctions and the lanes through them, and SUMO's own driver (the
+expert) stays on it and drives comfortably: on the curved roundabout and on a real network (Ingolstadt, from the
+eclipse-sumo wheel)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simbench.metrics.comfort import V2_2_WINDOWS, comfort_checks
+from simbench.policy import make_policy
+from simbench.scene.builder import lane_polygon
+from simbench.scene.polygon_index import PolygonIndex
+from simbench.scene.record import Areas, Ragged
+from simbench.sim import sumo_build
+from simbench.sim.episode import run_episode
+from simbench.sim.episode_scoring import episode_metrics
+from simbench.sim.scenario import load_spec
+from simbench.sim.sumo_build import build
+from simbench.sim.sumo_map import _areas, _drivable, _joint_ring, load_net
+from simbench.states import PACIFICA
+from simbench.states import StateIndex as S
+
+ROUNDABOUT = Path(__file__).parents[1] / "scenarios" / "families" / "roundabout.yaml"
+REAL_INGOLSTADT = Path(__file__).parents[1] / "scenarios" / "real" / "families" / "real_ingolstadt.yaml"
+
+
+def tube_points(net, fraction: float = 0.99) -> np.ndarray:
+    """Points within ``fraction`` of half a lane width of every drivable lane's centreline ``(N, 2)``: the road.
+
+    Near a joint the smaller of the two widths counts (where a lane widens, the border between is a matter of taste);
+    at a lane end with no drivable neighbour only the lane's own side; U-turns (more than 135 degrees) are left out,
+    whose inner side, tighter than half a lane, no car reaches.
+    """
+    points = []
+    for edge in net.getEdges(withInternal=True):
+        for lane in edge.getLanes():
+            ins = [x for x in lane.getIncoming() if _drivable(x)]
+            outs = [c.getToLane() for c in lane.getOutgoing() if _drivable(c.getToLane())]
+            internal = edge.getFunction() == "internal"
+            if not _drivable(lane) or (internal and not (ins and outs)):  # SUMO lets every class use internal lanes
+                continue
+            p = np.asarray(lane.getShape(), dtype=np.float64)[:, :2]
+            step = np.diff(p, axis=0)
+            length = np.hypot(step[:, 0], step[:, 1])
+            if length.sum() < 0.5:
+                continue
+            heading = np.unwrap(np.arctan2(step[length > 0, 1], step[length > 0, 0]))
+            if internal and np.ptp(heading) > np.radians(135):
+                continue
+            s = np.concatenate([[0.0], np.cumsum(length)])
+            q = np.linspace(0.0, s[-1], int(s[-1] / 0.5) + 2)
+            centre = np.stack([np.interp(q, s, p[:, 0]), np.interp(q, s, p[:, 1])], axis=1)
+            near_end = np.minimum(q, s[-1] - q) < 2.0
+            radius = np.where(near_end, min([lane.getWidth()] + [x.getWidth() for x in ins + outs]), lane.getWidth())
+            angle = np.linspace(0.0, 2 * np.pi, 16, endpoint=False)
+            ring = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+            reach = fraction * radius[:, None, None, None] / 2 * np.array([1.0, 0.5])[None, :, None, None]  # border, half-way
+            cand = centre[:, None, None] + reach * ring
+            cand = cand.reshape(-1, 2)
+            for at_start, has in ((True, ins), (False, outs)):
+                if not has:
+                    end, t = (p[0], step[length > 0][0]) if at_start else (p[-1], step[length > 0][-1])
+                    along = (cand - end) @ (t / np.hypot(*t))
+                    cand = cand[along > 1e-3] if at_start else cand[along < -1e-3]
+            points.append(cand)
+    return np.concatenate(points)
+
+
+def uncovered(net, areas: Areas) -> np.ndarray:
+    points = tube_points(net)
+    return points[~PolygonIndex.build(areas.polygons).contains_any(points)]
+
+
+def without_joints(areas: Areas) -> Areas:
+    """The drivable area as it was built before joints: edges, junction shapes and internal lanes."""
+    keep = np.array([k for k, name in enumerate(areas.ids) if not name.startswith("joint:")])
+    return Areas(tuple(areas.ids[k] for k in keep), areas.kind[keep], areas.polygons.take(keep))
+
+
+@pytest.fixture(scope="module")
+def roundabout(tmp_path_factory):
+    return build(load_spec(ROUNDABOUT, seed=9000), ROUNDABOUT.parent, tmp_path_factory.mktemp("cache"))
+
+
+@pytest.fixture(scope="module")
+def coarse_roundabout(tmp_path_factory):
+    """The roundabout with netconvert's own 5-point junction lanes, whose joints with the ring kink by several degrees."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(sumo_build, "JUNCTION_LANES", ())
+        return build(load_spec(ROUNDABOUT, seed=9000), ROUNDABOUT.parent, tmp_path_factory.mktemp("cache"))
+
+
+@pytest.fixture(scope="module")
+def left_turn(tmp_path_factory):
+    """real_ingolstadt-1002: its drawn route turns left at the traffic light gneJ21 (94 degrees through :gneJ21_5_1),
+    among random-trip traffic (an ego alone there waits out a red arrow and then stalls in a lane change)."""
+    return build(load_spec(REAL_INGOLSTADT, seed=1002), REAL_INGOLSTADT.parent, tmp_path_factory.mktemp("cache"))
+
+
+def test_a_joint_closes_the_wedge_that_two_square_lane_ends_leave_on_the_outside_of_a_turn():
+    a = np.array([[0.0, 0.0], [10.0, 0.0]])
+    b = np.array([[10.0, 0.0], [10.0 + 10 * np.cos(0.3), 10 * np.sin(0.3)]])  # turns left by 0.3 rad at (10, 0)
+    wedge = np.array([[10.3, -1.5]])  # 1.53 m from the joint, right of both caps: on the road, in neither lane
+    lanes = PolygonIndex.build(Ragged.from_rows([lane_polygon(a, 3.2), lane_polygon(b, 3.2)]))
+    assert not lanes.contains_any(wedge)[0]
+    joint = _joint_ring(a, 3.2, b, 3.2)
+    assert PolygonIndex.build(Ragged.from_rows([joint])).contains_any(wedge)[0]
+    assert np.all(np.hypot(joint[:, 0] - 10.0, joint[:, 1]) <= 1.6 + 1e-9)
+    assert _joint_ring(a, 3.2, np.array([[10.0, 0.0], [20.0, 0.0]]), 3.2) is None  # straight on: nothing to close
+
+
+@pytest.mark.parametrize("which", ["roundabout", "coarse_roundabout"])
+def test_the_drivable_area_of_the_curved_roundabout_covers_every_lane(which, request):
+    net = load_net(request.getfixturevalue(which).net_file)
+    assert len(uncovered(net, _areas(net))) == 0
+
+
+def test_without_joints_the_coarse_roundabout_has_slivers_between_ring_and_junction_lanes(coarse_roundabout):
+    net = load_net(coarse_roundabout.net_file)
+    assert len(uncovered(net, without_joints(_areas(net)))) > 0
+
+
+def test_the_drivable_area_of_a_real_network_covers_every_lane(left_turn):
+    net = load_net(left_turn.net_file)
+    areas = _areas(net)
+    depth = [areas.polygons.distances(g, closed=True).min() for g in uncovered(net, areas)]
+    assert max(depth, default=0.0) < 0.05  # [m] nothing deeper than 5 cm (round-off where lane widths change)
+
+
+def test_the_expert_stays_on_the_curved_roundabout(roundabout):
+    log = run_episode(roundabout, make_policy("expert"))
+    assert episode_metrics(log).results["dac"].value[0] == 1.0
+    assert log.ego_states[-1, S.Y] > 30.0  # it left to the north
+
+
+def test_the_expert_turns_left_at_a_real_traffic_light_on_the_road_and_comfortably(left_turn):
+    net = load_net(left_turn.net_file)
+    route = left_turn.spec.ego.route
+    turns = [c for a, b in zip(route, route[1:]) for ln in net.getEdge(a).getLanes() for c in ln.getOutgoing()
+             if c.getToLane().getEdge().getID() == b and c.getDirection() == "l" and c.getTLSID()]
+    assert turns, f"the drawn route {route} no longer turns left at a traffic light"
+    log = run_episode(left_turn, make_policy("expert"))
+    heading = np.unwrap(log.ego_states[:, S.HEADING])
+    assert np.ptp(heading) > 1.3  # the left turn happened
+    assert episode_metrics(log).results["dac"].value[0] == 1.0
+    assert comfort_checks(log.ego_states[None], V2_2_WINDOWS, PACIFICA.rear_axle_to_center).all()

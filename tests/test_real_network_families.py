@@ -1,0 +1,168 @@
+"""The real-network families (scenarios/real/): maps in every source format, ego routes drawn per seed,
+warmed-up random-trip traffic, the real and train-real suites, and what ``simbench scenarios show`` reports."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import sumolib
+import yaml
+
+from simbench.policy import make_policy
+from simbench.sim.episode import run_episode
+from simbench.sim.episode_scoring import episode_metrics
+from simbench.sim.route_draw import RouteDrawError, draw_route, junction_nodes, route_facts, route_rng
+from simbench.sim.scenario import RouteDraw, load_spec
+from simbench.sim.scenario_facts import scenario_facts
+from simbench.sim.suites import builtin_root, family_files, load_scenario, load_suite
+from simbench.sim.sumo_build import build
+from simbench.util.typed_yaml import SpecError
+
+MAPS = builtin_root() / "maps"
+REAL = builtin_root() / "real" / "families"
+REAL_FAMILIES = sorted(p.stem for p in REAL.glob("*.yaml"))
+
+
+@pytest.fixture(scope="module")
+def ingolstadt():
+    return sumolib.net.readNet(str(MAPS / "ingolstadt.net.xml.gz"), withInternal=True)
+
+
+def test_every_real_family_names_a_shipped_map_with_attribution():
+    readme = (MAPS / "README.md").read_text()
+    assert len(REAL_FAMILIES) >= 3
+    maps = set()
+    for family in REAL_FAMILIES:
+        spec = load_spec(REAL / f"{family}.yaml", seed=1000)
+        maps.add((REAL / spec.network.file).resolve())
+        assert spec.ego.draw_route is not None and spec.background.random_trips is not None
+    assert len(maps) >= 3
+    for path in MAPS.iterdir():
+        if path.name != "README.md":
+            assert f"`{path.name}`" in readme, f"{path.name} has no attribution in scenarios/maps/README.md"
+
+
+def test_a_drawn_route_runs_from_an_entering_to_a_leaving_edge_through_junctions_with_a_turn(ingolstadt):
+    draw = RouteDraw(junctions=(2, 6), length=(150.0, 450.0), turn=True)
+    junctions = junction_nodes(ingolstadt)
+    routes = set()
+    for seed in range(12):
+        route = draw_route(ingolstadt, draw, route_rng("real_ingolstadt", seed), position=10.0)
+        assert route == draw_route(ingolstadt, draw, route_rng("real_ingolstadt", seed), position=10.0)
+        edges = [ingolstadt.getEdge(e) for e in route]
+        assert all(b in a.getOutgoing() for a, b in zip(edges[:-1], edges[1:]))  # a connected path
+        # nothing leads into the first edge, nothing leads on from the last, but U-turns
+        assert not any(a.allows("passenger") and any(c.getDirection() != "t" for c in a.getOutgoing()[edges[0]])
+                       for a in edges[0].getIncoming())
+        assert not any(b.allows("passenger") and any(c.getDirection() != "t" for c in cs)
+                       for b, cs in edges[-1].getOutgoing().items())
+        facts = route_facts(ingolstadt, route, 10.0, junctions=junctions)
+        assert 2 <= len(facts.junctions) <= 6 and 150.0 <= facts.length <= 450.0 and facts.turns
+        routes.add(route)
+    assert len(routes) >= 4  # seeds give different routes
+
+
+def test_route_facts_count_junctions_not_the_nodes_that_only_split_a_road(ingolstadt):
+    junctions = junction_nodes(ingolstadt)
+    for node in ingolstadt.getNodes():
+        neighbours = {e.getToNode().getID() for e in node.getOutgoing() if e.allows("passenger")}
+        neighbours |= {e.getFromNode().getID() for e in node.getIncoming() if e.allows("passenger")}
+        assert (node.getID() in junctions) == (len(neighbours - {node.getID()}) >= 3)
+
+
+def test_an_impossible_draw_is_a_clear_error(ingolstadt):
+    with pytest.raises(RouteDrawError, match=r"crosses 30-40 junctions over 150-450 m with a turn"):
+        draw_route(ingolstadt, RouteDraw(junctions=(30, 40), length=(150.0, 450.0)), route_rng("x", 0), 10.0)
+
+
+@pytest.mark.parametrize(
+    "ego, network, message",
+    [
+        ({"route": ["a"], "draw_route": {}, "position": 1.0}, None, "ego.route: expected exactly one of route"),
+        ({"position": 1.0}, None, "ego.route: expected exactly one of route .* got neither"),
+        ({"draw_route": {"junctions": [3, 1]}, "position": 1.0}, None, r"junctions: expected \[min, max\]"),
+        ({"draw_route": {}, "position": 1.0}, {"grid": {"number": 3}}, "ego.draw_route: expected a file network"),
+    ],
+)
+def test_bad_route_draws_are_spec_errors(tmp_path, ego, network, message):
+    data = {"family": "bad", "description": "d", "tests": "t", "network": network or {"file": "n.net.xml"}, "ego": ego}
+    (tmp_path / "n.net.xml").write_text("<net/>")
+    (tmp_path / "bad.yaml").write_text(yaml.safe_dump(data))
+    with pytest.raises(SpecError, match=message):
+        load_spec(tmp_path / "bad.yaml")
+
+
+def test_random_trips_take_a_period_or_a_density_not_both(tmp_path):
+    for trips, message in (({"period": 1.0, "density": 5.0}, "exactly one of period, density"),
+                           ({"density": -1.0}, "density")):
+        data = {"family": "bad", "description": "d", "tests": "t", "network": {"grid": {}},
+                "ego": {"route": ["A0A1"]}, "background": {"random_trips": trips}}
+        (tmp_path / "bad.yaml").write_text(yaml.safe_dump(data))
+        with pytest.raises(SpecError, match=message):
+            load_spec(tmp_path / "bad.yaml")
+
+
+def test_the_real_suites_hold_the_real_families_and_the_synthetic_ones_do_not():
+    real, train_real = load_suite("real"), load_suite("train-real")
+    assert sorted({i.rsplit("-", 1)[0] for i in real.scenario_ids}) == REAL_FAMILIES
+    assert len(real.scenario_ids) == 20 * len(REAL_FAMILIES) and len(train_real.scenario_ids) == 50 * len(REAL_FAMILIES)
+    seeds = lambda suite: {int(i.rsplit("-", 1)[1]) for i in suite.scenario_ids}  # noqa: E731
+    assert not seeds(real) & seeds(train_real)
+    for name in ("smoke", "test", "train"):
+        assert not any(i.startswith("real_") for i in load_suite(name).scenario_ids)
+    assert set(REAL_FAMILIES) <= set(family_files())  # found by id along the search path
+
+
+def test_an_openstreetmap_file_is_imported_with_netconvert(tmp_path):
+    folder = tmp_path / "families"
+    folder.mkdir()
+    data = {"family": "osm_road", "description": "d", "tests": "t", "duration": 2.0,
+            "network": {"file": str(MAPS / "spreewald.osm")},
+            "ego": {"route": ["244341734#0"], "position": 20.0, "speed": 8.0}}
+    (folder / "osm_road.yaml").write_text(yaml.safe_dump(data))
+    built = build(load_spec(folder / "osm_road.yaml", seed=1), folder, tmp_path / "cache")
+    net = sumolib.net.readNet(str(built.net_file))
+    assert all(e.allows("passenger") for e in net.getEdges())  # footways and the raceway were left out
+    assert {e.getID() for e in net.getEdges()} == {"244341734#0", "-244341734#2"}  # --geometry.remove joined each way
+    facts = scenario_facts(built)
+    assert facts.junctions == () and facts.route_length == pytest.approx(216.0 + 250.0 + 66.0 - 20.0, abs=15.0)
+
+
+@pytest.fixture(scope="module")
+def built_ingolstadt(tmp_path_factory):
+    spec, folder = load_scenario("real_ingolstadt-1000")
+    return build(spec, folder, tmp_path_factory.mktemp("cache"))
+
+
+def test_a_built_real_scenario_carries_its_drawn_route_and_facts(built_ingolstadt):
+    spec = built_ingolstadt.spec
+    assert spec.ego.draw_route is None and len(spec.ego.route) >= 3
+    routes = built_ingolstadt.route_file.read_text()
+    assert f'edges="{" ".join(spec.ego.route)}"' in routes
+    assert 'depart="60.0"' in routes and "speedLimit" not in routes.split("insertionChecks=")[1].split(">")[0]
+    facts = scenario_facts(built_ingolstadt)
+    assert len(facts.junctions) >= 2 and facts.turns and facts.traffic.random_trips > 0
+    again = build(*load_scenario("real_ingolstadt-1000"), built_ingolstadt.folder.parent.parent)  # the cached build
+    assert again.spec == spec
+
+
+def test_scenarios_show_reports_route_length_junctions_and_traffic(built_ingolstadt):
+    env = {**os.environ, "SIMBENCH_CACHE": str(built_ingolstadt.folder.parent.parent)}  # the build above, cached
+    out = subprocess.run([sys.executable, "-m", "simbench.cli", "scenarios", "show", "real_ingolstadt-1000"],
+                         capture_output=True, text=True, env=env)
+    assert out.returncode == 0, out.stderr
+    shown = json.loads(out.stdout)
+    facts = shown["facts"]
+    assert facts["junctions_crossed"] >= 2 and facts["route_length"] > 150.0 and facts["traffic"]["total"] > 0
+    assert shown["spec"]["ego"]["route"] == list(built_ingolstadt.spec.ego.route)
+
+
+def test_after_the_warm_up_the_network_is_full_and_the_expert_stays_on_the_road(built_ingolstadt):
+    log = run_episode(built_ingolstadt, make_policy("expert"))
+    assert np.count_nonzero(log.agents.valid[0]) >= 3  # background traffic present when the scenario starts
+    assert episode_metrics(log).results["dac"].value[0] == 1.0

@@ -25,6 +25,7 @@ import libsumo
 import numpy as np
 
 from simbench.geometry import polyline_project, wrap_angle
+from simbench.scene.polygon_index import PolygonIndex
 from simbench.scene.record import AgentTracks, AgentType, NavigationCommand, Ragged, RedLights
 from simbench.sim.jaywalkers import JaywalkerControl
 from simbench.sim.scenario import ScenarioSpec
@@ -120,6 +121,7 @@ class SumoWorld:
         self._shadow_lane: str | None = None
         self._red_links: list[tuple[str, int, str]] = []
         self._jaywalkers: JaywalkerControl | None = None
+        self._lane_polygons: PolygonIndex | None = None  # the map's lane polygons, for _lane_of
 
     # -- lifecycle -------------------------------------------------------------------------------
 
@@ -256,18 +258,22 @@ class SumoWorld:
         self._shadow_lane = lane
 
     def _lane_of(self, x: float, y: float) -> tuple[str, float, float]:
-        """(lane id, position along it, lateral distance) of the nearest passenger lane to a point."""
-        try:
-            edge, pos, lane = self.sumo.simulation.convertRoad(x, y, isGeo=False, vClass="passenger")
-        except self.sumo.TraCIException:
+        """(lane id, SUMO's position along it, distance to its centreline) of the car lane whose polygon holds the
+        point (the nearest centreline where several do); ("", 0, inf) on none. From the map's own lane polygons:
+        SUMO's ``convertRoad`` searches the whole network, 4 ms a call on a city (as long as a simulation step)."""
+        if self._lane_polygons is None:
+            self._lane_polygons = PolygonIndex.build(self.map.geometry.lanes.polygons)
+        _, hits = self._lane_polygons.contains(np.array([[x, y]]))
+        if len(hits) == 0:
             return "", 0.0, math.inf
-        if not edge:
-            return "", 0.0, math.inf
-        lane_id = f"{edge}_{lane}"
-        lx, ly = self.sumo.simulation.convert2D(edge, pos, lane)
-        width = self.sumo.lane.getWidth(lane_id)
-        dist = math.hypot(lx - x, ly - y)
-        return (lane_id, pos, dist) if dist <= width / 2 else ("", pos, dist)
+        lanes = self.map.geometry.lanes
+        nearest = min((float(polyline_project(np.array([x, y]), lanes.centerlines[k])[1]), int(k)) for k in hits)
+        k = nearest[1]
+        line = lanes.centerlines[k]
+        arc = float(polyline_project(np.array([x, y]), line)[0])
+        shape_length = float(np.hypot(*np.diff(line, axis=0).T).sum())
+        scale = self.sumo.lane.getLength(lanes.ids[k]) / shape_length if shape_length > 0 else 0.0  # SUMO's lane length
+        return lanes.ids[k], arc * scale, nearest[0]
 
     # -- scripted actors ---------------------------------------------------------------------------
 

@@ -22,6 +22,7 @@ from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(__file__))
 
+import libsumo  # noqa: E402
 import sumolib  # noqa: E402
 from legacy_pdm_closed import legacy_proposals  # noqa: E402
 
@@ -99,6 +100,17 @@ def drt_spec(period: float, duration: float) -> ScenarioSpec:
 def instrument(timers: Timers) -> None:
     """Wrap the loop's parts (SUMO step, snapshot, observation, tracker) so that their time adds up in ``timers``."""
     world = episode_module.SumoWorld
+    libsumo.simulationStep = timers.wrap("simulation", libsumo.simulationStep)  # SUMO's own step, within world.step
+    enter = world.__enter__
+
+    def entered(self):  # SUMO's steps while the world starts (the warm-up) are not the loop's steps
+        before = timers.total["simulation"]
+        out = enter(self)
+        timers.total["warm-up"] += timers.total["simulation"] - before
+        timers.total["simulation"] = before
+        return out
+
+    world.__enter__ = entered
     world.step = timers.wrap("step", world.step)
     world._record = timers.wrap("snapshot", world._record)
     episode_module.observe = timers.wrap("observation", episode_module.observe)
@@ -123,12 +135,14 @@ def closed_loop(label: str, scenarios: list, timers: Timers, cache: Path) -> lis
         logs.append(log)
     steps = simulated / 0.1
     snapshot = timers.total["snapshot"]
-    sumo = timers.total["step"] - snapshot  # step() includes the recording
-    per_step = {k: v / steps * 1e3 for k, v in (("sumo", sumo), ("snapshot", snapshot), ("scoring", wall_scoring),
-                                                ("observation", timers.total["observation"]))}
+    sumo = timers.total["simulation"]
+    world = timers.total["step"] - snapshot - sumo  # step() includes the recording and SUMO's own step
+    per_step = {k: v / steps * 1e3 for k, v in (("sumo", sumo), ("world", world), ("snapshot", snapshot),
+                                                ("scoring", wall_scoring), ("observation", timers.total["observation"]))}
     print(f"\n{label}: {len(logs)} runs, {simulated:.0f} s simulated, {sum(vehicles) / len(vehicles):.0f} agents on average")
-    print(f"  per step: SUMO {per_step['sumo']:.3f} ms, snapshot {per_step['snapshot']:.3f} ms, observation "
-          f"{per_step['observation']:.3f} ms, scoring {per_step['scoring']:.3f} ms")
+    print(f"  per step: SUMO simulationStep {per_step['sumo']:.3f} ms, the world's own work (moveToXY, shadow, events) "
+          f"{per_step['world']:.3f} ms, snapshot {per_step['snapshot']:.3f} ms, observation {per_step['observation']:.3f} ms, "
+          f"scoring {per_step['scoring']:.3f} ms")
     print(f"  (snapshot + scoring) / SUMO step = {(snapshot + wall_scoring) / sumo:.2f}")
     with_scoring = simulated / (wall_episodes + wall_scoring)
     print(f"  real-time factor {simulated / wall_episodes:.0f}x without scoring, {with_scoring:.0f}x with scoring")

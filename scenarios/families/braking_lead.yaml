@@ -1,6 +1,10 @@
 family: braking_lead
 description: Two-lane road; a lead car ahead of the ego brakes hard when the ego closes in.
-tests: Longitudinal control under a sudden hard brake ahead (Euro NCAP CCRb); keeping a safe gap, no rear-end collision.
+tests: >-
+  Longitudinal control under a sudden hard brake ahead (Euro NCAP CCRb); keeping a safe gap, no rear-end collision.
+  PDM-Closed cannot pass by design: its IDM proposals brake at most 3 m/s^2 (NAVSIM's PDM-Closed) against a lead
+  braking at 4-7 m/s^2 from 32-45 m, so it collides in every seed; SUMO's driver (expert) passes in every seed,
+  so a planner that passes exists (simbench solvability).
 duration: 15.0
 network:
   plain:

@@ -24,6 +24,7 @@ import sumolib
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from simbench.scene.builder import lane_polygon
+from simbench.scene.polygon_index import PolygonIndex
 from simbench.scene.record import AreaKind, Areas, Lanes, MapGeometry, Ragged
 from simbench.sim.route_draw import lanes_through
 
@@ -35,6 +36,7 @@ class SumoMap:
     geometry: MapGeometry
     lane_index: dict[str, int]
     turn_at: dict[str, str]  # route lane id -> SUMO direction of the connection leaving it ('s', 'l', 'r', ...)
+    lane_polygons: PolygonIndex  # the lanes' polygons, to find the lane under a point
 
 
 def _drivable(lane) -> bool:
@@ -104,7 +106,7 @@ def extract_map(net, route_edges: tuple[str, ...], start_lane: int, radius: floa
         speed_limit=np.array([ln.getSpeed() for ln in lanes], dtype=np.float64),
     )
     geometry = MapGeometry(table, _areas(net, near), np.array(chain, dtype=np.int64), table.chain_centerline(chain))
-    return SumoMap(geometry, index, turn_at)
+    return SumoMap(geometry, index, turn_at, PolygonIndex.build(table.polygons))
 
 
 def _route_chain(net, route_edges, start_lane: int, index: dict[str, int]) -> tuple[list[int], dict[str, str]]:

@@ -25,7 +25,6 @@ import libsumo
 import numpy as np
 
 from simbench.geometry import polyline_project, wrap_angle
-from simbench.scene.polygon_index import PolygonIndex
 from simbench.scene.record import AgentTracks, AgentType, NavigationCommand, Ragged, RedLights
 from simbench.sim.jaywalkers import JaywalkerControl
 from simbench.sim.scenario import ScenarioSpec
@@ -121,7 +120,6 @@ class SumoWorld:
         self._shadow_lane: str | None = None
         self._red_links: list[tuple[str, int, str]] = []
         self._jaywalkers: JaywalkerControl | None = None
-        self._lane_polygons: PolygonIndex | None = None  # the map's lane polygons, for _lane_of
 
     # -- lifecycle -------------------------------------------------------------------------------
 
@@ -261,9 +259,7 @@ class SumoWorld:
         """(lane id, SUMO's position along it, distance to its centreline) of the car lane whose polygon holds the
         point (the nearest centreline where several do); ("", 0, inf) on none. From the map's own lane polygons:
         SUMO's ``convertRoad`` searches the whole network, 4 ms a call on a city (as long as a simulation step)."""
-        if self._lane_polygons is None:
-            self._lane_polygons = PolygonIndex.build(self.map.geometry.lanes.polygons)
-        _, hits = self._lane_polygons.contains(np.array([[x, y]]))
+        _, hits = self.map.lane_polygons.contains(np.array([[x, y]]))
         if len(hits) == 0:
             return "", 0.0, math.inf
         lanes = self.map.geometry.lanes

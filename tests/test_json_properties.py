@@ -221,7 +221,11 @@ def mutate(draw, doc):
         i, j = draw(st.integers(0, len(value) - 1)), draw(st.integers(0, len(value) - 1))
         value[i], value[j] = value[j], value[i]
     elif op in ("negate", "scale") and isinstance(value, (int, float)) and not isinstance(value, bool):
-        parent[key] = -value if op == "negate" else value * draw(st.sampled_from([0, 1e-300, 1e300, 10**300]))
+        factor = draw(st.sampled_from([0, 1e-300, 1e300, 10**300]))
+        try:
+            parent[key] = -value if op == "negate" else value * factor
+        except OverflowError:  # a huge integer (a nasty value) times a float: the generator's error, not the parser's
+            parent[key] = value * 10**300
     return holder[0]
 
 

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import libsumo
 import numpy as np
 
-from simbench.geometry import polyline_project, wrap_angle
+from simbench.geometry import PolylineIndex, polyline_project, wrap_angle
 from simbench.scene.record import AgentTracks, AgentType, NavigationCommand, Ragged, RedLights
 from simbench.sim.jaywalkers import JaywalkerControl
 from simbench.sim.scenario import ScenarioSpec
@@ -120,6 +120,7 @@ class SumoWorld:
         self._shadow_lane: str | None = None
         self._red_links: list[tuple[str, int, str]] = []
         self._jaywalkers: JaywalkerControl | None = None
+        self._lane_lines: dict[int, PolylineIndex] = {}  # lane index -> its centreline's PolylineIndex
 
     # -- lifecycle -------------------------------------------------------------------------------
 
@@ -259,17 +260,24 @@ class SumoWorld:
         """(lane id, SUMO's position along it, distance to its centreline) of the car lane whose polygon holds the
         point (the nearest centreline where several do); ("", 0, inf) on none. From the map's own lane polygons:
         SUMO's ``convertRoad`` searches the whole network, 4 ms a call on a city (as long as a simulation step)."""
-        _, hits = self.map.lane_polygons.contains(np.array([[x, y]]))
+        point = np.array([x, y])
+        _, hits = self.map.lane_polygons.contains(point[None])
         if len(hits) == 0:
             return "", 0.0, math.inf
-        lanes = self.map.geometry.lanes
-        nearest = min((float(polyline_project(np.array([x, y]), lanes.centerlines[k])[1]), int(k)) for k in hits)
-        k = nearest[1]
-        line = lanes.centerlines[k]
-        arc = float(polyline_project(np.array([x, y]), line)[0])
-        shape_length = float(np.hypot(*np.diff(line, axis=0).T).sum())
-        scale = self.sumo.lane.getLength(lanes.ids[k]) / shape_length if shape_length > 0 else 0.0  # SUMO's lane length
-        return lanes.ids[k], arc * scale, nearest[0]
+        projected = [(*self._lane_line(int(k)).project(point), int(k)) for k in hits]  # (arc, distance, lane)
+        arc, dist, k = min(projected, key=lambda a: (float(a[1]), a[2]))
+        line = self._lane_line(k)
+        shape_length = float(line.cum[-1])
+        lane_id = self.map.geometry.lanes.ids[k]
+        scale = self.sumo.lane.getLength(lane_id) / shape_length if shape_length > 0 else 0.0  # SUMO's lane length
+        return lane_id, float(arc) * scale, float(dist)
+
+    def _lane_line(self, k: int) -> PolylineIndex:
+        """Lane ``k``'s centreline index, built on first use (a step asks for the same few lanes again and again)."""
+        line = self._lane_lines.get(k)
+        if line is None:
+            line = self._lane_lines[k] = PolylineIndex.build(self.map.geometry.lanes.centerlines[k])
+        return line
 
     # -- scripted actors ---------------------------------------------------------------------------
 

@@ -8,13 +8,12 @@ two-road nodes, which are not junctions) and, where asked, turns left or right a
 
 from __future__ import annotations
 
-import hashlib
 import heapq
 from dataclasses import dataclass
 
 import numpy as np
 
-from simbench.sim.scenario import RouteDraw
+from simbench.sim.scenario import RouteDraw, seeded_rng
 from simbench.states import PACIFICA
 
 TURNS = {"l": "left", "r": "right"}  # SUMO's link directions that are real turns ('L'/'R' are slight ones)
@@ -173,5 +172,4 @@ def draw_route(net, draw: RouteDraw, rng: np.random.Generator, position: float) 
 
 def route_rng(family: str, seed: int) -> np.random.Generator:
     """The generator of ``family-SEED``'s route: independent of its parameter draws, the same in any process."""
-    key = int(hashlib.sha256(f"{family}/route".encode()).hexdigest()[:8], 16)
-    return np.random.default_rng([key, seed])
+    return seeded_rng(f"{family}/route", seed)

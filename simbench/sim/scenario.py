@@ -528,10 +528,14 @@ def _substitute(value, params: dict[str, float], source: str, path: str = ""):
     return value
 
 
+def seeded_rng(name: str, seed: int) -> np.random.Generator:
+    """A generator keyed by ``name`` and ``seed``: the same draws for the same pair in any process (no ``hash()``)."""
+    return np.random.default_rng([int(hashlib.sha256(name.encode()).hexdigest()[:8], 16), seed])
+
+
 def sample_parameters(parameters: dict[str, Parameter], family: str, seed: int) -> dict[str, float]:
     """Deterministic draws: the same (family, seed) always gives the same values, in any process."""
-    family_key = int(hashlib.sha256(family.encode()).hexdigest()[:8], 16)
-    rng = np.random.default_rng([family_key, seed])
+    rng = seeded_rng(family, seed)
     out = {}
     for name in sorted(parameters):
         p = parameters[name]

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import libsumo
 import numpy as np
 
-from simbench.geometry import PolylineIndex, polyline_project, wrap_angle
+from simbench.geometry import PolylineIndex, wrap_angle
 from simbench.scene.record import AgentTracks, AgentType, NavigationCommand, Ragged, RedLights
 from simbench.sim.jaywalkers import JaywalkerControl
 from simbench.sim.scenario import ScenarioSpec
@@ -121,6 +121,7 @@ class SumoWorld:
         self._red_links: list[tuple[str, int, str]] = []
         self._jaywalkers: JaywalkerControl | None = None
         self._lane_lines: dict[int, PolylineIndex] = {}  # lane index -> its centreline's PolylineIndex
+        self._route_line = PolylineIndex.build(self.map.geometry.centerline)  # progress, every step
 
     # -- lifecycle -------------------------------------------------------------------------------
 
@@ -416,5 +417,5 @@ class SumoWorld:
         """Arc length [m] of the ego's box centre along the route centreline."""
         ego = self._ego
         center = rear_axle_to_center(ego[:3], PACIFICA)
-        arc, _ = polyline_project(center[:2], self.map.geometry.centerline)
+        arc, _ = self._route_line.project(center[:2])
         return float(arc)

@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from simbench.geometry import polyline_poses, polyline_project, wrap_angle
+
 SHADOW_SUFFIX = ".shadow"
 SHADOW_TYPE = "simbench_jaywalker_shadow"
 SHADOW_LENGTH = 0.5  # [m] the shadow vehicle (a pedestrian's depth, with a margin)
@@ -50,13 +52,10 @@ class Jaywalker:
 
 
 def lane_heading(shape: list[tuple[float, float]], point: tuple[float, float]) -> float:
-    """[rad] direction of the segment of a lane ``shape`` nearest to ``point``."""
-    pts = np.asarray(shape, dtype=np.float64)[:, :2]
-    a, b = pts[:-1], pts[1:]
-    ab = b - a
-    t = np.clip(np.einsum("ij,ij->i", np.asarray(point) - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-12), 0, 1)
-    nearest = int(np.argmin(np.linalg.norm(a + t[:, None] * ab - np.asarray(point), axis=1)))
-    return math.atan2(ab[nearest, 1], ab[nearest, 0])
+    """[rad] direction of a lane ``shape`` where ``point`` projects onto it."""
+    line = np.asarray(shape, dtype=np.float64)[:, :2]
+    arc, _ = polyline_project(np.asarray(point, dtype=np.float64), line)
+    return float(wrap_angle(polyline_poses(line, arc)[2]))
 
 
 class JaywalkerControl:

@@ -3,20 +3,32 @@
 ``legacy_path()`` patches them back in for the duration of a ``with`` block: earcut's triangles without
 the Delaunay flips, the numpy point-in-triangle queries, the numpy broad phase and the brute-force
 projection. Indexes must be built inside the block too (the triangulation is part of the index).
-Results are bit-identical to the current path (``bench_scoring.py`` checks it), only slower.
+Also NC's and TTC's contact classification and multiple-lanes test as numpy calls, and the contact sweep
+posing every candidate's boxes up front. Results are bit-identical to the current path (``bench_scoring.py``
+and ``tests/test_contact_kernels.py`` check it), only slower.
 """
 
 from __future__ import annotations
 
 import contextlib
 
+import fcl
 import numpy as np
 from projection_brute_force import polyline_project_brute_force
 
+import simbench.metrics as metrics
 import simbench.scene.index as scene_index
 import simbench.scene.polygon_index as polygon_index
-from simbench.geometry import PolylineIndex
+from simbench.collision import rotations
+from simbench.geometry import PolylineIndex, segment_hits_box
+from simbench.metrics.base import NO_VIOLATION, MetricResult
+from simbench.metrics.collision import AHEAD_ANGLE, BEHIND_ANGLE, STOPPED_SPEED, agent_mask, relative_angle
+from simbench.metrics.rollout import EgoRollout
+from simbench.metrics.ttc import STOPPED_SPEED as TTC_STOPPED_SPEED
+from simbench.metrics.ttc import _shifted_boxes, _slots
 from simbench.scene.polygon_index import PolygonIndex
+from simbench.scene.record import AgentType
+from simbench.states import STEP
 
 
 def _hits(self: PolygonIndex, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -55,7 +67,7 @@ def contains_any(self: PolygonIndex, points: np.ndarray, polygon_mask: np.ndarra
     return out
 
 
-def candidate_pairs(ego_center, ego_heading, ego_half, agent_center, agent_heading, agent_half, agent_valid):
+def candidate_pairs(ego_center, ego_heading, ego_half, agent_center, agent_heading, agent_half, agent_valid, agent_box=None):
     """The numpy broad phase: slot box, circles, then the separating-axis test on the ego's two axes."""
     ego_radius = float(np.hypot(*ego_half))
     agent_radius = np.hypot(agent_half[:, 0], agent_half[:, 1])
@@ -90,6 +102,117 @@ def project(self: PolylineIndex, points: np.ndarray) -> tuple[np.ndarray, np.nda
     return polyline_project_brute_force(points, self.polyline)
 
 
+def multiple_lanes_at(self: EgoRollout, g: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(K,) bool at states (g, t): corners in more than one lane, and no lane holds all four (numpy)."""
+    if len(g) == 0:
+        return np.zeros(0, bool)
+    states, inverse = np.unique(g * self.states.shape[1] + t, return_inverse=True)
+    gu, tu = np.divmod(states, self.states.shape[1])
+    point, lane = self.index.lanes.contains(self.corners[gu, tu].reshape(-1, 2))
+    num_lanes = max(self.index.lanes.num_polygons, 1)
+    key, corner_count = np.unique((point // 4) * num_lanes + lane, return_counts=True)
+    state = key // num_lanes
+    touched = np.bincount(state, minlength=len(states))
+    full = np.zeros(len(states), bool)
+    full[state[corner_count == 4]] = True
+    return ((touched > 1) & ~full)[inverse.reshape(-1)]
+
+
+def classify_contacts(rollout, index, g, t, n):
+    """NC's classification of candidates (g, t, n) as numpy calls: at fault, and the value of such a hit."""
+    agents = index.scene.agents
+    static = agents.kind[n] == AgentType.STATIC
+    ego_stopped = rollout.speed[g, t] <= STOPPED_SPEED
+    track_stopped = static | (index.agent_first_speed[n] <= STOPPED_SPEED)
+    behind = relative_angle(rollout.states[g, t, :3], agents.center[t, n]) > BEHIND_ANGLE
+    corners = rollout.corners[g, t]
+    front = segment_hits_box(
+        corners[:, 0], corners[:, 3], agents.center[t, n], agents.heading[t, n], agents.length[n], agents.width[n]
+    )
+    lateral = ~ego_stopped & ~track_stopped & ~behind & ~front
+    lateral_at_fault = rollout.non_drivable[g, t].copy()
+    lateral_at_fault[lateral] |= rollout.multiple_lanes_at(g[lateral], t[lateral])
+    at_fault = ~ego_stopped & (track_stopped | (~behind & (front | lateral_at_fault)))
+    return at_fault, np.where(static, 0.5, 0.0)
+
+
+def sweep_contacts(collider, num_proposals, g, step, agent, ego_center, ego_heading, ego_size, agent_center,
+                   agent_heading, agent_objects, infraction, penalty):
+    """The contact sweep with every candidate's boxes posed up front."""
+    value = np.ones(num_proposals)
+    first = np.full(num_proposals, NO_VIOLATION, dtype=np.int64)
+    if len(g) == 0:
+        return value, first
+    floor = penalty.min()
+    objects, which = agent_objects[0], agent_objects[1][agent].tolist()
+    ego = collider._object(0, float(ego_size[0]), float(ego_size[1]))
+    r_ego, r_agent = rotations(ego_heading), rotations(agent_heading)
+    t_ego = np.column_stack([ego_center, np.zeros(len(g))])
+    t_agent = np.column_stack([agent_center, np.zeros(len(g))])
+    ignored: set[tuple[int, int]] = set()
+    decided = [False] * num_proposals
+    for k in range(len(g)):
+        gk = int(g[k])
+        if decided[gk] or (gk, int(agent[k])) in ignored:
+            continue
+        ego.setRotation(r_ego[k])
+        ego.setTranslation(t_ego[k])
+        ob = objects[which[k]]
+        ob.setRotation(r_agent[k])
+        ob.setTranslation(t_agent[k])
+        if fcl.collide(ego, ob, collider._request, fcl.CollisionResult()) == 0:
+            continue
+        if infraction[k]:
+            value[gk] = min(value[gk], penalty[k])
+            if first[gk] == NO_VIOLATION:
+                first[gk] = step[k]
+            decided[gk] = value[gk] <= floor
+        else:
+            ignored.add((gk, int(agent[k])))
+    return value, first
+
+
+def no_at_fault_collision(rollout, index, drop_initial_overlaps=False):
+    """NC with the numpy classification."""
+    g_count, t_count = rollout.states.shape[:2]
+    center, heading = rollout.center[..., :2], rollout.center[..., 2]
+    g, t, n = index.candidates(center, heading, np.arange(t_count), agent_mask(index, drop_initial_overlaps))
+    if len(g) == 0:
+        return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
+    agents = index.scene.agents
+    at_fault, penalty = classify_contacts(rollout, index, g, t, n)
+    value, first = sweep_contacts(index.boxes, g_count, g, t, n, center[g, t], heading[g, t], index.ego_size,
+                                  agents.center[t, n], agents.heading[t, n], index.agent_objects, at_fault, penalty)
+    return MetricResult(value, first)
+
+
+def time_to_collision(rollout, index, truncate=0, drop_initial_overlaps=False):
+    """TTC with the numpy classification."""
+    g_count, t_count = rollout.states.shape[:2]
+    times, offsets, frames = _slots(max(t_count - truncate, 0))
+    center, heading, speed = _shifted_boxes(rollout.center, rollout.speed, rollout.cos_heading, rollout.sin_heading, times,
+                                            offsets, STEP)
+    g, s, n = index.candidates(center, heading, frames, agent_mask(index, drop_initial_overlaps))
+    moving = speed[g, s] >= TTC_STOPPED_SPEED
+    if not moving.any():
+        return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
+    g, s, n = g[moving], s[moving], n[moving]
+    t = times[s]
+    agents = index.scene.agents
+    frame = frames[s]
+    angle = relative_angle(rollout.states[g, t, :3], agents.center[frame, n])
+    ahead, behind = angle < AHEAD_ANGLE, angle > BEHIND_ANGLE
+    side = ~ahead & ~behind
+    risky_area = rollout.non_drivable[g, t].copy()
+    risky_area[side] |= rollout.multiple_lanes_at(g[side], t[side]) | rollout.rear_axle_in_intersection_at(g[side], t[side])
+    infraction = ahead | (risky_area & ~behind)
+    value, first = sweep_contacts(
+        index.boxes, g_count, g, t, n, center[g, s], heading[g, s], index.ego_size,
+        agents.center[frame, n], agents.heading[frame, n], index.agent_objects, infraction, np.zeros(len(g)),
+    )
+    return MetricResult(value, first)
+
+
 @contextlib.contextmanager
 def legacy_path():
     """Within the block, indexes are built and queried as before the compiled indexes."""
@@ -100,12 +223,17 @@ def legacy_path():
         (PolygonIndex, "contains_any", PolygonIndex.contains_any),
         (PolylineIndex, "project", PolylineIndex.project),
         (scene_index, "candidate_pairs", scene_index.candidate_pairs),
+        (EgoRollout, "multiple_lanes_at", EgoRollout.multiple_lanes_at),
+        (metrics, "no_at_fault_collision", metrics.no_at_fault_collision),
+        (metrics, "time_to_collision", metrics.time_to_collision),
     ]
     polygon_index.delaunay_flips = lambda ring, faces: faces
     polygon_index._ring_faces = polygon_index._ring_faces.__wrapped__  # uncached: the cache holds flipped triangles
     PolygonIndex.contains, PolygonIndex.contains_any = contains, contains_any
     PolylineIndex.project = project
     scene_index.candidate_pairs = candidate_pairs
+    EgoRollout.multiple_lanes_at = multiple_lanes_at
+    metrics.no_at_fault_collision, metrics.time_to_collision = no_at_fault_collision, time_to_collision
     try:
         yield
     finally:

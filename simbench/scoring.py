@@ -130,8 +130,7 @@ class PreparedScene:
 
     def _check_preset(self, preset: Preset) -> None:
         """Raise ValueError unless ``preset`` scores rows as this scene's preset does (weights and names may differ)."""
-        mine = dataclasses.replace(self.preset, **{f: getattr(preset, f) for f in _FREE_FIELDS})
-        if mine != preset:
+        if not _scores_rows_alike(self.preset, preset):
             raise ValueError(
                 f"preset: this PreparedScene was built for {self.preset.name!r}, which scores the reference and human "
                 f"rows differently from {preset.name!r} (only weights and names may differ); build one per preset"
@@ -185,6 +184,12 @@ def score_trajectories(
         raw["ec"], first["ec"] = ec.value, ec.first_step
     filtered = _human_filter(raw, human, p)
     return Scores(p.name, raw, filtered, first, combine(filtered, p), rows.progress, rows.states)
+
+
+@functools.lru_cache(maxsize=64)
+def _scores_rows_alike(mine: Preset, other: Preset) -> bool:
+    """Whether ``other`` equals ``mine`` but for the free fields (cached: checked on every PreparedScene call)."""
+    return dataclasses.replace(mine, **{f: getattr(other, f) for f in _FREE_FIELDS}) == other
 
 
 def _uses_human(p: Preset, scene: Scene) -> bool:

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import simbench.scene.polygon_index as polygon_index
 from simbench.scene.polygon_index import PolygonIndex, triangulate
 from simbench.scene.record import Ragged
 
@@ -79,3 +80,44 @@ def test_non_finite_and_off_grid_points_are_outside():
     assert new.contains_any(points)[:4].tolist() == [False] * 4
     assert np.array_equal(new.contains_any(points), legacy_scoring.contains_any(old, points))
     assert new.contains(points[:4])[0].tolist() == []
+
+
+@pytest.mark.parametrize("which", ["lanes", "areas"])
+def test_queries_answer_alike_before_and_after_the_raster_is_filled_in(which):
+    _, _, rings = _indexes(which)
+    index = PolygonIndex.build(rings)
+    points, _ = _points(rings, seed=2)
+    quads = points[: len(points) // 4 * 4].reshape(-1, 4, 2)
+    mask = np.arange(index.num_polygons) % 2 == 0
+    before = index.contains_any(points), index.contains_any(points, mask), index.straddles(quads)
+    assert (index.cell_inside == polygon_index.UNKNOWN).all()  # not filled in for an index queried a few times
+    for _ in range(polygon_index.RASTER_AFTER):
+        after = index.contains_any(points), index.contains_any(points, mask), index.straddles(quads)
+    assert (index.cell_inside >= 0).sum() > 100
+    for b, a in zip(before, after):
+        assert np.array_equal(b, a)
+
+
+@pytest.mark.parametrize("which", ["lanes", "areas"])
+def test_cells_the_raster_decides_hold_what_it_says(which):
+    new, _, _ = _indexes(which)
+    for _ in range(polygon_index.RASTER_AFTER):
+        new.contains_any(np.zeros((1, 2)))
+    ny = 2 * new.shape[1]
+    code = new.cell_inside
+    decided = np.flatnonzero(code != polygon_index.UNKNOWN)
+    assert len(decided) > 100 and (code >= 0).sum() > 100 and (code == polygon_index.HELD_BY_NONE).any()
+    rng = np.random.default_rng(1)
+    cell = rng.choice(decided, 20_000)
+    # Anywhere in the cell, its corners included.
+    offset = np.where(rng.random((20_000, 1)) < 0.1, rng.integers(0, 2, (20_000, 2)), rng.random((20_000, 2)))
+    points = new.origin + (np.column_stack([cell // ny, cell % ny]) + offset) * new.cell / 2
+    inside = (points - new.origin) // (new.cell / 2)
+    keep = (inside[:, 0] * ny + inside[:, 1]) == cell  # a corner point may belong to the neighbour
+    points, cell = points[keep], cell[keep]
+    point, polygon = new.contains(points)
+    count = np.bincount(point, minlength=len(points))
+    held = np.full(len(points), polygon_index.HELD_BY_NONE)
+    held[point[count[point] == 1]] = polygon[count[point] == 1]
+    held[count > 1] = polygon_index.HELD_BY_SEVERAL
+    assert np.array_equal(held, code[cell])

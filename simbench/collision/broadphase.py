@@ -1,7 +1,8 @@
 """Compiled broad phase: which (ego box, agent box) pairs can touch.
 
-Three conservative filters, each a necessary condition for overlap, so no overlapping pair is ever
-dropped: (1) per slot, agents whose bounding circle misses the box around every proposal's circle;
+Conservative filters, each a necessary condition for overlap, so no overlapping pair is ever
+dropped: (0) agents whose box around all their slots' centres is out of reach of the box around all
+the ego's; (1) per slot, agents whose bounding circle misses the box around every proposal's circle;
 (2) bounding circles per pair; (3) the separating-axis test on the four axes of the two rectangles,
 where a pair is dropped only when an axis separates the boxes by more than ``SEPARATION_MARGIN``
 (far above rounding, so every pair FCL could call touching survives). What survives goes to FCL's
@@ -27,40 +28,77 @@ def candidate_pairs(
     agent_heading: np.ndarray,
     agent_half: np.ndarray,
     agent_valid: np.ndarray,
+    agent_box: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Candidate ``(g, s, n)`` triples, each ``(K,)`` int64, sorted by g, then s, then n.
 
     ``ego_center`` (G, S, 2) and ``ego_heading`` (G, S) are ego boxes per proposal g and slot s (a
     time step, or a time step and a projection offset); ``agent_center`` (S, N, 2),
     ``agent_heading`` (S, N) and ``agent_valid`` (S, N) are the agents in the frame each slot reads;
-    ``agent_half`` (N, 2) holds half lengths and widths; ``ego_half`` the ego's.
+    ``agent_half`` (N, 2) holds half lengths and widths; ``ego_half`` the ego's. ``agent_box`` (N, 4): each
+    agent's (min x, min y, max x, max y) over its valid slots (:func:`agent_boxes`), computed here if not given.
     """
     g_count, s_count = np.shape(ego_heading)
     n_count = len(agent_half)
     if g_count * s_count * n_count == 0:
         empty = np.zeros(0, np.int64)
         return empty, empty, empty.copy()
+    agent_center = np.ascontiguousarray(agent_center, dtype=np.float64).reshape(s_count, n_count, 2)
+    agent_valid = np.ascontiguousarray(agent_valid, dtype=np.bool_)
     return _candidate_pairs(
         np.ascontiguousarray(ego_center, dtype=np.float64).reshape(g_count, s_count, 2),
         np.ascontiguousarray(ego_heading, dtype=np.float64),
         float(ego_half[0]),
         float(ego_half[1]),
-        np.ascontiguousarray(agent_center, dtype=np.float64).reshape(s_count, n_count, 2),
+        agent_center,
         np.ascontiguousarray(agent_heading, dtype=np.float64),
         np.ascontiguousarray(agent_half, dtype=np.float64),
-        np.ascontiguousarray(agent_valid, dtype=np.bool_),
+        agent_valid,
+        agent_boxes(agent_center, agent_valid) if agent_box is None else agent_box,
         SEPARATION_MARGIN,
     )
 
 
 @njit(cache=True)
-def _candidate_pairs(ego_center, ego_heading, ego_hl, ego_hw, agent_center, agent_heading, agent_half, agent_valid, margin):
+def agent_boxes(agent_center, agent_valid):
+    """Per agent, (min x, min y, max x, max y) of its centres ``(S, N, 2)`` over the slots where it is valid
+    ``(S, N)``: ``(N, 4)``, (inf, inf, -inf, -inf) for an agent valid in none."""
+    n_count = agent_valid.shape[1]
+    box = np.empty((n_count, 4))
+    box[:, :2], box[:, 2:] = np.inf, -np.inf
+    for s in range(agent_valid.shape[0]):
+        for n in range(n_count):
+            if agent_valid[s, n]:
+                x, y = agent_center[s, n, 0], agent_center[s, n, 1]
+                box[n, 0], box[n, 1] = min(box[n, 0], x), min(box[n, 1], y)
+                box[n, 2], box[n, 3] = max(box[n, 2], x), max(box[n, 3], y)
+    return box
+
+
+@njit(cache=True)
+def _candidate_pairs(ego_center, ego_heading, ego_hl, ego_hw, agent_center, agent_heading, agent_half, agent_valid,
+                     agent_box, margin):
     g_count, s_count = ego_heading.shape
     n_count = agent_half.shape[0]
     ego_radius = math.sqrt(ego_hl * ego_hl + ego_hw * ego_hw)
     reach = np.empty(n_count)
     for n in range(n_count):
         reach[n] = ego_radius + math.sqrt(agent_half[n, 0] ** 2 + agent_half[n, 1] ** 2) + margin
+    # (0) the agents that come within reach of the box around every ego centre.
+    lo_x = hi_x = ego_center[0, 0, 0]
+    lo_y = hi_y = ego_center[0, 0, 1]
+    for g in range(g_count):
+        for s in range(s_count):
+            lo_x, hi_x = min(lo_x, ego_center[g, s, 0]), max(hi_x, ego_center[g, s, 0])
+            lo_y, hi_y = min(lo_y, ego_center[g, s, 1]), max(hi_y, ego_center[g, s, 1])
+    active = np.empty(n_count, np.int64)
+    num_active = 0
+    for n in range(n_count):
+        gx = max(lo_x - agent_box[n, 2], 0.0) + max(agent_box[n, 0] - hi_x, 0.0)
+        gy = max(lo_y - agent_box[n, 3], 0.0) + max(agent_box[n, 1] - hi_y, 0.0)
+        if gx * gx + gy * gy <= reach[n] * reach[n]:
+            active[num_active] = n
+            num_active += 1
     # (1) per slot, the agents near the box around all proposals' centres, as CSR lists.
     near_start = np.zeros(s_count + 1, np.int64)
     near = np.empty(s_count * n_count, np.int64)
@@ -71,7 +109,8 @@ def _candidate_pairs(ego_center, ego_heading, ego_hl, ego_hw, agent_center, agen
         for g in range(1, g_count):
             lo_x, hi_x = min(lo_x, ego_center[g, s, 0]), max(hi_x, ego_center[g, s, 0])
             lo_y, hi_y = min(lo_y, ego_center[g, s, 1]), max(hi_y, ego_center[g, s, 1])
-        for n in range(n_count):
+        for i in range(num_active):
+            n = active[i]
             if not agent_valid[s, n]:
                 continue
             ax, ay = agent_center[s, n, 0], agent_center[s, n, 1]
@@ -84,6 +123,8 @@ def _candidate_pairs(ego_center, ego_heading, ego_hl, ego_hw, agent_center, agen
     out_g, out_s, out_n = [], [], []
     for g in range(g_count):
         for s in range(s_count):
+            if near_start[s] == near_start[s + 1]:
+                continue
             ex, ey = ego_center[g, s, 0], ego_center[g, s, 1]
             c, sn = math.cos(ego_heading[g, s]), math.sin(ego_heading[g, s])
             for k in range(near_start[s], near_start[s + 1]):

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from simbench.states import STEP
 
@@ -30,7 +31,18 @@ class MetricResult:
     @staticmethod
     def from_flags(violated: np.ndarray, fail_value: float = 0.0) -> "MetricResult":
         """1 where no state in ``violated`` (G, T) is set, else ``fail_value``; first_step at the first set state."""
-        any_hit = violated.any(axis=1)
-        first = np.where(any_hit, np.argmax(violated, axis=1), NO_VIOLATION)
-        return MetricResult(np.where(any_hit, fail_value, 1.0), first.astype(np.int64))
+        return MetricResult(*_first_flags(np.ascontiguousarray(violated, dtype=np.bool_), float(fail_value)))
+
+
+@njit(cache=True)
+def _first_flags(violated, fail_value):
+    """One pass instead of numpy's any, argmax and two wheres (the per-call cost of a small group's metrics)."""
+    value = np.ones(violated.shape[0])
+    first = np.full(violated.shape[0], NO_VIOLATION, np.int64)
+    for g in range(violated.shape[0]):
+        for t in range(violated.shape[1]):
+            if violated[g, t]:
+                value[g], first[g] = fail_value, t
+                break
+    return value, first
 

@@ -6,18 +6,23 @@ axle (not at fault); the ego's front edge touches the agent (at fault); otherwis
 only while the ego is in multiple lanes or off the drivable area. A not-at-fault contact puts the
 agent on the proposal's ignore list for all later states. NC = 0 for an at-fault hit on a vehicle,
 pedestrian or bicycle, 0.5 for a static object, the minimum over hits, 1 without.
+
+The classification of all candidates is one compiled kernel (as numpy calls it was most of a small
+group's NC time); only lateral contacts, usually none, go on to the lane test.
 """
 
 from __future__ import annotations
 
-import numpy as np
+import functools
+import math
 
-from simbench.geometry import segment_hits_box
+import numpy as np
+from numba import njit
+
 from simbench.metrics.base import NO_VIOLATION, MetricResult
 from simbench.metrics.contacts import sweep_contacts
 from simbench.metrics.rollout import EgoRollout
 from simbench.scene.index import SceneIndex
-from simbench.scene.record import AgentType
 
 STOPPED_SPEED = 5e-2  # [m/s]
 BEHIND_ANGLE = np.deg2rad(150.0)
@@ -33,6 +38,62 @@ def relative_angle(rear_axle: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.arccos(np.clip(cos, -1.0, 1.0))  # NaN (never ahead or behind) for a coincident centre
 
 
+@njit(cache=True, inline="always", error_model="numpy")  # a coincident centre divides by 0: NaN
+def _relative_angle(x, y, c, s, tx, ty):
+    """:func:`relative_angle` of one rear-axle pose (position, cos and sin of its heading) and one target."""
+    dx, dy = tx - x, ty - y
+    cos = (dx * c + dy * s) / math.sqrt(dx * dx + dy * dy)  # NaN for a coincident centre
+    return math.acos(min(max(cos, -1.0), 1.0)) if cos == cos else cos
+
+
+@njit(cache=True, inline="always")
+def _segment_hits_box(ax, ay, bx, by, cx, cy, c, s, half_length, half_width):
+    """:func:`simbench.geometry.segment_hits_box` for one segment and one box (cos, sin of its heading),
+    the same Liang-Barsky operations in the same order."""
+    dax, day, dbx, dby = ax - cx, ay - cy, bx - cx, by - cy
+    p0 = (c * dax + s * day, -s * dax + c * day)
+    p1 = (c * dbx + s * dby, -s * dbx + c * dby)
+    half = (half_length, half_width)
+    t_lo, t_hi = 0.0, 1.0
+    for k in range(2):
+        dk, pk, hk = p1[k] - p0[k], p0[k], half[k]
+        if dk != 0.0:
+            t1, t2 = (-hk - pk) / dk, (hk - pk) / dk
+        elif abs(pk) <= hk:
+            t1, t2 = -math.inf, math.inf
+        else:
+            return False
+        t_lo = max(t_lo, min(t1, t2))
+        t_hi = min(t_hi, max(t1, t2))
+    return t_lo <= t_hi
+
+
+@njit(cache=True, error_model="numpy")
+def _classify(g, t, n, speed, states, c_ego, s_ego, corners, non_drivable, static, first_speed, agent_center, c_agent,
+              s_agent, length, width, stopped_speed, behind_angle):
+    """Per candidate: at fault by every rule but the lane test, and whether it is lateral (the lane test decides)."""
+    count = len(g)
+    at_fault = np.zeros(count, np.bool_)
+    lateral = np.zeros(count, np.bool_)
+    for k in range(count):
+        gk, tk, nk = g[k], t[k], n[k]
+        if speed[gk, tk] <= stopped_speed:
+            continue  # ego stopped: never at fault
+        if static[nk] or first_speed[nk] <= stopped_speed:
+            at_fault[k] = True
+            continue
+        angle = _relative_angle(states[gk, tk, 0], states[gk, tk, 1], c_ego[gk, tk], s_ego[gk, tk],
+                                agent_center[tk, nk, 0], agent_center[tk, nk, 1])
+        if angle > behind_angle:
+            continue
+        front = _segment_hits_box(corners[gk, tk, 0, 0], corners[gk, tk, 0, 1], corners[gk, tk, 3, 0], corners[gk, tk, 3, 1],
+                                  agent_center[tk, nk, 0], agent_center[tk, nk, 1], c_agent[tk, nk], s_agent[tk, nk],
+                                  length[nk] / 2.0, width[nk] / 2.0)
+        at_fault[k] = front or non_drivable[gk, tk]
+        lateral[k] = not front
+    return at_fault, lateral
+
+
 def agent_mask(index: SceneIndex, drop_initial_overlaps: bool) -> np.ndarray | None:
     """Agents the observation keeps: all, or (v2.2 log replay) those not overlapping the ego at t0."""
     return ~index.initial_overlap if drop_initial_overlaps else None
@@ -44,43 +105,33 @@ def classify_contacts(
     """For candidate contacts (proposal g, state t, agent n), each ``(K,)``: whether the ego is at
     fault by the rules above, and NC's value for such a hit (0, or 0.5 for a static object)."""
     agents = index.scene.agents
-    static = agents.kind[n] == AgentType.STATIC
-    ego_stopped = rollout.speed[g, t] <= STOPPED_SPEED
-    track_stopped = static | (index.agent_first_speed[n] <= STOPPED_SPEED)
-    behind = relative_angle(rollout.states[g, t, :3], agents.center[t, n]) > BEHIND_ANGLE
-    corners = rollout.corners[g, t]
-    front = segment_hits_box(
-        corners[:, 0], corners[:, 3], agents.center[t, n], agents.heading[t, n], agents.length[n], agents.width[n]
+    static = index.agent_static
+    at_fault, lateral = _classify(
+        g, t, n, rollout.speed, rollout.states, rollout.cos_heading, rollout.sin_heading, rollout.corners,
+        rollout.non_drivable, static, index.agent_first_speed, agents.center, index.agent_cos, index.agent_sin,
+        agents.length, agents.width, STOPPED_SPEED, BEHIND_ANGLE,
     )
-    lateral = ~ego_stopped & ~track_stopped & ~behind & ~front  # only these need the lane test
-    lateral_at_fault = rollout.non_drivable[g, t].copy()
-    lateral_at_fault[lateral] |= rollout.multiple_lanes_at(g[lateral], t[lateral])
-    at_fault = ~ego_stopped & (track_stopped | (~behind & (front | lateral_at_fault)))
-    return at_fault, np.where(static, 0.5, 0.0)
+    if lateral.any():
+        at_fault[lateral] |= rollout.multiple_lanes_at(g[lateral], t[lateral])
+    return at_fault, np.where(static[n], 0.5, 0.0)
 
 
 def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_overlaps: bool = False) -> MetricResult:
     """NC per proposal, over all states of ``rollout`` (state t reads agent frame t)."""
     g_count, t_count = rollout.states.shape[:2]
-    center, heading = rollout.center[..., :2], rollout.center[..., 2]
-    g, t, n = index.candidates(center, heading, np.arange(t_count), agent_mask(index, drop_initial_overlaps))
+    center = rollout.center
+    g, t, n = index.candidates(center[..., :2], center[..., 2], _all_frames(t_count), agent_mask(index, drop_initial_overlaps))
     if len(g) == 0:
         return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
-    agents = index.scene.agents
     at_fault, penalty = classify_contacts(rollout, index, g, t, n)
-    value, first = sweep_contacts(
-        index.boxes,
-        g_count,
-        g,
-        t,
-        n,
-        center[g, t],
-        heading[g, t],
-        index.ego_size,
-        agents.center[t, n],
-        agents.heading[t, n],
-        index.agent_objects,
-        at_fault,
-        penalty,
-    )
+    value, first = sweep_contacts(index, g_count, g, t, n, t, center[g, t, :2], rollout.cos_heading[g, t],
+                                  rollout.sin_heading[g, t], at_fault, penalty)
     return MetricResult(value, first)
+
+
+@functools.lru_cache(maxsize=8)
+def _all_frames(t_count: int) -> np.ndarray:
+    """``0 .. t_count - 1``: state t reads agent frame t (read-only, shared by every call)."""
+    frames = np.arange(t_count)
+    frames.setflags(write=False)
+    return frames

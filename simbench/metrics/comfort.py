@@ -226,7 +226,8 @@ def history_comfort(states: np.ndarray, history: EgoHistory, rear_to_center: flo
     past = history_states(history)
     if len(past) == 0:
         return MetricResult(np.ones(len(states)), np.full(len(states), -1, dtype=np.int64))
-    padded = np.concatenate([np.broadcast_to(past, (len(states),) + past.shape), states], axis=1)
+    padded = np.empty((len(states), len(past) + states.shape[1], states.shape[2]))
+    padded[:, : len(past)], padded[:, len(past) :] = past, states
     result = comfort(padded, rear_to_center, V2_2_WINDOWS)
     # first_step counts the simulated states: a signal already out of bounds in the history reads as state 0.
     first = np.where(result.first_step >= 0, np.maximum(result.first_step - len(past), 0), result.first_step)

@@ -4,6 +4,7 @@ NC and TTC walk contacts in time order per proposal: a contact that is not an in
 agent on that proposal's ignore list; an infraction lowers the proposal's value. Walking the
 candidates in that order lets the exact FCL test be skipped for everything that can no longer
 change the result: candidates of a proposal already at its lowest value, and of ignored agents.
+The boxes are posed only for the pairs FCL tests (a few per call), not for every candidate.
 """
 
 from __future__ import annotations
@@ -11,64 +12,73 @@ from __future__ import annotations
 import fcl
 import numpy as np
 
-from simbench.collision import BoxCollider, rotations
 from simbench.metrics.base import NO_VIOLATION
+from simbench.scene.index import SceneIndex
 
 
 def sweep_contacts(
-    collider: BoxCollider,
+    index: SceneIndex,
     num_proposals: int,
     g: np.ndarray,
     step: np.ndarray,
     agent: np.ndarray,
-    ego_center: np.ndarray,
-    ego_heading: np.ndarray,
-    ego_size: tuple[float, float],
-    agent_center: np.ndarray,
-    agent_heading: np.ndarray,
-    agent_objects: tuple[list, np.ndarray],
+    frame: np.ndarray,
+    ego_xy: np.ndarray,
+    ego_cos: np.ndarray,
+    ego_sin: np.ndarray,
     infraction: np.ndarray,
     penalty: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Value ``(G,)`` (1 without infractions, else the minimum ``penalty``) and the first infraction step ``(G,)``.
 
     Candidates ``(K,)`` must be sorted by proposal ``g`` then by the order in which NAVSIM visits
-    them; ``step`` is the state index reported as first violation. Boxes are given per candidate
-    (ego: centre, heading; agent: centre, heading); ``agent_objects`` is (FCL objects, the object
-    index of every agent), as :meth:`BoxCollider.objects_for_sizes` returns.
+    them; ``step`` is the state index reported as first violation. Per candidate: the agent ``agent``
+    in agent frame ``frame``, and the ego box (centre ``ego_xy`` ``(K, 2)``, cos and sin of its heading).
     """
-    value = np.ones(num_proposals)
-    first = np.full(num_proposals, NO_VIOLATION, dtype=np.int64)
+    value = [1.0] * num_proposals
+    first = [NO_VIOLATION] * num_proposals
     if len(g) == 0:
-        return value, first
-    floor = penalty.min()
-    objects, which = agent_objects[0], agent_objects[1][agent].tolist()
-    ego = collider._object(0, float(ego_size[0]), float(ego_size[1]))
-    r_ego, r_agent = rotations(ego_heading), rotations(agent_heading)
-    t_ego = np.column_stack([ego_center, np.zeros(len(g))])
-    t_agent = np.column_stack([agent_center, np.zeros(len(g))])
-    request = collider._request
-    g_list, agent_list, step_list = g.tolist(), agent.tolist(), step.tolist()
+        return np.array(value), np.array(first, dtype=np.int64)
+    objects, which = index.agent_objects
+    length, width = index.ego_size
+    ego = index.boxes._object(0, float(length), float(width))
+    request = index.boxes._request
+    agent_xy, agent_cos, agent_sin = index.scene.agents.center, index.agent_cos, index.agent_sin
+    g_list, agent_list, step_list, frame_list = g.tolist(), agent.tolist(), step.tolist(), frame.tolist()
     infraction_list, penalty_list = infraction.tolist(), penalty.tolist()
-    ignored: set[tuple[int, int]] = set()
-    decided = [False] * num_proposals
-    for k in range(len(g_list)):
-        gk = g_list[k]
-        if decided[gk] or (gk, agent_list[k]) in ignored:
+    floor = min(penalty_list)
+    rotation, translation = np.eye(3), np.zeros(3)  # FCL copies a pose in: one buffer serves every box
+    ignored: set[int] = set()
+    done = -1  # a proposal whose result nothing later can change
+    for k, gk in enumerate(g_list):
+        if gk == done:
             continue
-        ego.setRotation(r_ego[k])
-        ego.setTranslation(t_ego[k])
-        ob = objects[which[k]]
-        ob.setRotation(r_agent[k])
-        ob.setTranslation(t_agent[k])
+        if k == 0 or gk != g_list[k - 1]:
+            ignored.clear()  # each proposal's candidates are one run
+        nk = agent_list[k]
+        if nk in ignored:
+            continue
+        _pose(ego, rotation, translation, ego_cos[k], ego_sin[k], ego_xy[k, 0], ego_xy[k, 1])
+        fk = frame_list[k]
+        ob = objects[which[nk]]
+        _pose(ob, rotation, translation, agent_cos[fk, nk], agent_sin[fk, nk], agent_xy[fk, nk, 0], agent_xy[fk, nk, 1])
         if fcl.collide(ego, ob, request, fcl.CollisionResult()) == 0:
             continue
-        if infraction_list[k]:
-            if penalty_list[k] < value[gk]:
-                value[gk] = penalty_list[k]
-            if first[gk] == NO_VIOLATION:
-                first[gk] = step_list[k]
-            decided[gk] = value[gk] <= floor
-        else:
-            ignored.add((gk, agent_list[k]))
-    return value, first
+        if not infraction_list[k]:
+            ignored.add(nk)
+            continue
+        value[gk] = min(value[gk], penalty_list[k])
+        if first[gk] == NO_VIOLATION:
+            first[gk] = step_list[k]
+        if value[gk] <= floor:
+            done = gk
+    return np.array(value), np.array(first, dtype=np.int64)
+
+
+def _pose(obj: fcl.CollisionObject, rotation: np.ndarray, translation: np.ndarray, c, s, x, y) -> None:
+    """Pose ``obj`` at (x, y) with the z-rotation of cosine ``c`` and sine ``s`` (as ``collision.rotations``
+    builds it), through the buffers ``rotation`` (3, 3) and ``translation`` (3,)."""
+    rotation[0, 0], rotation[0, 1], rotation[1, 0], rotation[1, 1] = c, -s, s, c
+    translation[0], translation[1] = x, y
+    obj.setRotation(rotation)
+    obj.setTranslation(translation)

@@ -35,18 +35,7 @@ class EgoRollout:
 
     def multiple_lanes_at(self, g: np.ndarray, t: np.ndarray) -> np.ndarray:
         """(K,) bool at states (g, t): corners in more than one lane or connector, and no lane holds all four."""
-        if len(g) == 0:
-            return np.zeros(0, bool)
-        states, inverse = np.unique(g * self.states.shape[1] + t, return_inverse=True)
-        gu, tu = np.divmod(states, self.states.shape[1])
-        point, lane = self.index.lanes.contains(self.corners[gu, tu].reshape(-1, 2))
-        num_lanes = max(self.index.lanes.num_polygons, 1)
-        key, corner_count = np.unique((point // 4) * num_lanes + lane, return_counts=True)
-        state = key // num_lanes
-        touched = np.bincount(state, minlength=len(states))
-        full = np.zeros(len(states), bool)
-        full[state[corner_count == 4]] = True
-        return ((touched > 1) & ~full)[inverse.reshape(-1)]
+        return self.index.lanes.straddles(self.corners[g, t])
 
     def rear_axle_in_intersection_at(self, g: np.ndarray, t: np.ndarray) -> np.ndarray:
         """(K,) bool at states (g, t)."""

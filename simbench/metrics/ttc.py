@@ -16,12 +16,7 @@ import numpy as np
 from numba import njit
 
 from simbench.metrics.base import NO_VIOLATION, MetricResult
-from simbench.metrics.collision import (
-    AHEAD_ANGLE,
-    BEHIND_ANGLE,
-    agent_mask,
-    relative_angle,
-)
+from simbench.metrics.collision import AHEAD_ANGLE, BEHIND_ANGLE, _relative_angle, agent_mask
 from simbench.metrics.contacts import sweep_contacts
 from simbench.metrics.rollout import EgoRollout
 from simbench.scene.index import SceneIndex
@@ -40,24 +35,42 @@ def time_to_collision(
     center, heading, speed = _shifted_boxes(rollout.center, rollout.speed, rollout.cos_heading, rollout.sin_heading, times,
                                             offsets, STEP)
     g, s, n = index.candidates(center, heading, frames, agent_mask(index, drop_initial_overlaps))
-    moving = speed[g, s] >= STOPPED_SPEED  # a stopped ego's hits are skipped, not excused
-    if not moving.any():
+    keep, infraction, side = _classify(g, s, n, speed, times, frames, rollout.states, rollout.cos_heading, rollout.sin_heading,
+                                       rollout.non_drivable, index.scene.agents.center, STOPPED_SPEED, AHEAD_ANGLE, BEHIND_ANGLE)
+    if len(keep) == 0:
         return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
-    g, s, n = g[moving], s[moving], n[moving]
+    g, s, n = g[keep], s[keep], n[keep]
     t = times[s]
-    agents = index.scene.agents
-    frame = frames[s]
-    angle = relative_angle(rollout.states[g, t, :3], agents.center[frame, n])
-    ahead, behind = angle < AHEAD_ANGLE, angle > BEHIND_ANGLE
-    side = ~ahead & ~behind  # only these need the area tests
-    risky_area = rollout.non_drivable[g, t].copy()
-    risky_area[side] |= rollout.multiple_lanes_at(g[side], t[side]) | rollout.rear_axle_in_intersection_at(g[side], t[side])
-    infraction = ahead | (risky_area & ~behind)
-    value, first = sweep_contacts(
-        index.boxes, g_count, g, t, n, center[g, s], heading[g, s], index.ego_size,
-        agents.center[frame, n], agents.heading[frame, n], index.agent_objects, infraction, np.zeros(len(g)),
-    )
+    if side.any():  # only these need the area tests
+        infraction[side] |= rollout.multiple_lanes_at(g[side], t[side]) | rollout.rear_axle_in_intersection_at(g[side], t[side])
+    value, first = sweep_contacts(index, g_count, g, t, n, frames[s], center[g, s], rollout.cos_heading[g, t],
+                                  rollout.sin_heading[g, t], infraction, np.zeros(len(g)))
     return MetricResult(value, first)
+
+
+@njit(cache=True, error_model="numpy")
+def _classify(g, s, n, speed, times, frames, states, c_ego, s_ego, non_drivable, agent_center, stopped_speed, ahead_angle,
+              behind_angle):
+    """The candidates with the ego moving (a stopped ego's hits are skipped, not excused), as positions into
+    (g, s, n); per kept candidate, an infraction by every rule but the area tests, and whether it is to the
+    side (neither ahead nor behind: the area tests decide)."""
+    keep = np.empty(len(g), np.int64)
+    infraction = np.empty(len(g), np.bool_)
+    side = np.empty(len(g), np.bool_)
+    count = 0
+    for k in range(len(g)):
+        gk, sk, nk = g[k], s[k], n[k]
+        if not speed[gk, sk] >= stopped_speed:
+            continue
+        t, f = times[sk], frames[sk]
+        angle = _relative_angle(states[gk, t, 0], states[gk, t, 1], c_ego[gk, t], s_ego[gk, t], agent_center[f, nk, 0],
+                                agent_center[f, nk, 1])
+        ahead, behind = angle < ahead_angle, angle > behind_angle
+        keep[count] = k
+        infraction[count] = ahead or (non_drivable[gk, t] and not behind)
+        side[count] = not ahead and not behind
+        count += 1
+    return keep[:count], infraction[:count], side[:count]
 
 
 @lru_cache(maxsize=8)

@@ -8,9 +8,10 @@ import numpy as np
 from numba import njit
 
 from simbench.collision import BoxCollider, PolygonCollider, candidate_pairs
+from simbench.collision.broadphase import agent_boxes
 from simbench.geometry import PolylineIndex
 from simbench.scene.polygon_index import PolygonIndex
-from simbench.scene.record import AreaKind, Ragged, Scene
+from simbench.scene.record import AgentType, AreaKind, Ragged, Scene
 from simbench.states import rear_axle_to_center
 
 
@@ -28,6 +29,9 @@ class SceneIndex:
     agent_half: np.ndarray  # (N, 2) half length, half width [m]
     agent_objects: tuple[list, np.ndarray]  # FCL box per distinct agent size, and each agent's box index
     agent_first_speed: np.ndarray  # (N,) [m/s] at the agent's first valid frame (NAVSIM's unique_objects)
+    agent_static: np.ndarray  # (N,) bool: a static object
+    agent_cos: np.ndarray  # (T, N) cos and sin of every agent heading (np.cos, np.sin: what FCL's poses use)
+    agent_sin: np.ndarray
     initial_overlap: np.ndarray  # (N,) bool: box overlaps the ego box at frame 0
     #: per-scene inputs of the broad phase, keyed by the slots' frames and the agent mask (scene-only work, done once)
     _frames_memo: dict = field(default_factory=dict, repr=False, compare=False)
@@ -62,6 +66,9 @@ class SceneIndex:
             agent_half=np.column_stack([agents.length, agents.width]) / 2.0,
             agent_objects=boxes.objects_for_sizes(1, np.column_stack([agents.length, agents.width])),
             agent_first_speed=speed,
+            agent_static=agents.kind == AgentType.STATIC,
+            agent_cos=np.cos(agents.heading),
+            agent_sin=np.sin(agents.heading),
             initial_overlap=np.zeros(agents.num_agents, bool),
         )
         object.__setattr__(index, "initial_overlap", index._initial_overlap())
@@ -81,12 +88,13 @@ class SceneIndex:
         ``frames[s]``. Slots past the last agent frame see no agents. ``agent_mask`` (N,) drops agents.
         """
         length, width = self.ego_size
-        center, heading, valid = self._agents_at(frames, agent_mask)
-        return candidate_pairs(ego_center, ego_heading, (length / 2, width / 2), center, heading, self.agent_half, valid)
+        center, heading, valid, box = self._agents_at(frames, agent_mask)
+        return candidate_pairs(ego_center, ego_heading, (length / 2, width / 2), center, heading, self.agent_half, valid, box)
 
-    def _agents_at(self, frames: np.ndarray, agent_mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Agent centres ``(S, N, 2)``, headings ``(S, N)`` and validity ``(S, N)`` in the frame each slot reads
-        (read-only, contiguous), computed once per (frames, agent_mask) and kept."""
+    def _agents_at(self, frames: np.ndarray, agent_mask: np.ndarray | None) -> tuple[np.ndarray, ...]:
+        """Agent centres ``(S, N, 2)``, headings ``(S, N)`` and validity ``(S, N)`` in the frame each slot reads,
+        and each agent's box around its valid centres ``(N, 4)`` (read-only, contiguous), computed once per
+        (frames, agent_mask) and kept."""
         frames = np.asarray(frames, dtype=np.int64)
         key = (frames.tobytes(), None if agent_mask is None else np.asarray(agent_mask, dtype=bool).tobytes())
         hit = self._frames_memo.get(key)
@@ -98,7 +106,8 @@ class SceneIndex:
         valid = agents.valid[f] & in_range[:, None]
         if agent_mask is not None:
             valid = valid & agent_mask[None, :]
-        hit = tuple(np.ascontiguousarray(a) for a in (agents.center[f], agents.heading[f], valid))
+        center, heading, valid = (np.ascontiguousarray(a) for a in (agents.center[f], agents.heading[f], valid))
+        hit = (center, heading, valid, agent_boxes(center, valid))
         for a in hit:
             a.setflags(write=False)
         if len(self._frames_memo) < 16:  # a handful of slot layouts per preset; bounded all the same

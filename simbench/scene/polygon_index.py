@@ -11,7 +11,7 @@ shapely's ``contains`` (NAVSIM's test): points on the polygon boundary are outsi
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mapbox_earcut
 import numpy as np
@@ -34,6 +34,11 @@ class PolygonIndex:
     shape: tuple[int, int]
     cell_start: np.ndarray  # (nx * ny + 1,) CSR offsets into cell_triangles
     cell_triangles: np.ndarray
+    #: (2 nx * 2 ny,) per half-size cell of the same grid: the one polygon holding all of it (no other polygon
+    #: reaches into it), or HELD_BY_NONE / HELD_BY_SEVERAL where that holds for all of it, else UNKNOWN (an
+    #: outline crosses it, or the raster is not filled in yet: see :meth:`_raster`)
+    cell_inside: np.ndarray
+    _queries: list = field(default_factory=lambda: [0], repr=False, compare=False)
 
     @staticmethod
     def build(polygons: Ragged, cell: float = 2.0) -> "PolygonIndex":
@@ -41,7 +46,8 @@ class PolygonIndex:
         edges = _half_planes(triangles)
         if len(triangles) == 0:
             empty = np.zeros(2, np.int64)
-            return PolygonIndex(triangles, boundary, edges, owner, len(polygons), np.zeros(2), cell, (1, 1), empty[:2], empty[:0])
+            return PolygonIndex(triangles, boundary, edges, owner, len(polygons), np.zeros(2), cell, (1, 1), empty[:2], empty[:0],
+                                np.full(1, UNKNOWN, np.int64))
         lo = triangles.min(axis=(0, 1)) - cell
         hi = triangles.max(axis=(0, 1)) + cell
         shape = tuple(int(v) for v in np.ceil((hi - lo) / cell).astype(np.int64) + 1)
@@ -54,12 +60,18 @@ class PolygonIndex:
         cx = t_lo[tri, 0] + local // span[tri, 1]
         cy = t_lo[tri, 1] + local % span[tri, 1]
         cell_id = cx * shape[1] + cy
-        order = np.argsort(cell_id, kind="stable")
+        # Within a cell, the largest triangles first: a point inside is found in fewer tests (detailed outlines
+        # fan into many slivers per cell). Every query's answer is independent of this order.
+        u, v = triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]
+        area = np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])  # twice the area
+        order = np.lexsort((-area[tri], cell_id))
         cell_start = np.zeros(shape[0] * shape[1] + 1, dtype=np.int64)
         np.add.at(cell_start, cell_id + 1, 1)
-        return PolygonIndex(
-            triangles, boundary, edges, owner, len(polygons), lo, float(cell), shape, np.cumsum(cell_start), tri[order]
+        index = PolygonIndex(
+            triangles, boundary, edges, owner, len(polygons), lo, float(cell), shape, np.cumsum(cell_start), tri[order],
+            np.full(4 * shape[0] * shape[1], UNKNOWN, np.int64),
         )
+        return index
 
     def contains(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Unique ``(point_index, polygon_index)`` pairs with the point strictly inside the polygon.
@@ -77,7 +89,25 @@ class PolygonIndex:
         if len(self.cell_triangles) == 0 or len(points) == 0:
             return np.zeros(len(points), dtype=bool)
         mask = np.ones(self.num_polygons, bool) if polygon_mask is None else np.ascontiguousarray(polygon_mask, dtype=bool)
-        return _contains_any(points, mask, *self._grid())
+        return _contains_any(points, mask, self._raster(), *self._grid())
+
+    def straddles(self, quads: np.ndarray) -> np.ndarray:
+        """Whether the four points of each quad ``(K, 4, 2)`` lie inside more than one polygon while no polygon
+        holds all four (NAVSIM's "in multiple lanes" for box corners): ``(K,)`` bool."""
+        quads = np.ascontiguousarray(np.asarray(quads, dtype=np.float64).reshape(-1, 4, 2))
+        if len(self.cell_triangles) == 0 or len(quads) == 0:
+            return np.zeros(len(quads), dtype=bool)
+        return _straddles(quads, self._raster(), *self._grid())
+
+    def _raster(self) -> np.ndarray:
+        """:attr:`cell_inside`, filled in on this index's ``RASTER_AFTER``-th query: an index queried a few
+        times (a scene scored once) does not pay for it, one queried thousands of times (a reward service's
+        scene) saves most of its triangle tests. Filled in place with final values only, so a query running
+        meanwhile in another thread reads a cell as UNKNOWN (and tests triangles) or as decided, never wrong."""
+        self._queries[0] += 1
+        if self._queries[0] == RASTER_AFTER:
+            np.copyto(self.cell_inside, _inside_cells(self))
+        return self.cell_inside
 
     def _grid(self) -> tuple:
         return (self.origin, self.cell, self.shape[0], self.shape[1], self.cell_start, self.cell_triangles, self.triangles,
@@ -120,11 +150,18 @@ def _inside(x, y, triangles, edges, boundary, t):
 
 
 @njit(cache=True)
-def _contains_any(points, mask, origin, cell, nx, ny, cell_start, cell_triangles, triangles, edges, boundary, owner):
+def _contains_any(points, mask, cell_inside, origin, cell, nx, ny, cell_start, cell_triangles, triangles, edges, boundary,
+                  owner):
     out = np.zeros(len(points), np.bool_)
     for p in range(len(points)):
         c = _cell_of(points[p, 0], points[p, 1], origin, cell, nx, ny)
         if c < 0:
+            continue
+        holder = cell_inside[_cell_of(points[p, 0], points[p, 1], origin, cell / 2.0, 2 * nx, 2 * ny)]
+        if holder >= 0 and mask[holder]:
+            out[p] = True
+            continue
+        if holder == HELD_BY_NONE:
             continue
         for k in range(cell_start[c], cell_start[c + 1]):
             t = cell_triangles[k]
@@ -159,6 +196,118 @@ def _contains_pairs(points, origin, cell, nx, ny, cell_start, cell_triangles, tr
                 point_out.append(p)
                 polygon_out.append(i)
     return np.array(point_out, np.int64), np.array(polygon_out, np.int64)
+
+
+@njit(cache=True)
+def _straddles(quads, cell_inside, origin, cell, nx, ny, cell_start, cell_triangles, triangles, edges, boundary, owner):
+    out = np.zeros(len(quads), np.bool_)
+    holders = np.empty(64, np.int64)  # (polygon, corner) pairs of one quad, a polygon once per corner
+    corner_of = np.empty(64, np.int64)
+    for q in range(len(quads)):
+        count = 0
+        for corner in range(4):
+            x, y = quads[q, corner, 0], quads[q, corner, 1]
+            c = _cell_of(x, y, origin, cell, nx, ny)
+            if c < 0:
+                continue
+            sole = cell_inside[_cell_of(x, y, origin, cell / 2.0, 2 * nx, 2 * ny)]
+            if sole == HELD_BY_NONE:
+                continue
+            if sole >= 0:
+                if count == len(holders):
+                    holders = np.concatenate((holders, np.empty(count, np.int64)))
+                    corner_of = np.concatenate((corner_of, np.empty(count, np.int64)))
+                holders[count] = sole
+                corner_of[count] = corner
+                count += 1
+                continue
+            start = count
+            for k in range(cell_start[c], cell_start[c + 1]):
+                t = cell_triangles[k]
+                if not _inside(x, y, triangles, edges, boundary, t):
+                    continue
+                known = False
+                for j in range(start, count):
+                    known = known or holders[j] == owner[t]
+                if known:
+                    continue
+                if count == len(holders):
+                    holders = np.concatenate((holders, np.empty(count, np.int64)))
+                    corner_of = np.concatenate((corner_of, np.empty(count, np.int64)))
+                holders[count] = owner[t]
+                corner_of[count] = corner
+                count += 1
+        distinct = 0
+        full = False
+        for j in range(count):
+            first = True
+            corners = 0
+            for i in range(count):
+                if holders[i] == holders[j]:
+                    first = first and i >= j
+                    corners += 1
+            distinct += first
+            full = full or corners == 4
+        out[q] = distinct > 1 and not full
+    return out
+
+
+OUTLINE_MARGIN = 1e-6  # [m] an outline edge this close to a cell (far above rounding) counts as in it
+RASTER_AFTER = 4  # queries of an index before its raster is filled in (one scoring call makes 1-3 per index)
+# cell_inside's codes besides a polygon index
+UNKNOWN, HELD_BY_SEVERAL, HELD_BY_NONE = -1, -2, -3
+
+
+def _inside_cells(index: PolygonIndex) -> np.ndarray:
+    """:attr:`PolygonIndex.cell_inside` filled in, on half-size cells (a finer raster than the triangles' grid
+    pays for itself: most query points fall in a cell it decides)."""
+    nx, ny = 2 * index.shape[0], 2 * index.shape[1]
+    out = np.full(nx * ny, HELD_BY_NONE, np.int64)
+    _mark_outlines(out, index.triangles, index.boundary, index.origin, index.cell / 2.0, ny, OUTLINE_MARGIN)
+    free = np.flatnonzero(out == HELD_BY_NONE)
+    coarse = free // ny // 2 * index.shape[1] + free % ny // 2
+    free = free[np.diff(index.cell_start)[coarse] > 0]  # a cell no triangle reaches is held by none
+    centers = index.origin + (np.column_stack([free // ny, free % ny]) + 0.5) * (index.cell / 2.0)
+    out[free] = _holders(np.ascontiguousarray(centers), *index._grid())
+    return out
+
+
+@njit(cache=True)
+def _mark_outlines(codes, triangles, boundary, origin, cell, ny, margin):
+    """Mark UNKNOWN every ``cell``-metre cell (``ny`` per column) that an outline edge touches or comes within
+    ``margin`` of. Any other cell is wholly inside or wholly outside each polygon, so the polygons strictly
+    holding its centre hold every point of it."""
+    for t in range(triangles.shape[0]):
+        for k in range(3):
+            if not boundary[t, k]:
+                continue
+            a, b = triangles[t, k], triangles[t, (k + 1) % 3]
+            x_lo = int(np.floor((min(a[0], b[0]) - margin - origin[0]) / cell))
+            x_hi = int(np.floor((max(a[0], b[0]) + margin - origin[0]) / cell))
+            y_lo = int(np.floor((min(a[1], b[1]) - margin - origin[1]) / cell))
+            y_hi = int(np.floor((max(a[1], b[1]) + margin - origin[1]) / cell))
+            for ix in range(x_lo, x_hi + 1):
+                for iy in range(y_lo, y_hi + 1):
+                    codes[ix * ny + iy] = UNKNOWN
+
+
+@njit(cache=True)
+def _holders(points, origin, cell, nx, ny, cell_start, cell_triangles, triangles, edges, boundary, owner):
+    """Per point, the one polygon strictly holding it, or HELD_BY_NONE, or HELD_BY_SEVERAL."""
+    out = np.full(len(points), HELD_BY_NONE, np.int64)
+    for p in range(len(points)):
+        c = _cell_of(points[p, 0], points[p, 1], origin, cell, nx, ny)
+        if c < 0:
+            continue
+        for k in range(cell_start[c], cell_start[c + 1]):
+            t = cell_triangles[k]
+            if _inside(points[p, 0], points[p, 1], triangles, edges, boundary, t):
+                if out[p] == HELD_BY_NONE or out[p] == owner[t]:
+                    out[p] = owner[t]
+                else:
+                    out[p] = HELD_BY_SEVERAL
+                    break
+    return out
 
 
 def _half_planes(triangles: np.ndarray) -> np.ndarray:

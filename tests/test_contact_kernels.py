@@ -1,0 +1,89 @@
+"""NC's and TTC's compiled contact classification and the compiled multiple-lanes test against the numpy code
+they replaced (kept in benchmarks/legacy_scoring.py), on representative scenes with 50 agents and plans that
+brake, speed, leave the road and cross lanes."""
+
+from __future__ import annotations
+
+import functools
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simbench.metrics.collision import classify_contacts, no_at_fault_collision
+from simbench.metrics.rollout import EgoRollout
+from simbench.metrics.ttc import time_to_collision
+from simbench.scene.index import SceneIndex
+from simbench.scoring import _simulate
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import legacy_scoring  # noqa: E402
+from scenes import curved_scene, road_plans  # noqa: E402
+
+SEEDS = (0, 1, 2)
+
+
+@functools.cache
+def _rollout(seed: int) -> tuple[EgoRollout, SceneIndex]:
+    index = SceneIndex.build(curved_scene(num_agents=50, seed=seed))
+    plans = road_plans(index.scene, 96, seed=10 + seed)
+    plans.poses[:8] *= np.linspace(0.0, 0.05, 8)[:, None, None]  # near standstill: the stopped-ego rules
+    return EgoRollout.build(_simulate(index, [plans]), index), index
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_nc_classification_matches_numpy(seed):
+    rollout, index = _rollout(seed)
+    # Every (plan, state, agent) within 15 m, not only the overlapping ones: all the rules get exercised.
+    agents = index.scene.agents
+    gap = np.linalg.norm(rollout.center[:, :, None, :2] - agents.center[None, : rollout.states.shape[1]], axis=-1)
+    g, t, n = np.nonzero((gap < 15.0) & agents.valid[None, : rollout.states.shape[1]])
+    assert len(g) > 5000
+    got, want = classify_contacts(rollout, index, g, t, n), legacy_scoring.classify_contacts(rollout, index, g, t, n)
+    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+    assert 0.1 < got[0].mean() < 0.9 and (got[1] == 0.5).any()  # both outcomes, and static objects
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("drop_initial", [False, True])
+def test_nc_and_ttc_match_numpy(seed, drop_initial):
+    rollout, index = _rollout(seed)
+    nc, nc_want = no_at_fault_collision(rollout, index, drop_initial), legacy_scoring.no_at_fault_collision(
+        rollout, index, drop_initial)
+    assert np.array_equal(nc.value, nc_want.value) and np.array_equal(nc.first_step, nc_want.first_step)
+    assert (nc.value < 1).any() and (nc.value == 1).any()
+    for truncate in (0, 9):
+        ttc = time_to_collision(rollout, index, truncate, drop_initial)
+        want = legacy_scoring.time_to_collision(rollout, index, truncate, drop_initial)
+        assert np.array_equal(ttc.value, want.value) and np.array_equal(ttc.first_step, want.first_step)
+        assert (ttc.value < 1).any() and (ttc.value == 1).any()
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_multiple_lanes_matches_numpy(seed):
+    rollout, index = _rollout(seed)
+    g, t = np.indices(rollout.states.shape[:2]).reshape(2, -1)
+    got = rollout.multiple_lanes_at(g, t)
+    want = legacy_scoring.multiple_lanes_at(rollout, g, t)
+    assert np.array_equal(got, want)
+    assert 0 < got.sum() < len(got)
+    # Quads made to sit on lane seams and vertices, and far off the map.
+    rng = np.random.default_rng(seed)
+    vertices = index.scene.map.lanes.polygons.values
+    jitter = rng.normal(0.0, 0.5, (4000, 4, 2)) * (rng.random((4000, 1, 1)) < 0.7)
+    quads = vertices[rng.integers(0, len(vertices), (4000, 4))] + jitter
+    quads[:50] += 1e4
+    lanes = index.lanes
+    assert np.array_equal(lanes.straddles(quads), _straddles_numpy(lanes, quads))
+
+
+def _straddles_numpy(lanes, quads: np.ndarray) -> np.ndarray:
+    point, lane = lanes.contains(quads.reshape(-1, 2))
+    out = np.zeros(len(quads), bool)
+    for q in range(len(quads)):
+        held = [lane[(point == 4 * q + c)] for c in range(4)]
+        touched = set(np.concatenate(held).tolist())
+        full = any(all(x in h for h in held) for x in touched)
+        out[q] = len(touched) > 1 and not full
+    return out

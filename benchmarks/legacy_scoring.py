@@ -67,7 +67,8 @@ def contains_any(self: PolygonIndex, points: np.ndarray, polygon_mask: np.ndarra
     return out
 
 
-def candidate_pairs(ego_center, ego_heading, ego_half, agent_center, agent_heading, agent_half, agent_valid, agent_box=None):
+def candidate_pairs(ego_center, ego_heading, ego_half, agent_center, agent_heading, agent_half, agent_valid, agent_box=None,
+                    ego_trig=None, agent_trig=None):
     """The numpy broad phase: slot box, circles, then the separating-axis test on the ego's two axes."""
     ego_radius = float(np.hypot(*ego_half))
     agent_radius = np.hypot(agent_half[:, 0], agent_half[:, 1])
@@ -190,8 +191,8 @@ def time_to_collision(rollout, index, truncate=0, drop_initial_overlaps=False):
     """TTC with the numpy classification."""
     g_count, t_count = rollout.states.shape[:2]
     times, offsets, frames = _slots(max(t_count - truncate, 0))
-    center, heading, speed = _shifted_boxes(rollout.center, rollout.speed, rollout.cos_heading, rollout.sin_heading, times,
-                                            offsets, STEP)
+    center, heading, speed, _, _ = _shifted_boxes(rollout.center, rollout.speed, rollout.cos_heading, rollout.sin_heading,
+                                                  times, offsets, STEP)
     g, s, n = index.candidates(center, heading, frames, agent_mask(index, drop_initial_overlaps))
     moving = speed[g, s] >= TTC_STOPPED_SPEED
     if not moving.any():

@@ -21,7 +21,8 @@ import numpy as np
 from rewards.advantages import ADVANTAGES, group_advantages
 from rewards.errors import RewardInputError, UnknownScene
 from rewards.specs import RewardSpec, reward_spec
-from simbench import STEP, PreparedScene, Preset, SceneCache, Scores, Trajectory, score_trajectories
+from simbench import STEP, PreparedScene, Preset, SceneCache, Scores
+from simbench.scoring import score_prepared
 
 NUM_POSES = 8  # NAVSIM's plan: 8 rear-axle poses at 0.5 s
 POSE_INTERVAL = 0.5  # [s]
@@ -88,12 +89,9 @@ class RewardScorer:
         if not ids:
             empty = np.zeros(plans.shape[:2])
             return RewardBatch(empty, empty.copy(), {}, {})
-        scores = [
-            score_trajectories(self.prepared(i, spec.preset), Trajectory(p, POSE_INTERVAL), spec.preset)
-            for i, p in zip(ids, plans)
-        ]
-        rewards = np.stack([s.score for s in scores])
-        return RewardBatch(rewards, group_advantages(rewards, advantage), *_stack_details(scores))
+        scores = score_prepared([self.prepared(i, spec.preset) for i in ids], plans, spec.preset, POSE_INTERVAL)
+        return RewardBatch(scores.score, group_advantages(scores.score, advantage), scores.filtered,
+                           _first_violation_s(scores))
 
     def prepared(self, scene_id: str, preset: Preset) -> PreparedScene:
         """The scene ``scene_id`` made ready to score under ``preset`` (from the LRU, or built and added). Presets
@@ -147,18 +145,11 @@ def _check_trajectories(trajectories: object, b: int) -> np.ndarray:
     return plans
 
 
-def _stack_details(scores: list[Scores]) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """Filtered sub-scores and first-violation times [s], each ``(B, G)``, from one Scores per scene (one array
-    per field for the whole batch: stacking per scene and name costs more than a G = 3 group's scoring)."""
-    names, first_names = list(scores[0].filtered), list(scores[0].first_step)
-    sub = np.array([[s.filtered[n] for n in names] for s in scores]).transpose(1, 0, 2)  # (names, B, G)
-    steps = np.array([[s.first_step[n] for n in first_names] for s in scores]).transpose(1, 0, 2)
-    sub_scores = dict(zip(names, sub))
-    # Scores.filtered_first_step's rule: no violation where the human filter made the sub-score 1.
-    passed = np.array([sub_scores[n] >= 1.0 if n in sub_scores else np.zeros(steps.shape[1:], bool) for n in first_names])
+def _first_violation_s(scores: Scores) -> dict[str, np.ndarray]:
+    """Seconds from t0 of each metric's first violation ``(B, G)`` (NaN: none), after the human filter
+    (:meth:`Scores.filtered_first_step`'s rule: no violation where the filter made the sub-score 1)."""
     per_second = round(1.0 / STEP)  # divide by the integer 10 so that step 33 is 3.3 s exactly, not 33 * 0.1
-    seconds = np.where((steps < 0) | passed, np.nan, steps / per_second)
-    return sub_scores, dict(zip(first_names, seconds))
+    return {n: np.where(step < 0, np.nan, step / per_second) for n, step in scores.filtered_first_step().items()}
 
 
 @functools.lru_cache(maxsize=64)

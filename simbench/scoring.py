@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -192,6 +193,40 @@ def _scores_rows_alike(mine: Preset, other: Preset) -> bool:
     return dataclasses.replace(mine, **{f: getattr(other, f) for f in _FREE_FIELDS}) == other
 
 
+def score_prepared(
+    scenes: Sequence[PreparedScene], plans: np.ndarray, preset: Preset | str | None = None, interval: float = 0.5
+) -> Scores:
+    """Score ``plans`` ``(B, G, K, 3)`` (rear axle, each scene's ego frame at t0, ``interval`` seconds apart) on
+    ``B`` prepared scenes under ``preset`` (default: the scenes' own), EP against each scene's reference.
+
+    Returns a :class:`Scores` whose arrays carry a leading batch axis, ``(B, G)`` (states ``(B, G, 41, 11)``),
+    each row bit-identical to ``score_trajectories(scenes[b], Trajectory(plans[b], interval), preset)``: the
+    rows are simulated and measured scene by scene, and the rest (EP, the human filter, the total) is done
+    for the whole batch at once, which for small groups costs as much as a scene's metrics.
+    """
+    if len(scenes) != len(plans):
+        raise ValueError(f"plans: expected {len(scenes)} groups for {len(scenes)} scenes, got {len(plans)}")
+    if not scenes:
+        raise ValueError("scenes: expected at least one PreparedScene")
+    p = scenes[0].preset if preset is None else get_preset(preset)
+    rows = []
+    for scene, group in zip(scenes, plans):
+        scene._check_preset(p)
+        rows.append(_score_rows(scene.index, p, _simulate(scene.index, [Trajectory(group, interval)]), p.metric_names))
+    raw = {n: np.stack([r.raw[n] for r in rows]) for n in rows[0].raw}
+    first = {n: np.stack([r.first[n] for r in rows]) for n in rows[0].first}
+    progress = np.stack([r.progress for r in rows])
+    multiplier = np.stack([r.multiplier for r in rows])
+    # No reference: each row against itself, as -inf leaves np.maximum(masked, reference) at masked.
+    reference = np.array([[-np.inf if s.reference_progress is None else s.reference_progress] for s in scenes])
+    raw["ep"] = _normalised_progress(progress, multiplier, reference, p)
+    human = None
+    if any(s.human is not None for s in scenes):  # NaN (no human row) is never 0: nothing filtered
+        human = {n: np.array([[np.nan if s.human is None else s.human[n]] for s in scenes]) for n in p.filterable if n in raw}
+    filtered = _human_filter(raw, human, p)
+    return Scores(p.name, raw, filtered, first, combine(filtered, p), progress, np.stack([r.states for r in rows]))
+
+
 def _uses_human(p: Preset, scene: Scene) -> bool:
     return p.human_filter and scene.human is not None
 
@@ -241,10 +276,10 @@ def _normalised_progress(
     progress: np.ndarray, multiplier: np.ndarray, reference: float | None, p: Preset, batch: bool = False
 ) -> np.ndarray:
     """EP of rows with raw ``progress`` [m] and multiplier product ``multiplier``: each against the
-    reference's masked progress ``reference`` only (or against itself without one), or with ``batch``
-    against the best of all rows and the reference."""
+    reference's masked progress ``reference`` only (or against itself without one; an array broadcasts,
+    one reference per scene), or with ``batch`` against the best of all rows and the reference."""
     masked = progress * multiplier
-    if batch:
+    if batch:  # reference: a float here
         best = np.full_like(masked, masked.max() if reference is None else max(masked.max(), reference))
     else:
         best = masked if reference is None else np.maximum(masked, reference)

@@ -13,6 +13,7 @@ from test_metrics_scenes import _plans as busy_plans
 
 from simbench import NAVSIM_V1_1, NAVSIM_V2_2, PreparedScene, SceneIndex, Trajectory, score_trajectories
 from simbench.scene.builder import agent, constant_speed_plan, make_scene, straight_road
+from simbench.scoring import score_prepared
 
 PRESETS = ("navsim-v1.1", "navsim-v2.2")
 
@@ -104,3 +105,23 @@ def test_prepared_scene_accepts_other_weights_and_rejects_other_rows():
     with pytest.raises(ValueError, match="build one per preset"):
         score_trajectories(prepared, busy_plans(), dataclasses.replace(NAVSIM_V2_2, progress_threshold=1.0))
     assert score_trajectories(PreparedScene.build(scene), busy_plans()).preset == "navsim-v1.1"
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_score_prepared_rows_match_each_scene_scored_alone(preset):
+    # Scenes with and without a reference and a human row, in one batch of G = 3 plans each.
+    names = ["busy", "human_off_road", "slow_reference", "no_reference"]
+    prepared = [PreparedScene.build(SCENES[n][0](), preset) for n in names]
+    plans = np.stack([busy_plans().poses[[k, k + 2, (k + 5) % 8]] for k in range(len(names))])
+    batch = score_prepared(prepared, plans, preset)
+    assert batch.score.shape == (len(names), 3) and batch.states.shape == (len(names), 3, 41, 11)
+    for b, scene in enumerate(prepared):
+        alone = score_trajectories(scene, Trajectory(plans[b]), preset)
+        for name in ("raw", "filtered", "first_step"):
+            got, want = getattr(batch, name), getattr(alone, name)
+            assert list(got) == list(want)
+            for k in want:
+                assert np.array_equal(got[k][b], want[k]), (name, k)
+        assert np.array_equal(batch.score[b], alone.score) and np.array_equal(batch.states[b], alone.states)
+    with pytest.raises(ValueError, match="plans: expected 4 groups"):
+        score_prepared(prepared, plans[:2], preset)

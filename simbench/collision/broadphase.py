@@ -29,6 +29,8 @@ def candidate_pairs(
     agent_half: np.ndarray,
     agent_valid: np.ndarray,
     agent_box: np.ndarray | None = None,
+    ego_trig: tuple[np.ndarray, np.ndarray] | None = None,
+    agent_trig: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Candidate ``(g, s, n)`` triples, each ``(K,)`` int64, sorted by g, then s, then n.
 
@@ -37,6 +39,7 @@ def candidate_pairs(
     ``agent_heading`` (S, N) and ``agent_valid`` (S, N) are the agents in the frame each slot reads;
     ``agent_half`` (N, 2) holds half lengths and widths; ``ego_half`` the ego's. ``agent_box`` (N, 4): each
     agent's (min x, min y, max x, max y) over its valid slots (:func:`agent_boxes`), computed here if not given.
+    ``ego_trig`` (cos, sin) of ``ego_heading`` and ``agent_trig`` of ``agent_heading``, where the caller has them.
     """
     g_count, s_count = np.shape(ego_heading)
     n_count = len(agent_half)
@@ -45,13 +48,17 @@ def candidate_pairs(
         return empty, empty, empty.copy()
     agent_center = np.ascontiguousarray(agent_center, dtype=np.float64).reshape(s_count, n_count, 2)
     agent_valid = np.ascontiguousarray(agent_valid, dtype=np.bool_)
+    if ego_trig is None:
+        ego_trig = np.cos(ego_heading), np.sin(ego_heading)
+    if agent_trig is None:
+        agent_trig = np.cos(agent_heading), np.sin(agent_heading)
     return _candidate_pairs(
         np.ascontiguousarray(ego_center, dtype=np.float64).reshape(g_count, s_count, 2),
-        np.ascontiguousarray(ego_heading, dtype=np.float64),
+        *(np.ascontiguousarray(a, dtype=np.float64).reshape(g_count, s_count) for a in ego_trig),
         float(ego_half[0]),
         float(ego_half[1]),
         agent_center,
-        np.ascontiguousarray(agent_heading, dtype=np.float64),
+        *(np.ascontiguousarray(a, dtype=np.float64).reshape(s_count, n_count) for a in agent_trig),
         np.ascontiguousarray(agent_half, dtype=np.float64),
         agent_valid,
         agent_boxes(agent_center, agent_valid) if agent_box is None else agent_box,
@@ -76,9 +83,9 @@ def agent_boxes(agent_center, agent_valid):
 
 
 @njit(cache=True)
-def _candidate_pairs(ego_center, ego_heading, ego_hl, ego_hw, agent_center, agent_heading, agent_half, agent_valid,
+def _candidate_pairs(ego_center, ego_cos, ego_sin, ego_hl, ego_hw, agent_center, agent_cos, agent_sin, agent_half, agent_valid,
                      agent_box, margin):
-    g_count, s_count = ego_heading.shape
+    g_count, s_count = ego_cos.shape
     n_count = agent_half.shape[0]
     ego_radius = math.sqrt(ego_hl * ego_hl + ego_hw * ego_hw)
     reach = np.empty(n_count)
@@ -126,7 +133,7 @@ def _candidate_pairs(ego_center, ego_heading, ego_hl, ego_hw, agent_center, agen
             if near_start[s] == near_start[s + 1]:
                 continue
             ex, ey = ego_center[g, s, 0], ego_center[g, s, 1]
-            c, sn = math.cos(ego_heading[g, s]), math.sin(ego_heading[g, s])
+            c, sn = ego_cos[g, s], ego_sin[g, s]
             for k in range(near_start[s], near_start[s + 1]):
                 n = near[k]
                 dx, dy = agent_center[s, n, 0] - ex, agent_center[s, n, 1] - ey
@@ -134,7 +141,7 @@ def _candidate_pairs(ego_center, ego_heading, ego_hl, ego_hw, agent_center, agen
                 if dx * dx + dy * dy > reach[n] * reach[n]:
                     continue
                 # (3) separating axes: the ego's two, then the agent's two.
-                ca, sa = math.cos(agent_heading[s, n]), math.sin(agent_heading[s, n])
+                ca, sa = agent_cos[s, n], agent_sin[s, n]
                 a_hl, a_hw = agent_half[n, 0], agent_half[n, 1]
                 cr, sr = abs(c * ca + sn * sa), abs(sn * ca - c * sa)  # |cos|, |sin| of the relative heading
                 if abs(dx * c + dy * sn) > ego_hl + a_hl * cr + a_hw * sr + margin:

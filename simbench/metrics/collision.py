@@ -120,7 +120,8 @@ def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_o
     """NC per proposal, over all states of ``rollout`` (state t reads agent frame t)."""
     g_count, t_count = rollout.states.shape[:2]
     center = rollout.center
-    g, t, n = index.candidates(center[..., :2], center[..., 2], _all_frames(t_count), agent_mask(index, drop_initial_overlaps))
+    g, t, n = index.candidates(center[..., :2], center[..., 2], _all_frames(t_count), agent_mask(index, drop_initial_overlaps),
+                               (rollout.cos_heading, rollout.sin_heading))
     if len(g) == 0:
         return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
     at_fault, penalty = classify_contacts(rollout, index, g, t, n)

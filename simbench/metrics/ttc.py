@@ -32,9 +32,9 @@ def time_to_collision(
     """TTC per proposal over states ``0 .. T-1-truncate`` (v1.1: 0; v2.2: 9, its observation ending at 4 s)."""
     g_count, t_count = rollout.states.shape[:2]
     times, offsets, frames = _slots(max(t_count - truncate, 0))
-    center, heading, speed = _shifted_boxes(rollout.center, rollout.speed, rollout.cos_heading, rollout.sin_heading, times,
-                                            offsets, STEP)
-    g, s, n = index.candidates(center, heading, frames, agent_mask(index, drop_initial_overlaps))
+    center, heading, speed, cos, sin = _shifted_boxes(rollout.center, rollout.speed, rollout.cos_heading, rollout.sin_heading,
+                                                      times, offsets, STEP)
+    g, s, n = index.candidates(center, heading, frames, agent_mask(index, drop_initial_overlaps), (cos, sin))
     keep, infraction, side = _classify(g, s, n, speed, times, frames, rollout.states, rollout.cos_heading, rollout.sin_heading,
                                        rollout.non_drivable, index.scene.agents.center, STOPPED_SPEED, AHEAD_ANGLE, BEHIND_ANGLE)
     if len(keep) == 0:
@@ -87,11 +87,14 @@ def _slots(evaluated: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 @njit(cache=True)
 def _shifted_boxes(center, speed, c, s, times, offsets, step):
     """Per slot, the box centre moved ``speed * offset * step`` along the heading ``(G, S, 2)``, its heading
-    ``(G, S)`` and the speed ``(G, S)``: the numpy formulation's operations in its order (bit-identical)."""
+    ``(G, S)``, the speed ``(G, S)`` and the heading's cos and sin ``(G, S)``: the numpy formulation's
+    operations in its order (bit-identical)."""
     g_count, s_count = center.shape[0], len(times)
     out_center = np.empty((g_count, s_count, 2))
     out_heading = np.empty((g_count, s_count))
     out_speed = np.empty((g_count, s_count))
+    out_cos = np.empty((g_count, s_count))
+    out_sin = np.empty((g_count, s_count))
     for g in range(g_count):
         for k in range(s_count):
             t = times[k]
@@ -101,4 +104,5 @@ def _shifted_boxes(center, speed, c, s, times, offsets, step):
             out_center[g, k, 1] = center[g, t, 1] + distance * s[g, t]
             out_heading[g, k] = center[g, t, 2]
             out_speed[g, k] = v
-    return out_center, out_heading, out_speed
+            out_cos[g, k], out_sin[g, k] = c[g, t], s[g, t]
+    return out_center, out_heading, out_speed, out_cos, out_sin

@@ -80,21 +80,28 @@ class SceneIndex:
         return (v.length, v.width)
 
     def candidates(
-        self, ego_center: np.ndarray, ego_heading: np.ndarray, frames: np.ndarray, agent_mask: np.ndarray | None = None
+        self,
+        ego_center: np.ndarray,
+        ego_heading: np.ndarray,
+        frames: np.ndarray,
+        agent_mask: np.ndarray | None = None,
+        ego_trig: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Broad-phase ``(g, s, n)`` triples that can touch, sorted by g, then s, then n.
 
-        ``ego_center`` (G, S, 2) and ``ego_heading`` (G, S) are ego boxes; slot s reads agent frame
-        ``frames[s]``. Slots past the last agent frame see no agents. ``agent_mask`` (N,) drops agents.
+        ``ego_center`` (G, S, 2) and ``ego_heading`` (G, S) are ego boxes (``ego_trig``: the cos and sin of the
+        headings, where the caller has them); slot s reads agent frame ``frames[s]``. Slots past the last agent
+        frame see no agents. ``agent_mask`` (N,) drops agents.
         """
         length, width = self.ego_size
-        center, heading, valid, box = self._agents_at(frames, agent_mask)
-        return candidate_pairs(ego_center, ego_heading, (length / 2, width / 2), center, heading, self.agent_half, valid, box)
+        center, heading, valid, box, cos, sin = self._agents_at(frames, agent_mask)
+        return candidate_pairs(ego_center, ego_heading, (length / 2, width / 2), center, heading, self.agent_half, valid, box,
+                               ego_trig, (cos, sin))
 
     def _agents_at(self, frames: np.ndarray, agent_mask: np.ndarray | None) -> tuple[np.ndarray, ...]:
         """Agent centres ``(S, N, 2)``, headings ``(S, N)`` and validity ``(S, N)`` in the frame each slot reads,
-        and each agent's box around its valid centres ``(N, 4)`` (read-only, contiguous), computed once per
-        (frames, agent_mask) and kept."""
+        each agent's box around its valid centres ``(N, 4)``, and the cos and sin of the headings (read-only,
+        contiguous), computed once per (frames, agent_mask) and kept."""
         frames = np.asarray(frames, dtype=np.int64)
         key = (frames.tobytes(), None if agent_mask is None else np.asarray(agent_mask, dtype=bool).tobytes())
         hit = self._frames_memo.get(key)
@@ -107,7 +114,7 @@ class SceneIndex:
         if agent_mask is not None:
             valid = valid & agent_mask[None, :]
         center, heading, valid = (np.ascontiguousarray(a) for a in (agents.center[f], agents.heading[f], valid))
-        hit = (center, heading, valid, agent_boxes(center, valid))
+        hit = (center, heading, valid, agent_boxes(center, valid), self.agent_cos[f], self.agent_sin[f])
         for a in hit:
             a.setflags(write=False)
         if len(self._frames_memo) < 16:  # a handful of slot layouts per preset; bounded all the same

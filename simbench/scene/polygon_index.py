@@ -63,8 +63,9 @@ class PolygonIndex:
         # Within a cell, the largest triangles first: a point inside is found in fewer tests (detailed outlines
         # fan into many slivers per cell). Every query's answer is independent of this order.
         u, v = triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]
-        area = np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])  # twice the area
-        order = np.lexsort((-area[tri], cell_id))
+        rank = np.empty(len(triangles), np.int64)
+        rank[np.argsort(-np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]), kind="stable")] = np.arange(len(triangles))
+        order = np.argsort(cell_id * len(triangles) + rank[tri])  # unique keys: one order, whatever the sort
         cell_start = np.zeros(shape[0] * shape[1] + 1, dtype=np.int64)
         np.add.at(cell_start, cell_id + 1, 1)
         index = PolygonIndex(

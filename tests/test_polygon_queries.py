@@ -90,10 +90,10 @@ def test_queries_answer_alike_before_and_after_the_raster_is_filled_in(which):
     quads = points[: len(points) // 4 * 4].reshape(-1, 4, 2)
     mask = np.arange(index.num_polygons) % 2 == 0
     before = index.contains_any(points), index.contains_any(points, mask), index.straddles(quads)
-    assert (index.cell_inside == polygon_index.UNKNOWN).all()  # not filled in for an index queried a few times
+    assert index._raster_state[1] is polygon_index.NO_RASTER  # not built for an index queried a few times
     for _ in range(polygon_index.RASTER_AFTER):
         after = index.contains_any(points), index.contains_any(points, mask), index.straddles(quads)
-    assert (index.cell_inside >= 0).sum() > 100
+    assert (index._raster_state[1] >= 0).sum() > 100
     for b, a in zip(before, after):
         assert np.array_equal(b, a)
 
@@ -104,7 +104,7 @@ def test_cells_the_raster_decides_hold_what_it_says(which):
     for _ in range(polygon_index.RASTER_AFTER):
         new.contains_any(np.zeros((1, 2)))
     ny = 2 * new.shape[1]
-    code = new.cell_inside
+    code = new._raster_state[1]
     decided = np.flatnonzero(code != polygon_index.UNKNOWN)
     assert len(decided) > 100 and (code >= 0).sum() > 100 and (code == polygon_index.HELD_BY_NONE).any()
     rng = np.random.default_rng(1)

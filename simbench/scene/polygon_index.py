@@ -19,6 +19,9 @@ from numba import njit
 
 from simbench.scene.record import Ragged
 
+NO_RASTER = np.full(1, -1, np.int64)  # the raster before it is built: every cell UNKNOWN
+NO_RASTER.setflags(write=False)
+
 
 @dataclass(frozen=True, slots=True)
 class PolygonIndex:
@@ -34,11 +37,10 @@ class PolygonIndex:
     shape: tuple[int, int]
     cell_start: np.ndarray  # (nx * ny + 1,) CSR offsets into cell_triangles
     cell_triangles: np.ndarray
-    #: (2 nx * 2 ny,) per half-size cell of the same grid: the one polygon holding all of it (no other polygon
-    #: reaches into it), or HELD_BY_NONE / HELD_BY_SEVERAL where that holds for all of it, else UNKNOWN (an
-    #: outline crosses it, or the raster is not filled in yet: see :meth:`_raster`)
-    cell_inside: np.ndarray
-    _queries: list = field(default_factory=lambda: [0], repr=False, compare=False)
+    #: [queries so far, raster]: the raster, once filled in (:meth:`_raster`), holds per half-size cell of the
+    #: same grid the one polygon holding all of it (no other polygon reaches into it), or HELD_BY_NONE /
+    #: HELD_BY_SEVERAL where that holds for all of it, else UNKNOWN (an outline crosses it)
+    _raster_state: list = field(default_factory=lambda: [0, NO_RASTER], repr=False, compare=False)
 
     @staticmethod
     def build(polygons: Ragged, cell: float = 2.0) -> "PolygonIndex":
@@ -46,8 +48,7 @@ class PolygonIndex:
         edges = _half_planes(triangles)
         if len(triangles) == 0:
             empty = np.zeros(2, np.int64)
-            return PolygonIndex(triangles, boundary, edges, owner, len(polygons), np.zeros(2), cell, (1, 1), empty[:2], empty[:0],
-                                np.full(1, UNKNOWN, np.int64))
+            return PolygonIndex(triangles, boundary, edges, owner, len(polygons), np.zeros(2), cell, (1, 1), empty[:2], empty[:0])
         lo = triangles.min(axis=(0, 1)) - cell
         hi = triangles.max(axis=(0, 1)) + cell
         shape = tuple(int(v) for v in np.ceil((hi - lo) / cell).astype(np.int64) + 1)
@@ -60,19 +61,12 @@ class PolygonIndex:
         cx = t_lo[tri, 0] + local // span[tri, 1]
         cy = t_lo[tri, 1] + local % span[tri, 1]
         cell_id = cx * shape[1] + cy
-        # Within a cell, the largest triangles first: a point inside is found in fewer tests (detailed outlines
-        # fan into many slivers per cell). Every query's answer is independent of this order.
-        u, v = triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]
-        rank = np.empty(len(triangles), np.int64)
-        rank[np.argsort(-np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]), kind="stable")] = np.arange(len(triangles))
-        order = np.argsort(cell_id * len(triangles) + rank[tri])  # unique keys: one order, whatever the sort
+        order = np.argsort(cell_id, kind="stable")
         cell_start = np.zeros(shape[0] * shape[1] + 1, dtype=np.int64)
         np.add.at(cell_start, cell_id + 1, 1)
-        index = PolygonIndex(
-            triangles, boundary, edges, owner, len(polygons), lo, float(cell), shape, np.cumsum(cell_start), tri[order],
-            np.full(4 * shape[0] * shape[1], UNKNOWN, np.int64),
+        return PolygonIndex(
+            triangles, boundary, edges, owner, len(polygons), lo, float(cell), shape, np.cumsum(cell_start), tri[order]
         )
-        return index
 
     def contains(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Unique ``(point_index, polygon_index)`` pairs with the point strictly inside the polygon.
@@ -101,14 +95,15 @@ class PolygonIndex:
         return _straddles(quads, self._raster(), *self._grid())
 
     def _raster(self) -> np.ndarray:
-        """:attr:`cell_inside`, filled in on this index's ``RASTER_AFTER``-th query: an index queried a few
-        times (a scene scored once) does not pay for it, one queried thousands of times (a reward service's
-        scene) saves most of its triangle tests. Filled in place with final values only, so a query running
-        meanwhile in another thread reads a cell as UNKNOWN (and tests triangles) or as decided, never wrong."""
-        self._queries[0] += 1
-        if self._queries[0] == RASTER_AFTER:
-            np.copyto(self.cell_inside, _inside_cells(self))
-        return self.cell_inside
+        """The raster of cells wholly inside one polygon, built on this index's ``RASTER_AFTER``-th query (before:
+        ``NO_RASTER``, which the queries read as "test the triangles"): an index queried a few times (a scene scored
+        once) does not pay for it, one queried thousands of times (a reward service's scene) skips most of its
+        triangle tests. Built whole, then published with one assignment: safe under threads."""
+        state = self._raster_state
+        state[0] += 1
+        if state[0] == RASTER_AFTER:
+            state[1] = _inside_cells(self)
+        return state[1]
 
     def _grid(self) -> tuple:
         return (self.origin, self.cell, self.shape[0], self.shape[1], self.cell_start, self.cell_triangles, self.triangles,
@@ -158,7 +153,8 @@ def _contains_any(points, mask, cell_inside, origin, cell, nx, ny, cell_start, c
         c = _cell_of(points[p, 0], points[p, 1], origin, cell, nx, ny)
         if c < 0:
             continue
-        holder = cell_inside[_cell_of(points[p, 0], points[p, 1], origin, cell / 2.0, 2 * nx, 2 * ny)]
+        holder = UNKNOWN if len(cell_inside) == 1 else cell_inside[_cell_of(points[p, 0], points[p, 1], origin, cell / 2.0,
+                                                                             2 * nx, 2 * ny)]
         if holder >= 0 and mask[holder]:
             out[p] = True
             continue
@@ -211,7 +207,7 @@ def _straddles(quads, cell_inside, origin, cell, nx, ny, cell_start, cell_triang
             c = _cell_of(x, y, origin, cell, nx, ny)
             if c < 0:
                 continue
-            sole = cell_inside[_cell_of(x, y, origin, cell / 2.0, 2 * nx, 2 * ny)]
+            sole = UNKNOWN if len(cell_inside) == 1 else cell_inside[_cell_of(x, y, origin, cell / 2.0, 2 * nx, 2 * ny)]
             if sole == HELD_BY_NONE:
                 continue
             if sole >= 0:
@@ -254,13 +250,13 @@ def _straddles(quads, cell_inside, origin, cell, nx, ny, cell_start, cell_triang
 
 
 OUTLINE_MARGIN = 1e-6  # [m] an outline edge this close to a cell (far above rounding) counts as in it
-RASTER_AFTER = 4  # queries of an index before its raster is filled in (one scoring call makes 1-3 per index)
-# cell_inside's codes besides a polygon index
+RASTER_AFTER = 4  # queries of an index before its raster is built (one scoring call makes 1-3 per index)
+# the raster's codes besides a polygon index
 UNKNOWN, HELD_BY_SEVERAL, HELD_BY_NONE = -1, -2, -3
 
 
 def _inside_cells(index: PolygonIndex) -> np.ndarray:
-    """:attr:`PolygonIndex.cell_inside` filled in, on half-size cells (a finer raster than the triangles' grid
+    """The raster of :meth:`PolygonIndex._raster`, on half-size cells (a finer raster than the triangles' grid
     pays for itself: most query points fall in a cell it decides)."""
     nx, ny = 2 * index.shape[0], 2 * index.shape[1]
     out = np.full(nx * ny, HELD_BY_NONE, np.int64)

@@ -3,7 +3,8 @@
 NC and TTC walk contacts in time order per proposal: a contact that is not an infraction puts the
 agent on that proposal's ignore list; an infraction lowers the proposal's value. Walking the
 candidates in that order lets the exact FCL test be skipped for everything that can no longer
-change the result: candidates of a proposal already at its lowest value, and of ignored agents.
+change the result: candidates of a proposal already at its lowest value, of ignored agents, and of
+agents already hit (their later contacts carry the same penalty, after the first infraction step).
 The boxes are posed only for the pairs FCL tests (a few per call), not for every candidate.
 """
 
@@ -32,7 +33,8 @@ def sweep_contacts(
     """Value ``(G,)`` (1 without infractions, else the minimum ``penalty``) and the first infraction step ``(G,)``.
 
     Candidates ``(K,)`` must be sorted by proposal ``g`` then by the order in which NAVSIM visits
-    them; ``step`` is the state index reported as first violation. Per candidate: the agent ``agent``
+    them; ``step`` is the state index reported as first violation; ``penalty`` is the same for all candidates
+    of one agent (NC: 0.5 for a static object, else 0). Per candidate: the agent ``agent``
     in agent frame ``frame``, and the ego box (centre ``ego_xy`` ``(K, 2)``, cos and sin of its heading).
     """
     value = [1.0] * num_proposals
@@ -64,8 +66,11 @@ def sweep_contacts(
         _pose(ob, rotation, translation, agent_cos[fk, nk], agent_sin[fk, nk], agent_xy[fk, nk, 0], agent_xy[fk, nk, 1])
         if fcl.collide(ego, ob, request, fcl.CollisionResult()) == 0:
             continue
+        # Either way this agent is done for this proposal: a contact that is no infraction puts it on the ignore
+        # list, and after an infraction its later ones cannot change the result (a penalty is the agent's own,
+        # the first step is set).
+        ignored.add(nk)
         if not infraction_list[k]:
-            ignored.add(nk)
             continue
         value[gk] = min(value[gk], penalty_list[k])
         if first[gk] == NO_VIOLATION:

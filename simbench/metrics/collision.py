@@ -69,14 +69,21 @@ def _segment_hits_box(ax, ay, bx, by, cx, cy, c, s, half_length, half_width):
 
 
 @njit(cache=True, error_model="numpy")
-def _classify(g, t, n, speed, states, c_ego, s_ego, corners, non_drivable, static, first_speed, agent_center, c_agent,
+def _classify(g, t, n, speed, states, center, c_ego, s_ego, corners, non_drivable, static, first_speed, agent_center, c_agent,
               s_agent, length, width, stopped_speed, behind_angle):
-    """Per candidate: at fault by every rule but the lane test, and whether it is lateral (the lane test decides)."""
+    """Per candidate: at fault by every rule but the lane test, whether it is lateral (the lane test decides),
+    NC's value for an at-fault hit, and the ego box (centre ``(K, 2)``, cos and sin of its heading)."""
     count = len(g)
     at_fault = np.zeros(count, np.bool_)
     lateral = np.zeros(count, np.bool_)
+    penalty = np.zeros(count)
+    ego_xy = np.empty((count, 2))
+    ego_cos, ego_sin = np.empty(count), np.empty(count)
     for k in range(count):
         gk, tk, nk = g[k], t[k], n[k]
+        penalty[k] = 0.5 if static[nk] else 0.0
+        ego_xy[k, 0], ego_xy[k, 1] = center[gk, tk, 0], center[gk, tk, 1]
+        ego_cos[k], ego_sin[k] = c_ego[gk, tk], s_ego[gk, tk]
         if speed[gk, tk] <= stopped_speed:
             continue  # ego stopped: never at fault
         if static[nk] or first_speed[nk] <= stopped_speed:
@@ -91,7 +98,7 @@ def _classify(g, t, n, speed, states, c_ego, s_ego, corners, non_drivable, stati
                                   length[nk] / 2.0, width[nk] / 2.0)
         at_fault[k] = front or non_drivable[gk, tk]
         lateral[k] = not front
-    return at_fault, lateral
+    return at_fault, lateral, penalty, ego_xy, ego_cos, ego_sin
 
 
 def agent_mask(index: SceneIndex, drop_initial_overlaps: bool) -> np.ndarray | None:
@@ -104,16 +111,21 @@ def classify_contacts(
 ) -> tuple[np.ndarray, np.ndarray]:
     """For candidate contacts (proposal g, state t, agent n), each ``(K,)``: whether the ego is at
     fault by the rules above, and NC's value for such a hit (0, or 0.5 for a static object)."""
+    at_fault, penalty, _ = _classified(rollout, index, g, t, n)
+    return at_fault, penalty
+
+
+def _classified(rollout: EgoRollout, index: SceneIndex, g: np.ndarray, t: np.ndarray, n: np.ndarray) -> tuple:
+    """:func:`classify_contacts`, and the candidates' ego boxes (centres, cos, sin) for the sweep."""
     agents = index.scene.agents
-    static = index.agent_static
-    at_fault, lateral = _classify(
-        g, t, n, rollout.speed, rollout.states, rollout.cos_heading, rollout.sin_heading, rollout.corners,
-        rollout.non_drivable, static, index.agent_first_speed, agents.center, index.agent_cos, index.agent_sin,
+    at_fault, lateral, penalty, *boxes = _classify(
+        g, t, n, rollout.speed, rollout.states, rollout.center, rollout.cos_heading, rollout.sin_heading, rollout.corners,
+        rollout.non_drivable, index.agent_static, index.agent_first_speed, agents.center, index.agent_cos, index.agent_sin,
         agents.length, agents.width, STOPPED_SPEED, BEHIND_ANGLE,
     )
     if lateral.any():
         at_fault[lateral] |= rollout.multiple_lanes_at(g[lateral], t[lateral])
-    return at_fault, np.where(static[n], 0.5, 0.0)
+    return at_fault, penalty, boxes
 
 
 def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_overlaps: bool = False) -> MetricResult:
@@ -124,9 +136,8 @@ def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_o
                                (rollout.cos_heading, rollout.sin_heading))
     if len(g) == 0:
         return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
-    at_fault, penalty = classify_contacts(rollout, index, g, t, n)
-    value, first = sweep_contacts(index, g_count, g, t, n, t, center[g, t, :2], rollout.cos_heading[g, t],
-                                  rollout.sin_heading[g, t], at_fault, penalty)
+    at_fault, penalty, (ego_xy, ego_cos, ego_sin) = _classified(rollout, index, g, t, n)
+    value, first = sweep_contacts(index, g_count, g, t, n, t, ego_xy, ego_cos, ego_sin, at_fault, penalty)
     return MetricResult(value, first)
 
 

@@ -35,42 +35,50 @@ def time_to_collision(
     center, heading, speed, cos, sin = _shifted_boxes(rollout.center, rollout.speed, rollout.cos_heading, rollout.sin_heading,
                                                       times, offsets, STEP)
     g, s, n = index.candidates(center, heading, frames, agent_mask(index, drop_initial_overlaps), (cos, sin))
-    keep, infraction, side = _classify(g, s, n, speed, times, frames, rollout.states, rollout.cos_heading, rollout.sin_heading,
-                                       rollout.non_drivable, index.scene.agents.center, STOPPED_SPEED, AHEAD_ANGLE, BEHIND_ANGLE)
-    if len(keep) == 0:
+    g, t, n, frame, ego_xy, ego_cos, ego_sin, infraction, side = _classify(
+        g, s, n, speed, times, frames, center, cos, sin, rollout.states, rollout.non_drivable, index.scene.agents.center,
+        STOPPED_SPEED, AHEAD_ANGLE, BEHIND_ANGLE,
+    )
+    if len(g) == 0:
         return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
-    g, s, n = g[keep], s[keep], n[keep]
-    t = times[s]
     if side.any():  # only these need the area tests
         infraction[side] |= rollout.multiple_lanes_at(g[side], t[side]) | rollout.rear_axle_in_intersection_at(g[side], t[side])
-    value, first = sweep_contacts(index, g_count, g, t, n, frames[s], center[g, s], rollout.cos_heading[g, t],
-                                  rollout.sin_heading[g, t], infraction, np.zeros(len(g)))
+    value, first = sweep_contacts(index, g_count, g, t, n, frame, ego_xy, ego_cos, ego_sin, infraction, np.zeros(len(g)))
     return MetricResult(value, first)
 
 
 @njit(cache=True, error_model="numpy")
-def _classify(g, s, n, speed, times, frames, states, c_ego, s_ego, non_drivable, agent_center, stopped_speed, ahead_angle,
-              behind_angle):
-    """The candidates with the ego moving (a stopped ego's hits are skipped, not excused), as positions into
-    (g, s, n); per kept candidate, an infraction by every rule but the area tests, and whether it is to the
-    side (neither ahead nor behind: the area tests decide)."""
+def _classify(g, s, n, speed, times, frames, center, c_slot, s_slot, states, non_drivable, agent_center, stopped_speed,
+              ahead_angle, behind_angle):
+    """The candidates (g, slot s, n) with the ego moving (a stopped ego's hits are skipped, not excused), as
+    (g, state t, n, agent frame, the ego box's centre, cos and sin); per kept candidate, an infraction by every
+    rule but the area tests, and whether it is to the side (neither ahead nor behind: the area tests decide)."""
+    count = 0
     keep = np.empty(len(g), np.int64)
+    out_t, out_frame = np.empty(len(g), np.int64), np.empty(len(g), np.int64)
     infraction = np.empty(len(g), np.bool_)
     side = np.empty(len(g), np.bool_)
-    count = 0
     for k in range(len(g)):
         gk, sk, nk = g[k], s[k], n[k]
         if not speed[gk, sk] >= stopped_speed:
             continue
         t, f = times[sk], frames[sk]
-        angle = _relative_angle(states[gk, t, 0], states[gk, t, 1], c_ego[gk, t], s_ego[gk, t], agent_center[f, nk, 0],
+        angle = _relative_angle(states[gk, t, 0], states[gk, t, 1], c_slot[gk, sk], s_slot[gk, sk], agent_center[f, nk, 0],
                                 agent_center[f, nk, 1])
         ahead, behind = angle < ahead_angle, angle > behind_angle
-        keep[count] = k
+        keep[count], out_t[count], out_frame[count] = k, t, f
         infraction[count] = ahead or (non_drivable[gk, t] and not behind)
         side[count] = not ahead and not behind
         count += 1
-    return keep[:count], infraction[:count], side[:count]
+    keep = keep[:count]
+    ego_xy = np.empty((count, 2))
+    ego_cos, ego_sin = np.empty(count), np.empty(count)
+    for i in range(count):
+        gk, sk = g[keep[i]], s[keep[i]]
+        ego_xy[i, 0], ego_xy[i, 1] = center[gk, sk, 0], center[gk, sk, 1]
+        ego_cos[i], ego_sin[i] = c_slot[gk, sk], s_slot[gk, sk]
+    return (g[keep], out_t[:count], n[keep], out_frame[:count], ego_xy, ego_cos, ego_sin, infraction[:count],
+            side[:count])
 
 
 @lru_cache(maxsize=8)

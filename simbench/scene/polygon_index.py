@@ -37,9 +37,9 @@ class PolygonIndex:
     shape: tuple[int, int]
     cell_start: np.ndarray  # (nx * ny + 1,) CSR offsets into cell_triangles
     cell_triangles: np.ndarray
-    #: [queries so far, raster]: the raster, once filled in (:meth:`_raster`), holds per half-size cell of the
-    #: same grid the one polygon holding all of it (no other polygon reaches into it), or HELD_BY_NONE /
-    #: HELD_BY_SEVERAL where that holds for all of it, else UNKNOWN (an outline crosses it)
+    #: [queries so far, raster, (all-True mask)]: the raster, once built (:meth:`_raster`), holds per half-size
+    #: cell of the same grid the one polygon holding all of it (no other polygon reaches into it), or
+    #: HELD_BY_NONE / HELD_BY_SEVERAL where that holds for all of it, else UNKNOWN (an outline crosses it)
     _raster_state: list = field(default_factory=lambda: [0, NO_RASTER], repr=False, compare=False)
 
     @staticmethod
@@ -83,7 +83,7 @@ class PolygonIndex:
         points = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
         if len(self.cell_triangles) == 0 or len(points) == 0:
             return np.zeros(len(points), dtype=bool)
-        mask = np.ones(self.num_polygons, bool) if polygon_mask is None else np.ascontiguousarray(polygon_mask, dtype=bool)
+        mask = self._all_polygons() if polygon_mask is None else np.ascontiguousarray(polygon_mask, dtype=bool)
         return _contains_any(points, mask, self._raster(), *self._grid())
 
     def straddles(self, quads: np.ndarray) -> np.ndarray:
@@ -104,6 +104,15 @@ class PolygonIndex:
         if state[0] == RASTER_AFTER:
             state[1] = _inside_cells(self)
         return state[1]
+
+    def _all_polygons(self) -> np.ndarray:
+        """A read-only all-True polygon mask, made once."""
+        state = self._raster_state
+        if len(state) == 2:
+            mask = np.ones(self.num_polygons, bool)
+            mask.setflags(write=False)
+            state.append(mask)
+        return state[2]
 
     def _grid(self) -> tuple:
         return (self.origin, self.cell, self.shape[0], self.shape[1], self.cell_start, self.cell_triangles, self.triangles,

@@ -21,8 +21,7 @@ import numpy as np
 from rewards.advantages import ADVANTAGES, group_advantages
 from rewards.errors import RewardInputError, UnknownScene
 from rewards.specs import RewardSpec, reward_spec
-from simbench import STEP, PreparedScene, Preset, SceneCache, Scores
-from simbench.scoring import score_prepared
+from simbench import STEP, PreparedScene, Preset, SceneCache, Scores, score_prepared
 
 NUM_POSES = 8  # NAVSIM's plan: 8 rear-axle poses at 0.5 s
 POSE_INTERVAL = 0.5  # [s]

@@ -37,15 +37,17 @@ from pathlib import Path
 import httpx
 import msgpack
 import numpy as np
+import orjson
 
 sys.path.insert(0, os.path.dirname(__file__))
 from bench_rewards import representative_cache  # noqa: E402
 from scenes import road_plans  # noqa: E402
 
 from rewards.client import AsyncRewardClient, RewardClient  # noqa: E402
-from rewards.protocol import encode_array, parse_json_request, parse_msgpack_request, response_body  # noqa: E402
+from rewards.protocol import encode_array, json_answer, parse_json_request, parse_msgpack_request, response_body  # noqa: E402
 
 B, G_LARGE, G_GRPO, CLIENTS = 8, 64, 3, 16
+NUMPY = orjson.OPT_SERIALIZE_NUMPY  # how RewardClient writes a JSON body
 TICK = os.sysconf("SC_CLK_TCK")
 _LENGTH = re.compile(rb"content-length:\s*(\d+)", re.I)
 
@@ -269,9 +271,9 @@ def serialisation_ms(scorer, plans: np.ndarray) -> dict:
         return 1e3 * float(np.median(timed(fn, 0.3)))
 
     return {
-        "json request encode": ms(lambda: json.dumps({"scene_ids": ids, "trajectories": plans.tolist()})),
+        "json request encode": ms(lambda: orjson.dumps({"scene_ids": ids, "trajectories": plans}, option=NUMPY)),
         "json request parse": ms(lambda: parse_json_request(as_json, 10**6)),
-        "json answer encode": ms(lambda: json.dumps(answer)),
+        "json answer encode": ms(lambda: json_answer(batch.rewards, batch.advantages, batch.sub_scores, batch.first_violation_s)),
         "msgpack request encode": ms(lambda: msgpack.packb({"scene_ids": ids, "trajectories": encode_array(plans)})),
         "msgpack request parse": ms(lambda: parse_msgpack_request(as_msgpack, 10**6)),
         "msgpack answer encode": ms(lambda: msgpack.packb(answer)),

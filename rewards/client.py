@@ -17,6 +17,7 @@ from collections.abc import Mapping, Sequence
 import httpx
 import msgpack
 import numpy as np
+import orjson
 
 from rewards.protocol import JSON, MSGPACK, RewardResult, encode_array, result_from_body
 
@@ -50,7 +51,10 @@ class _Base:
         if self.binary:
             body = msgpack.packb(fields | {"trajectories": encode_array(plans)})
             return body, {"Content-Type": MSGPACK, "Accept": MSGPACK}
-        return json.dumps(fields | {"trajectories": plans.tolist()}).encode(), {"Content-Type": JSON}
+        # orjson writes the array itself: json.dumps of plans.tolist() costs ~9 ms at B = 8, G = 64, orjson ~0.3 ms.
+        # A non-finite number goes as null, which the server refuses naming its field, as it refuses NaN.
+        body = orjson.dumps(fields | {"trajectories": np.ascontiguousarray(plans)}, option=orjson.OPT_SERIALIZE_NUMPY)
+        return body, {"Content-Type": JSON}
 
     def _delay(self, attempt: int, response: httpx.Response | None) -> float:
         after = response.headers.get("retry-after", "") if response is not None else ""
@@ -63,7 +67,7 @@ class _Base:
         if response.headers.get("content-type", "").startswith(MSGPACK):
             body = msgpack.unpackb(response.content)
         else:
-            body = response.json()
+            body = orjson.loads(response.content)
         return result_from_body(body) if path == "/v1/rewards" else body
 
 

@@ -17,7 +17,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from rewards.metrics import ServerMetrics
 from rewards.pool import ScoringFailed, ServiceUnavailable
-from rewards.protocol import ProtocolError, field_path
+from rewards.protocol import JSON, MSGPACK, ProtocolError, field_path
 
 ENDPOINTS = ("/v1/rewards", "/get_reward", "/v1/scenes", "/health", "/metrics", "/docs", "/openapi.json", "/redoc")
 OPEN_PATHS = ("/health",)  # the only endpoint that needs no token
@@ -27,6 +27,22 @@ def error_response(status: int, kind: str, field: str, detail: str, headers: dic
     return JSONResponse({"error": kind, "field": field, "detail": detail}, status_code=status, headers=headers)
 
 
+def refusal(e: ProtocolError | ServiceUnavailable | ScoringFailed, metrics: ServerMetrics) -> JSONResponse:
+    """The answer to a request the scoring path refused, counted in ``metrics`` by kind."""
+    if isinstance(e, ProtocolError):
+        status, kind, field, detail, headers = e.status, e.kind, e.field, e.detail, None
+    elif isinstance(e, ServiceUnavailable):
+        status, kind, field, detail = 503, e.kind, "service", e.detail
+        headers = {"Retry-After": f"{max(1, round(e.retry_after))}"}
+    else:
+        status, kind, field, detail, headers = 500, "internal", "service", str(e), None
+    metrics.errors.inc(kind=kind)
+    return error_response(status, kind, field, detail, headers)
+
+
+REFUSED = (ProtocolError, ServiceUnavailable, ScoringFailed)  # what the scoring path raises for :func:`refusal`
+
+
 def add_error_handlers(app: FastAPI, metrics: ServerMetrics) -> None:
     """Every refusal as ``{"error", "field", "detail"}``, counted in ``metrics`` by kind."""
 
@@ -34,9 +50,8 @@ def add_error_handlers(app: FastAPI, metrics: ServerMetrics) -> None:
         metrics.errors.inc(kind=kind)
         return error_response(status, kind, field, detail, headers)
 
-    @app.exception_handler(ProtocolError)
-    async def protocolerror_response(request, e: ProtocolError):
-        return counted(e.status, e.kind, e.field, e.detail)
+    for kind in REFUSED:
+        app.add_exception_handler(kind, lambda request, e: refusal(e, metrics))
 
     @app.exception_handler(RequestValidationError)
     async def validationerror_response(request, e: RequestValidationError):
@@ -44,14 +59,6 @@ def add_error_handlers(app: FastAPI, metrics: ServerMetrics) -> None:
         loc = tuple(first.get("loc", ()))
         loc = loc[1:] if loc and loc[0] in ("body", "query", "path", "header") and len(loc) > 1 else loc
         return counted(422, "invalid", field_path(loc), str(first.get("msg", "invalid")))
-
-    @app.exception_handler(ServiceUnavailable)
-    async def unavailable(request, e: ServiceUnavailable):
-        return counted(503, e.kind, "service", e.detail, {"Retry-After": f"{max(1, round(e.retry_after))}"})
-
-    @app.exception_handler(ScoringFailed)
-    async def scoring_failed(request, e: ScoringFailed):
-        return counted(500, "internal", "service", str(e))
 
     @app.exception_handler(StarletteHTTPException)
     async def httperror_response(request, e: StarletteHTTPException):
@@ -122,6 +129,46 @@ class Guard:
         return error_response(413, "too_large", "body", f"at most {self.max_body} bytes (--max-body-mb), got {size}")
 
 
+class FastPath:
+    """ASGI middleware: ``POST path`` with a body of one of ``media_types`` goes straight to ``answer(body, media
+    type, accept header) -> (bytes, media type)``, past FastAPI's routing, dependency and response machinery
+    (over half of the front end's CPU for a G = 3 request). Anything else, and the OpenAPI description of the
+    endpoint, stays with the app; both paths call the same ``answer``, and refusals get :func:`refusal`."""
+
+    def __init__(self, app, path: str, media_types: tuple[str, ...], answer, metrics: ServerMetrics):
+        self.app, self.path, self.media_types, self.answer, self.metrics = app, path, media_types, answer, metrics
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http" or scope["method"] != "POST" or scope["path"] != self.path:
+            return await self.app(scope, receive, send)
+        headers = dict(scope["headers"])
+        kind = media_type(headers.get(b"content-type"))
+        if kind not in self.media_types:
+            return await self.app(scope, receive, send)
+        chunks, more = [], True
+        while more:
+            message = await receive()
+            if message["type"] == "http.disconnect":
+                return
+            chunks.append(message.get("body", b""))
+            more = message.get("more_body", False)
+        try:
+            body, answer_type = await self.answer(b"".join(chunks), kind, headers.get(b"accept", b"").decode("latin-1"))
+        except REFUSED as e:
+            return await refusal(e, self.metrics)(scope, receive, send)
+        await send({"type": "http.response.start", "status": 200,
+                    "headers": [(b"content-length", str(len(body)).encode()), (b"content-type", answer_type.encode())]})
+        await send({"type": "http.response.body", "body": body})
+
+
+def media_type(value: bytes | str | None) -> str:
+    """The media type of a Content-Type header (JSON where there is none; msgpack's aliases as ``MSGPACK``)."""
+    if value is None:
+        return JSON
+    kind = (value.decode("latin-1") if isinstance(value, bytes) else value).split(";", 1)[0].strip().lower()
+    return {"application/x-msgpack": MSGPACK, "application/vnd.msgpack": MSGPACK}.get(kind, kind)
+
+
 def _replay(body: bytes, receive):
     sent = False
 
@@ -135,4 +182,4 @@ def _replay(body: bytes, receive):
     return replay
 
 
-__all__ = ["ENDPOINTS", "OPEN_PATHS", "Guard", "add_error_handlers", "error_response"]
+__all__ = ["ENDPOINTS", "OPEN_PATHS", "FastPath", "Guard", "add_error_handlers", "error_response", "media_type", "refusal"]

@@ -166,12 +166,14 @@ class RewardPool:
         queue.size += query.size
         self._queued += query.size
         self._dispatch()
+        timer = self._loop.call_later(self.config.timeout_s, self._time_out, future)  # asyncio.wait_for costs twice as much
         try:
-            return await asyncio.wait_for(future, self.config.timeout_s)
-        except TimeoutError:
-            raise ServiceUnavailable(
-                "timeout", f"not answered within {self.config.timeout_s:g} s (the server is saturated)"
-            ) from None
+            return await future
+        finally:
+            timer.cancel()
+
+    def _time_out(self, future: asyncio.Future) -> None:
+        fail(future, ServiceUnavailable("timeout", f"not answered within {self.config.timeout_s:g} s (the server is saturated)"))
 
     def _dispatch(self) -> None:
         """Send every batch that is due to an idle worker; otherwise wake up when the oldest one falls due."""

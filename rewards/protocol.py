@@ -11,11 +11,12 @@
 Every body becomes one :class:`RewardQuery` or raises :class:`ProtocolError`, whose ``field`` names what is
 wrong (``trajectories[0][1][7][2]``) and whose ``status`` is the HTTP answer (422, or 413 past a size cap).
 JSON has no NaN or infinity, and neither do the binary bodies: they are refused the same way. This module
-needs numpy, pydantic and msgpack only (no simbench), so that a trainer's client imports it cheaply.
+needs numpy, pydantic, orjson and msgpack only (no simbench), so that a trainer's client imports it cheaply.
 """
 
 from __future__ import annotations
 
+import functools
 import io
 import math
 from collections.abc import Mapping
@@ -24,6 +25,7 @@ from typing import Annotated, Literal
 
 import msgpack
 import numpy as np
+import orjson
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 NUM_POSES = 8  # NAVSIM's plan: 8 rear-axle poses at 0.5 s
@@ -41,6 +43,10 @@ Pose = tuple[Coordinate, Coordinate, Heading]
 Plan = Annotated[list[Pose], Field(min_length=NUM_POSES, max_length=NUM_POSES)]
 Weight = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=0.0, le=1e6)]
 SceneId = Annotated[str, Field(min_length=1, max_length=512)]
+_LIMIT = np.array([MAX_COORDINATE, MAX_COORDINATE, MAX_HEADING])  # of a pose's |x|, |y|, |heading|
+_NUMBER_CHARS = b"0123456789+-.eE"  # what a JSON number is made of
+_JSON_SPACE = b" \t\n\r"  # JSON's whitespace
+_BRACKETS_TO_SPACES = bytes.maketrans(b"[]", b"  ")
 
 
 class ProtocolError(ValueError):
@@ -151,6 +157,16 @@ def validation_error(e: ValidationError, prefix: tuple = ()) -> ProtocolError:
 
 
 def parse_json_request(body: bytes, max_trajectories: int) -> RewardQuery:
+    """A JSON body: orjson and numpy when pydantic would accept it as it is (:func:`_fast_json`), else pydantic, so
+    that every refusal is pydantic's own: the same field path and message as before the fast path."""
+    fast = _fast_json(body)
+    if fast is None:
+        return parse_json_request_pydantic(body, max_trajectories)
+    return _query(*fast, max_trajectories)
+
+
+def parse_json_request_pydantic(body: bytes, max_trajectories: int) -> RewardQuery:
+    """The reference JSON parse: pydantic checks every number of the trajectories and names the first at fault."""
     try:
         request = RewardRequest.model_validate_json(body)
     except ValidationError as e:
@@ -244,12 +260,11 @@ def check_trajectories(plans: np.ndarray, b: int, max_trajectories: int, field: 
             "too_large",
         )
     plans = plans.astype(np.float64, copy=False)
-    limit = np.array([MAX_COORDINATE, MAX_COORDINATE, MAX_HEADING])
-    bad = ~(np.abs(plans) <= limit)  # NaN compares False: one pass finds both
+    bad = ~(np.abs(plans) <= _LIMIT)  # NaN compares False: one pass finds both
     if bad.any():
         index = tuple(int(i) for i in np.argwhere(bad)[0])
         value = plans[index]
-        expected = "a finite number" if not np.isfinite(value) else f"|value| <= {limit[index[-1]]:g}"
+        expected = "a finite number" if not np.isfinite(value) else f"|value| <= {_LIMIT[index[-1]]:g}"
         raise ProtocolError(f"{field}{_index(index)}", f"expected {expected}, got {value:g}")
     return plans
 
@@ -264,6 +279,29 @@ def response_body(rewards: np.ndarray, advantages: np.ndarray, sub_scores: Mappi
             k: [[None if x != x else x for x in row] for row in v.tolist()] for k, v in first_violation_s.items()
         },
     }
+
+
+def json_answer(rewards: np.ndarray, advantages: np.ndarray, sub_scores: Mapping, first_violation_s: Mapping) -> bytes:
+    """:func:`response_body` as JSON bytes, the same numbers as ``json.dumps`` of it: orjson writes the float64 arrays
+    itself (shortest round-trip form), and NaN first-violation times as null, as :func:`response_body` makes them.
+    Any other NaN, or an infinity, is a scorer bug, refused with a ValueError as ``json.dumps(allow_nan=False)`` was."""
+    for name, a in (("rewards", rewards), ("advantages", advantages), *sub_scores.items()):
+        if not np.isfinite(a).all():
+            raise ValueError(f"{name}: a NaN or infinite value in the answer")
+    for name, a in first_violation_s.items():
+        if np.isinf(a).any():
+            raise ValueError(f"first_violation_s[{name!r}]: an infinite value in the answer")
+
+    def arr(a: np.ndarray) -> np.ndarray:  # orjson takes C-contiguous native arrays only; float64 as tolist() would give
+        return np.ascontiguousarray(a, dtype=np.float64)
+
+    body = {
+        "rewards": arr(rewards),
+        "advantages": arr(advantages),
+        "sub_scores": {k: arr(v) for k, v in sub_scores.items()},
+        "first_violation_s": {k: arr(v) for k, v in first_violation_s.items()},
+    }
+    return orjson.dumps(body, option=orjson.OPT_SERIALIZE_NUMPY)
 
 
 def result_from_body(body: Mapping) -> RewardResult:
@@ -291,6 +329,71 @@ def _float_array(array: np.ndarray, field: str) -> np.ndarray:
     if array.dtype.kind not in "fiu" or array.dtype.fields is not None:
         raise ProtocolError(field, f"expected a float array, got dtype {array.dtype}")
     return array
+
+
+def _fast_json(body: bytes) -> tuple[RewardOptions, np.ndarray] | None:
+    """The options and the ``(B, G, 8, 3)`` float64 trajectories of a JSON body that pydantic would accept as it is,
+    or None: for anything else (malformed, NaN, ragged, out of bounds, a wrong type, pretty-printed) pydantic reads
+    the body again.
+
+    Pydantic validates the [B][G][8][3] numbers one Python object at a time (2.7 ms at B=8, G=64), and orjson plus
+    np.array of the nested lists still cost 2 ms (4,600 lists made, then walked). Here the trajectories' text is
+    checked in bulk instead: its brackets and commas must be exactly those of a (B, G, 8, 3) array, and orjson reads
+    the numbers between them as one flat list; orjson and pydantic read the small fields, the array cut out."""
+    span = _trajectories_span(body)
+    if span is None:
+        return None
+    start, end = span
+    try:
+        # The cut follows a "trajectories" key: the top level's, or else the null left in its place (in weights,
+        # the only map a request holds, or under a key ending in \"trajectories) fails RewardOptions below.
+        rest = orjson.loads(body[:start] + b"null" + body[end:])
+    except orjson.JSONDecodeError:
+        return None
+    if not isinstance(rest, dict) or rest.get("trajectories", 0) is not None or not isinstance(rest.get("scene_ids"), list):
+        return None
+    del rest["trajectories"]
+    plans = _plans_text(body[start:end], len(rest["scene_ids"]))
+    if plans is None or not (np.abs(plans) <= _LIMIT).all():
+        return None
+    try:
+        return RewardOptions.model_validate(rest), plans
+    except ValidationError:
+        return None
+
+
+def _trajectories_span(body: bytes) -> tuple[int, int] | None:
+    """Where the array after the first ``"trajectories":`` starts, and where the body's last ``]]]]`` ends, or None.
+    (Both searches are short for the usual body, trajectories last; a wrong cut fails the checks after it.)"""
+    key = body.find(b'"trajectories"')
+    start = body.find(b"[", key + 14) if key >= 0 else -1
+    if start < 0 or body[key + 14 : start].strip(_JSON_SPACE) != b":":
+        return None
+    end = body.rfind(b"]]]]", start)
+    return None if end < 0 else (start, end + 4)
+
+
+def _plans_text(text: bytes, b: int) -> np.ndarray | None:
+    """The ``(b, G, 8, 3)`` float64 array that JSON ``text`` spells, or None if it spells anything else."""
+    skeleton = text.translate(None, _NUMBER_CHARS + _JSON_SPACE)  # what is left of [[[[1, 2, 3], ...]]]]: [[[[,,],...]]]]
+    g, extra = divmod(len(skeleton) - 1 - 2 * b, (5 * NUM_POSES + 2) * b) if b else (0, 1)
+    if g < 1 or extra or skeleton != _skeleton(b, g):
+        return None
+    try:  # every slot between those separators one JSON number (orjson refuses "", "1 2", ".5", "01", "1e", ...)
+        numbers = orjson.loads(b"[" + text[1:-1].translate(_BRACKETS_TO_SPACES) + b"]")
+    except orjson.JSONDecodeError:
+        return None
+    if len(numbers) != b * g * NUM_POSES * 3:  # cannot differ once the skeleton matched; a guard, not a check
+        return None
+    return np.fromiter(numbers, np.float64, len(numbers)).reshape(b, g, NUM_POSES, 3)
+
+
+@functools.lru_cache(maxsize=64)
+def _skeleton(b: int, g: int) -> bytes:
+    """The brackets and commas of a compact JSON (b, g, 8, 3) array."""
+    plan = b"[" + b",".join([b"[,,]"] * NUM_POSES) + b"]"
+    group = b"[" + b",".join([plan] * g) + b"]"
+    return b"[" + b",".join([group] * b) + b"]"
 
 
 def _query_from_lists(options: RewardOptions, plans: list, max_trajectories: int) -> RewardQuery:
@@ -335,7 +438,9 @@ __all__ = [
     "decode_array",
     "encode_array",
     "field_path",
+    "json_answer",
     "parse_json_request",
+    "parse_json_request_pydantic",
     "parse_msgpack_request",
     "parse_npy_request",
     "parse_weights",

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
+import importlib.util
 import os
 import socket
 import sys
@@ -30,11 +30,12 @@ import msgpack
 import numpy as np
 from fastapi import FastAPI, Query, Request
 from fastapi.responses import JSONResponse, Response
+from starlette.datastructures import QueryParams
 
 from rewards.completion import CompletionError, completion_text, parse_completion, scene_id_of_label
 from rewards.errors import RewardInputError
 from rewards.metrics import CONTENT_TYPE, ServerMetrics
-from rewards.middleware import Guard, add_error_handlers
+from rewards.middleware import FastPath, Guard, add_error_handlers, media_type
 from rewards.pool import PoolConfig, RewardPool
 from rewards.protocol import (
     JSON,
@@ -48,6 +49,7 @@ from rewards.protocol import (
     RewardQuery,
     RewardRequest,
     RewardResponse,
+    json_answer,
     parse_json_request,
     parse_msgpack_request,
     parse_npy_request,
@@ -56,6 +58,10 @@ from rewards.protocol import (
 )
 from rewards.specs import reward_spec
 from simbench import SceneCache
+
+# uvicorn's C HTTP parser and libuv event loop where httptools and uvloop are installed (they are dependencies), its
+# pure-Python h11 and asyncio's loop otherwise; both places that start uvicorn pass these.
+UVICORN = {"http": "auto", "loop": "auto"}
 
 
 @dataclass(frozen=True, slots=True)
@@ -142,7 +148,6 @@ def create_app(config: ServerConfig) -> FastAPI:
         lifespan=lifespan,
     )
     app.state.pool, app.state.metrics, app.state.config = pool, metrics, config
-    app.add_middleware(Guard, token=config.token, max_body=config.max_body_bytes, metrics=metrics)
     add_error_handlers(app, metrics)
 
     def check_ids(ids, field: str) -> None:
@@ -162,23 +167,13 @@ def create_app(config: ServerConfig) -> FastAPI:
         metrics.trajectories.inc(query.size)
         return result
 
-    @app.post(
-        "/v1/rewards",
-        summary="Rewards and group advantages of B scenes x G plans",
-        response_model=RewardResponse,
-        responses=_ERRORS | {200: {"model": RewardResponse, "content": {MSGPACK: {}}}},
-        openapi_extra=_REWARDS_BODY,
-    )
-    async def rewards(request: Request):
-        # The query parameters (x-npy bodies only) are read by hand and declared in _REWARDS_BODY: FastAPI's
-        # parameter machinery took about a third of the front end's time per request.
-        body = await request.body()
-        kind = _media_type(request)
+    async def answer_rewards(body: bytes, kind: str, accept: str, params: QueryParams | None = None) -> tuple[bytes, str]:
+        """The answer body and its media type to a /v1/rewards request (``params``: the query, for .npy bodies)."""
         limit = config.max_request_trajectories
         if kind == NPY:
-            q = request.query_params
-            params = {"scene_ids": q.getlist("scene_ids") or None, **{k: q.get(k) for k in ("reward", "weights", "advantage")}}
-            query = parse_npy_request(body, params, limit)
+            q = QueryParams() if params is None else params
+            fields = {"scene_ids": q.getlist("scene_ids") or None, **{k: q.get(k) for k in ("reward", "weights", "advantage")}}
+            query = parse_npy_request(body, fields, limit)
         elif kind == MSGPACK:
             query = parse_msgpack_request(body, limit)
         elif kind == JSON:
@@ -188,7 +183,29 @@ def create_app(config: ServerConfig) -> FastAPI:
                 "Content-Type", f"expected {JSON}, {MSGPACK} or {NPY}, got {kind!r:.80}", 415, "unsupported_media_type"
             )
         result = await score(query)
-        return _encode(response_body(result.rewards, result.advantages, result.sub_scores, result.first_violation_s), request)
+        parts = (result.rewards, result.advantages, result.sub_scores, result.first_violation_s)
+        if MSGPACK in accept:
+            return msgpack.packb(response_body(*parts)), MSGPACK
+        return json_answer(*parts), JSON
+
+    @app.post(
+        "/v1/rewards",
+        summary="Rewards and group advantages of B scenes x G plans",
+        response_model=RewardResponse,
+        responses=_ERRORS | {200: {"model": RewardResponse, "content": {MSGPACK: {}}}},
+        openapi_extra=_REWARDS_BODY,
+    )
+    async def rewards(request: Request):
+        # JSON and msgpack bodies are answered by the FastPath middleware before they get here; this route
+        # answers .npy bodies (whose query parameters are read by hand and declared in _REWARDS_BODY) and
+        # refuses other media types, and it is what /docs describes.
+        body = await request.body()
+        answer, kind = await answer_rewards(body, media_type(request.headers.get("content-type")),
+                                            request.headers.get("accept", ""), request.query_params)
+        return Response(answer, media_type=kind)
+
+    app.add_middleware(FastPath, path="/v1/rewards", media_types=(JSON, MSGPACK), answer=answer_rewards, metrics=metrics)
+    app.add_middleware(Guard, token=config.token, max_body=config.max_body_bytes, metrics=metrics)
 
     @app.post("/get_reward", summary="OpenRLHF's remote reward model", response_model=GetRewardResponse, responses=_ERRORS)
     async def get_reward(
@@ -263,20 +280,6 @@ def _check_reward(reward: str, weights: tuple | None) -> None:
     except RewardInputError as e:
         field, _, detail = str(e).partition(": ")
         raise ProtocolError(field, detail or str(e)) from None
-
-
-def _media_type(request: Request) -> str:
-    value = request.headers.get("content-type")
-    if value is None:
-        return JSON
-    kind = value.split(";", 1)[0].strip().lower()
-    return {"application/x-msgpack": MSGPACK, "application/vnd.msgpack": MSGPACK}.get(kind, kind)
-
-
-def _encode(body: dict, request: Request) -> Response:
-    if MSGPACK in request.headers.get("accept", ""):
-        return Response(msgpack.packb(body), media_type=MSGPACK)
-    return Response(json.dumps(body, separators=(",", ":"), allow_nan=False), media_type=JSON)
 
 
 _ERRORS = {
@@ -356,7 +359,7 @@ class BackgroundServer:
         self.socket.bind((config.host, config.port if config.port else 0))
         self.url = f"http://{config.host}:{self.socket.getsockname()[1]}"
         self.app = create_app(config)
-        self.server = uvicorn.Server(uvicorn.Config(self.app, log_level="warning", access_log=False, lifespan="on"))
+        self.server = uvicorn.Server(uvicorn.Config(self.app, log_level="warning", access_log=False, lifespan="on", **UVICORN))
         self.start_timeout_s = start_timeout_s
         self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [self.socket]}, daemon=True)
 
@@ -425,10 +428,20 @@ def main(argv: list[str] | None = None) -> int:
     if config.host not in ("127.0.0.1", "localhost", "::1") and not config.token:
         print(f"simbench serve rewards: warning: listening on {config.host} without --token", file=sys.stderr)
     print(
-        f"simbench reward service on http://{config.host}:{config.port} ({config.workers} workers); API at /docs", file=sys.stderr
+        f"simbench reward service on http://{config.host}:{config.port} ({config.workers} workers, {http_stack()}); API at /docs",
+        file=sys.stderr,
     )
-    uvicorn.run(app, host=config.host, port=config.port, log_level="info", access_log=args.access_log)
+    uvicorn.run(app, host=config.host, port=config.port, log_level="info", access_log=args.access_log, **UVICORN)
     return 0
 
 
-__all__ = ["BackgroundServer", "ServerConfig", "create_app", "main"]
+def http_stack() -> str:
+    """What uvicorn's ``UVICORN`` choices pick on this machine: ``httptools + uvloop``, or ``h11 + asyncio`` where those
+    two are not installed (pure Python, which costs the front end more CPU per request)."""
+    from uvicorn.protocols.http.auto import AutoHTTPProtocol
+
+    http = AutoHTTPProtocol.__module__.rsplit(".", 1)[-1].removesuffix("_impl")
+    return f"{http} + {'uvloop' if importlib.util.find_spec('uvloop') else 'asyncio'}"
+
+
+__all__ = ["BackgroundServer", "ServerConfig", "create_app", "http_stack", "main"]

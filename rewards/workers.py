@@ -1,8 +1,9 @@
 """The reward pool's workers: spawn-context processes (``ProcessWorker``) or one thread in the server (``ThreadWorker``).
 
 A process worker opens the scene cache with its own :class:`rewards.RewardScorer`, says ``ready`` and then
-scores each batch that arrives on its pipe (``worker_main``); the server's event loop reads the pipe itself
-(``add_reader``), so a dead worker reads as EOF there, with no thread to wake. A thread worker cannot be
+scores each batch that arrives on its pipe (``worker_main``, a blocking ``multiprocessing`` Connection); the
+server's end of that socket pair is an asyncio transport on the event loop (:class:`_Frames`), so a dead
+worker reads as EOF there, with no thread to wake, and no read or write ever blocks the loop. A thread worker cannot be
 killed: a batch past its timeout is failed and the thread's late answer dropped.
 """
 
@@ -13,9 +14,12 @@ import multiprocessing
 import os
 import pickle
 import signal
+import socket
+import struct
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
 
 import numpy as np
 
@@ -59,43 +63,61 @@ class Worker:
 
 
 class ProcessWorker(Worker):
-    """One spawn-context process reached through a pipe, read by the event loop itself (no reader thread)."""
+    """One spawn-context process reached through a socket pair, its end here an asyncio transport (no reader thread)."""
 
     def start(self) -> None:
         ctx = multiprocessing.get_context("spawn")
-        self.conn, child = ctx.Pipe()
+        mine, theirs = socket.socketpair()
+        child = Connection(theirs.detach())  # the worker reads and writes it as multiprocessing's pipe end
         c = self.pool.config
         args = (child, str(c.cache), c.max_scenes, c.warmup)
         self.process = ctx.Process(target=worker_main, args=args, name=f"simbench-reward-worker-{self.index}", daemon=True)
         self.process.start()
         child.close()  # so that the worker's death reads as EOF here
         self.failure = ""
-        self.loop.add_reader(self.conn.fileno(), self._readable)
+        self.transport: asyncio.Transport | None = None
+        self.gone = self.detached = False
+        self.sock = mine
+        self.connecting = self.loop.create_task(self._connect())
+
+    async def _connect(self) -> None:
+        # A transport, not add_reader and Connection.recv: uvloop's add_reader makes the fd non-blocking, so a
+        # blocking recv or send of a message past the socket buffer (a B=8, G=64 batch or answer) failed half-way.
+        self.sock.setblocking(False)
+        self.transport, _ = await self.loop.connect_accepted_socket(lambda: _Frames(self), sock=self.sock)
 
     def submit(self, batch) -> None:
         self.batch = batch
-        try:
-            self.conn.send(batch.message())
-        except OSError:  # the worker is gone; its EOF fails the batch
-            pass
+        if self.transport is not None and not self.transport.is_closing():  # else the worker is gone: its EOF fails the batch
+            self.transport.write(frame(batch.message()))
 
-    def _readable(self) -> None:
-        try:
-            while self.conn.poll():  # every message that has arrived (a whole one is written at once)
-                message = self.conn.recv()
-                if message[0] == "ready":
-                    self.mark_ready(message[1])
-                elif message[0] == "failed":
-                    self.failure = message[1]
-                else:
-                    self.pool._on_result(self, message[1], (message[0], *message[2:]))
-        except (EOFError, OSError, pickle.UnpicklingError):
-            self.loop.remove_reader(self.conn.fileno())
-            self.process.kill()  # a no-op for a dead worker; one that garbled its pipe goes too
-            self.loop.run_in_executor(None, self._reap)
+    def received(self, message: tuple) -> None:
+        if message[0] == "ready":
+            self.mark_ready(message[1])
+        elif message[0] == "failed":
+            self.failure = message[1]
+        else:
+            self.pool._on_result(self, message[1], (message[0], *message[2:]))
+
+    def lost(self) -> None:
+        """The worker's end closed (it died) or sent what does not unpickle: kill it (a no-op if dead) and report its exit,
+        once; after :meth:`detach`, :meth:`stop` sees to it."""
+        if self.gone or self.detached:
+            return
+        self.gone = True
+        self.transport.abort()
+        self.process.kill()
+        self.loop.run_in_executor(None, self._reap)
 
     def detach(self) -> None:
-        self.loop.remove_reader(self.conn.fileno())
+        """Stop listening to the worker (the pool is closing) and ask it to stop."""
+        self.detached = True
+        if self.transport is None:
+            self.connecting.cancel()
+            self.sock.close()
+        elif not self.transport.is_closing():
+            self.transport.write(frame(("stop",)))
+            self.transport.close()  # once the stop message is sent
 
     def _reap(self) -> None:
         self.process.join(10.0)
@@ -110,14 +132,60 @@ class ProcessWorker(Worker):
         self.process.kill()
 
     def stop(self) -> None:
-        try:
-            self.conn.send(("stop",))
-        except OSError:
-            pass
+        """Wait for the worker to stop (after :meth:`detach`), killing it past 5 s. Runs in a thread."""
         self.process.join(5.0)
         if self.process.is_alive():
             self.process.kill()
             self.process.join(5.0)
+
+
+class _Frames(asyncio.Protocol):
+    """The server's end of a worker's socket: multiprocessing.Connection's frames, each a pickled message."""
+
+    def __init__(self, worker: ProcessWorker):
+        self.worker, self.buffer = worker, bytearray()
+
+    def data_received(self, data: bytes) -> None:
+        self.buffer += data
+        while (message := self._next()) is not None:
+            self.worker.received(message)
+
+    def _next(self) -> tuple | None:
+        """The first whole message of the buffer (taken out of it), or None until one has arrived."""
+        size = _frame_size(self.buffer)
+        if size is None or len(self.buffer) < size[0] + size[1]:
+            return None
+        header, n = size
+        try:
+            with memoryview(self.buffer) as view:
+                message = pickle.loads(view[header : header + n])
+        except Exception:  # a garbled stream: the worker goes, as a dead one does
+            self.buffer.clear()
+            self.worker.lost()
+            return None
+        del self.buffer[: header + n]
+        return message
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self.worker.lost()
+
+
+def frame(message: tuple) -> bytes:
+    """``message`` as one frame of multiprocessing.Connection (``send_bytes`` of its pickle): what ``recv`` reads."""
+    payload = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+    if len(payload) > 0x7FFFFFFF:
+        return struct.pack("!iQ", -1, len(payload)) + payload
+    return struct.pack("!i", len(payload)) + payload
+
+
+def _frame_size(buffer: bytearray) -> tuple[int, int] | None:
+    """(header bytes, payload bytes) of the frame at the start of ``buffer``, or None before its header has arrived."""
+    if len(buffer) < 4:
+        return None
+    (n,) = struct.unpack_from("!i", buffer)
+    if n != -1:
+        return 4, n
+    return None if len(buffer) < 12 else (12, struct.unpack_from("!Q", buffer, 4)[0])
 
 
 class ThreadWorker(Worker):
@@ -201,7 +269,7 @@ def worker_main(conn, cache: str, max_scenes: int, warmup: bool) -> None:
             return
         _, batch_id, *args = message
         outcome = _score(scorer, *args)
-        conn.send((outcome[0], batch_id, *outcome[1:]))
+        conn.send_bytes(pickle.dumps((outcome[0], batch_id, *outcome[1:]), protocol=pickle.HIGHEST_PROTOCOL))
 
 
 __all__ = ["ProcessWorker", "ThreadWorker", "Worker", "fail", "worker_main"]

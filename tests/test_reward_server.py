@@ -12,22 +12,38 @@ import dataclasses
 import io
 import json
 import math
+import sys
 from pathlib import Path
 
 import httpx
 import msgpack
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import rewards
+from rewards import protocol
 from rewards.adapters import openrlhf as openrlhf_adapter
 from rewards.adapters import verl as verl_adapter
 from rewards.adapters.trl import TRLReward, async_trl_reward
 from rewards.client import AsyncRewardClient, RewardClient, RewardServiceError
 from rewards.completion import CompletionError, completion_text, parse_completion
 from rewards.pool import PoolConfig, RewardPool, ServiceUnavailable
-from rewards.protocol import ADVANTAGE_NAMES, MAX_COORDINATE, MAX_HEADING, REWARD_NAMES, RewardQuery, encode_array
-from rewards.server import BackgroundServer, ServerConfig, main
+from rewards.protocol import (
+    ADVANTAGE_NAMES,
+    MAX_COORDINATE,
+    MAX_HEADING,
+    REWARD_NAMES,
+    ProtocolError,
+    RewardQuery,
+    encode_array,
+    json_answer,
+    parse_json_request,
+    parse_json_request_pydantic,
+    response_body,
+)
+from rewards.server import BackgroundServer, ServerConfig, http_stack, main
 from simbench import PRESETS, load_scene, write_scene_cache
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "scenarios" / "examples" / "lead_vehicle.json"
@@ -167,7 +183,25 @@ REFUSALS = [  # (what, request kwargs, status, field)
         422,
         "trajectories[0][0][0][0]",
     ),
+    (
+        "an Infinity token in JSON",
+        {"content": json.dumps(_json(SCENES[:1], np.zeros((1, 1, 8, 3)))).replace("0.0", "-Infinity", 5)},
+        422,
+        "trajectories[0][0][0][0]",
+    ),
     ("a string for a number", {"json": _json(SCENES[:1], [[[["1", 2, 0]] * 8]])}, 422, "trajectories[0][0][0][0]"),
+    (
+        "a bool for a number",
+        {"json": {"scene_ids": SCENES[:1], "trajectories": [[[[0, 2, 0]] * 7 + [[0, True, 0]]]]}},
+        422,
+        "trajectories[0][0][7][1]",
+    ),
+    (
+        "null for a number",
+        {"json": {"scene_ids": SCENES[:1], "trajectories": [[[[0, 2, 0]] * 7 + [[0, 0, None]]]]}},
+        422,
+        "trajectories[0][0][7][2]",
+    ),
     (
         "a coordinate past the bound",
         {"json": _json(SCENES[:1], [[[[2 * MAX_COORDINATE, 0, 0]] * 8]])},
@@ -249,6 +283,163 @@ def test_refusals_name_the_field(http, what, request_kwargs, status, field):
     assert r.status_code == status, r.text
     body = r.json()
     assert body["field"] == field and body["detail"] and body["error"]
+
+
+def _parsed(parse, body: bytes) -> tuple:
+    """What ``parse`` makes of a JSON body, comparable: the refusal's every attribute, or the query's every field."""
+    try:
+        q = parse(body, 100)
+    except ProtocolError as e:
+        return ("refused", e.field, e.detail, e.status, e.kind)
+    plans = q.trajectories
+    return ("ok", q.scene_ids, q.reward, q.weights, q.advantage, plans.dtype.str, plans.shape, plans.tobytes())
+
+
+def _text(trajectories: str, head: str = '"scene_ids": ["scene-a"]') -> bytes:
+    return f'{{{head}, "trajectories": {trajectories}}}'.encode()
+
+
+POSE = "[1.5, -2, 0.25]"
+PLAN = "[" + ", ".join([POSE] * 8) + "]"
+
+
+def _one(*swaps: tuple[str, str]) -> str:
+    """``[[PLAN]]`` (one scene, one plan) with each (old, new) of ``swaps`` swapped once, in turn."""
+    plan = PLAN
+    for old, new in swaps:
+        plan = plan.replace(old, new, 1)
+    return f"[[{plan}]]"
+
+
+HARD_NUMBERS = [  # exponents, -0, a subnormal, and decimals whose rounding takes more than 17 digits
+    ("1.5", "0.1000000000000000055511151231257827021181583404541015625"),
+    ("1.5", "1E5"),
+    ("-2", "2.2250738585072011e-308"),
+    ("-2", "-0.0"),
+    ("-2", "1e-320"),
+    ("0.25", "9999.999999999998"),
+    ("0.25", "4.35e-2"),
+]
+FAST_BODIES = [  # (what, body): bodies the orjson path reads itself
+    ("floats", json.dumps(_json(SCENES[:2], GOOD)).encode()),
+    ("options", json.dumps(_json(SCENES[:2], GOOD, reward="epdms", weights={"ep": 5, "ttc": 2.5}, advantage="loo")).encode()),
+    ("integers", _text(_one(*[("1.5", "1")] * 8, *[("0.25", "0")] * 8))),
+    ("exponents and hard roundings", _text(_one(*HARD_NUMBERS))),
+    ("duplicate keys", _text(_one(), '"reward": "pdmss", "scene_ids": ["scene-a"], "reward": "epdms"')),
+    ("more trajectories than a request may hold", _text("[[" + ", ".join([PLAN] * 101) + "]]")),
+    ("trajectories first", f'{{"trajectories": {_one()}, "scene_ids": ["scene-a"], "advantage": "std"}}'.encode()),
+    ("true and false in a scene id", _text(_one(), '"scene_ids": ["true-false"]')),
+    ("spaces between brackets", _text(_one().replace("[[", "[ \n[", 1).replace("], [", "] ,\t[", 1))),
+]
+PYDANTIC_BODIES = [  # (what, body): bodies the orjson path leaves to pydantic, which refuses or reads them the same way
+    ("a NaN token", _text(_one(("1.5", "NaN")))),
+    ("an Infinity token", _text(_one(("-2", "-Infinity")))),
+    ("a number past float range", _text(_one(("0.25", "1e400")))),
+    ("an integer past 64 bits", _text(_one(("-2", str(2**64))))),
+    ("an integer past int64", _text(_one(("-2", str(2**63))))),
+    ("a coordinate past the bound", _text(_one(("1.5", "100000.00000000001")))),
+    ("a heading past the bound", _text(_one(("0.25", "-10001")))),
+    ("a pose of 2 numbers", _text(_one((POSE, "[1, 2]")))),
+    ("a pose of 4 numbers", _text(_one((POSE, "[1, 2, 3, 4]")))),
+    ("7 poses", _text(_one((POSE + ", ", "")))),
+    ("ragged groups", _text(f"[[{PLAN}], [{PLAN}, {PLAN}]]", '"scene_ids": ["scene-a", "scene-b"]')),
+    ("a string for a number", _text(_one(("-2", '"-2"')))),
+    ("true for a number", _text(_one(("-2", "true")))),
+    ("null for a number", _text(_one(("-2", "null")))),
+    ("a map for a pose", _text(_one((POSE, '{"x": 1}')))),
+    ("a pose one level deeper", _text(_one(*[(POSE, "[[1], [2], [3]]")] * 8))),
+    ("no groups", _text("[]")),
+    ("an empty group", _text("[[]]")),
+    ("no trajectories", b'{"scene_ids": ["scene-a"]}'),
+    ("a list for a body", _one().encode()),
+    ("a scene id that is a number", _text(_one(), '"scene_ids": [7]')),
+    ("an unknown field named ''", _text(_one(), '"": 0, "scene_ids": ["scene-a"]')),
+    ("an unknown field and a bad reward", _text(_one(), '"scene_ids": ["scene-a"], "extra": 1, "reward": 3')),
+    ("a bool weight", _text(_one(), '"scene_ids": ["scene-a"], "weights": {"ep": true}')),
+    ("a lone surrogate", _text(_one(), '"scene_ids": ["\\ud800"]')),
+    ("a byte order mark", b"\xef\xbb\xbf" + _text(_one())),
+    ("not JSON", b"{nope"),
+    ("more groups than scene ids", _text(f"[[{PLAN}], [{PLAN}]]")),
+    ("pretty-printed", json.dumps(_json(SCENES[:2], GOOD), indent=2).encode()),
+    ("duplicate trajectories", _text(_one(), f'"scene_ids": ["scene-a"], "trajectories": {_one(("-2", "3"))}')),
+    (
+        "trajectories in weights",
+        f'{{"scene_ids": ["scene-a"], "trajectories": null, "weights": {{"trajectories": {_one()}}}}}'.encode(),
+    ),
+    ('under a key ending in \\"trajectories', f'{{"scene_ids": ["scene-a"], "x\\"trajectories": {_one()}}}'.encode()),
+    ("an escaped key", f'{{"scene_ids": ["scene-a"], "traj\\u0065ctories": {_one()}}}'.encode()),
+    ("a scene id trajectories", _text(_one(), '"scene_ids": ["trajectories"]')),
+    ("a scene id ]]]] after the trajectories", f'{{"trajectories": {_one()}, "scene_ids": ["]]]]"]}}'.encode()),
+    ("a number between plans", _text(f"[[{PLAN}, 5 {PLAN}]]")),
+    ("a number after a pose", _text(_one(("],", "] 5,")))),
+    ("a leading plus", _text(_one(("1.5", "+1.5")))),
+    ("a leading zero", _text(_one(("1.5", "01.5")))),
+    ("a bare point", _text(_one(("1.5", "1.")))),
+    ("an empty slot", _text(_one(("1.5", "")))),
+]
+
+
+@pytest.mark.parametrize("what, body", FAST_BODIES + PYDANTIC_BODIES, ids=[b[0] for b in FAST_BODIES + PYDANTIC_BODIES])
+def test_json_parse_is_pydantic_s_own_answer(what, body):
+    assert _parsed(parse_json_request, body) == _parsed(parse_json_request_pydantic, body)
+    assert (protocol._fast_json(body) is not None) == ((what, body) in FAST_BODIES)  # which path answered
+
+
+_NUMBER = st.one_of(st.floats(-1e4, 1e4), st.integers(-(10**4), 10**4))  # in every bound
+_LEAF = st.one_of(
+    _NUMBER,
+    st.floats(),  # NaN, infinities and numbers past the bounds
+    st.integers(-(2**70), 2**70),
+    st.booleans(),
+    st.none(),
+    st.text(max_size=2),
+)
+
+
+@st.composite
+def _nested_trajectories(draw):
+    """[B][G][poses][numbers] lists, now and then with a wrong length, a ragged group or a leaf of another kind."""
+    b, g = draw(st.integers(1, 2)), draw(st.integers(1, 3))
+    poses, width = draw(st.sampled_from([8] * 8 + [7, 9])), draw(st.sampled_from([3] * 8 + [2, 4]))
+    leaf = draw(st.sampled_from([_NUMBER] * 3 + [_LEAF]))
+    return [
+        [
+            [[draw(leaf) for _ in range(width)] for _ in range(poses)]
+            for _ in range(g if k == 0 or draw(st.integers(0, 9)) else g + 1)
+        ]
+        for k in range(b)
+    ]
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    trajectories=_nested_trajectories(),
+    first=st.booleans(),
+    separators=st.sampled_from([(", ", ": "), (",", ":"), (" , ", " : ")]),
+)
+def test_json_parse_is_pydantic_s_own_answer_for_drawn_bodies(trajectories, first, separators):
+    fields = {"scene_ids": SCENES[: len(trajectories)], "advantage": "loo"}
+    fields = {"trajectories": trajectories} | fields if first else fields | {"trajectories": trajectories}
+    body = json.dumps(fields, separators=separators).encode()
+    assert _parsed(parse_json_request, body) == _parsed(parse_json_request_pydantic, body)
+
+
+def test_json_answer_is_json_dumps_of_response_body(scorer):
+    batch = scorer.score_batch(SCENES, plan_groups(3, 4, seed=7))
+    parts = (batch.rewards, batch.advantages, batch.sub_scores, batch.first_violation_s)
+    assert any(np.isnan(v).any() for v in batch.first_violation_s.values())  # null in the answer: the test can fail
+    assert json.loads(json_answer(*parts)) == json.loads(json.dumps(response_body(*parts), allow_nan=False))
+    with pytest.raises(ValueError, match="rewards"):  # a scorer bug stays a 500, as json.dumps(allow_nan=False) made it
+        json_answer(np.full((1, 1), np.nan), *parts[1:])
+
+
+def test_the_server_runs_on_httptools_and_uvloop(server, http):
+    loop = "asyncio" if sys.platform == "win32" else "uvloop"
+    assert http_stack() == f"httptools + {loop}"
+    assert http.get("/health").status_code == 200  # the client keeps its connection: one of those below
+    connections = server.server.server_state.connections
+    assert connections and {type(c).__name__ for c in connections} == {"HttpToolsProtocol"}
+    assert {type(c.loop).__module__.split(".")[0] for c in connections} == {loop}
 
 
 def test_extreme_values_within_the_bounds_are_scored_not_failed(http):
@@ -515,3 +706,52 @@ def test_past_the_queue_limit_requests_are_refused_503_at_once(cache):
     busy, queued, refused = asyncio.run(run())
     assert busy.rewards.shape == queued.rewards.shape == (1, 3)  # the first scores, the second waits its turn
     assert isinstance(refused, ServiceUnavailable) and refused.kind == "overloaded"
+
+
+def test_fast_path_answers_json_and_msgpack_posts_and_leaves_the_rest_to_the_app():
+    import asyncio
+
+    from rewards.metrics import ServerMetrics
+    from rewards.middleware import FastPath
+    from rewards.pool import ServiceUnavailable
+
+    seen = []
+
+    async def app(scope, receive, send):  # stands for FastAPI
+        seen.append((scope["method"], scope["path"]))
+        await send({"type": "http.response.start", "status": 299, "headers": []})
+        await send({"type": "http.response.body", "body": b"app"})
+
+    async def answer(body, kind, accept):
+        if body == b"busy":
+            raise ServiceUnavailable("overloaded", "queue full", 2.0)
+        return body[::-1], kind
+
+    metrics = ServerMetrics(queue=lambda: 0, workers=lambda: 1)
+    fast = FastPath(app, "/v1/rewards", ("application/json", "application/msgpack"), answer, metrics)
+
+    def call(method, path, content_type, body):
+        sent, chunks = [], [{"type": "http.request", "body": body[:2], "more_body": True},
+                            {"type": "http.request", "body": body[2:], "more_body": False}]
+
+        async def receive():
+            return chunks.pop(0)
+
+        async def send(message):
+            sent.append(message)
+
+        headers = [] if content_type is None else [(b"content-type", content_type)]
+        asyncio.run(fast({"type": "http", "method": method, "path": path, "headers": headers}, receive, send))
+        return sent[0]["status"], dict(sent[0]["headers"]), sent[1]["body"]
+
+    status, headers, body = call("POST", "/v1/rewards", b"application/json; charset=utf-8", b"abcdef")
+    assert (status, body, headers[b"content-type"], headers[b"content-length"]) == (200, b"fedcba", b"application/json", b"6")
+    assert call("POST", "/v1/rewards", b"application/x-msgpack", b"xyz")[:1] == (200,)
+    assert call("POST", "/v1/rewards", None, b"json")[2] == b"nosj"  # no Content-Type: JSON, as the route reads it
+    status, headers, body = call("POST", "/v1/rewards", b"application/json", b"busy")
+    assert status == 503 and headers[b"retry-after"] == b"2" and json.loads(body)["error"] == "overloaded"
+    assert not seen
+    for method, path, kind in (("POST", "/v1/rewards", b"application/x-npy"), ("GET", "/v1/rewards", b"application/json"),
+                               ("POST", "/get_reward", b"application/json")):
+        assert call(method, path, kind, b"body") == (299, {}, b"app")
+    assert seen == [("POST", "/v1/rewards"), ("GET", "/v1/rewards"), ("POST", "/get_reward")]

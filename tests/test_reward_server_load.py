@@ -28,7 +28,8 @@ import pytest
 from test_reward_server import SCENES, WAMFLOW_ANSWER, plan_groups, write_reward_cache
 
 import rewards
-from rewards.protocol import encode_array
+from rewards.pool import PoolConfig, RewardPool
+from rewards.protocol import RewardQuery, encode_array
 from rewards.server import BackgroundServer, ServerConfig
 
 pytestmark = pytest.mark.slow
@@ -302,3 +303,25 @@ def test_openrlhf_reward_func_file_posts_with_the_token(cache, monkeypatch):
         assert out["rewards"].shape == (2,) and 0 < float(out["rewards"][0]) < 1 and float(out["rewards"][1]) == 0.0
         assert out["extra_logs"]["unparsable"].tolist() == [0.0, 1.0]
         assert httpx.post(server.url + "/get_reward", json={"query": [], "labels": []}).status_code == 401
+
+
+def test_a_process_pool_on_uvloop_sends_batches_and_answers_past_the_socket_buffer(cache, scorer):
+    """uvloop's add_reader makes a descriptor non-blocking: on the worker pipe it once failed these half-way."""
+    uvloop = pytest.importorskip("uvloop")
+    big, small = plan_groups(3, 1000, seed=11), plan_groups(1, 3, seed=12)  # a 0.6 MB batch, a 0.5 MB answer
+
+    async def run():
+        pool = RewardPool(PoolConfig(cache, workers=2, max_batch_trajectories=4096, warmup=False))
+        await pool.start()
+        try:
+            queries = [RewardQuery(tuple(SCENES), big)] * 2 + [RewardQuery(SCENES[:1], small)] * 20
+            return type(asyncio.get_running_loop()).__module__, await asyncio.gather(*map(pool.score, queries))
+        finally:
+            await pool.close()
+
+    loop, answers = uvloop.run(run())
+    assert loop.startswith("uvloop") and len(answers) == 22
+    expected = [scorer.score_batch(SCENES, big)] * 2 + [scorer.score_batch(SCENES[:1], small)] * 20
+    for answer, alone in zip(answers, expected):
+        assert np.array_equal(answer.rewards, alone.rewards)
+        assert all(np.array_equal(answer.sub_scores[k], v) for k, v in alone.sub_scores.items())

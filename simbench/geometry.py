@@ -110,13 +110,48 @@ def polyline_project(points: np.ndarray, polyline: np.ndarray) -> tuple[np.ndarr
 
     Returns ``(arc_length, distance)``, each of shape ``(...)``, in metres. Ties go to the first
     segment, as shapely's ``project`` does. A single-vertex polyline projects everything to 0.
-    To project onto one polyline many times, build its :class:`PolylineIndex` once.
+    To project onto one polyline many times, build its :class:`PolylineIndex` once. A small query (at most
+    ``BRUTE_FORCE_PAIRS`` point-segment pairs) is answered by brute force: building an index costs more than
+    that, and both give the same answer bit for bit (the same arithmetic per pair, ties to the first segment).
 
     >>> arc, dist = polyline_project(np.array([[1.0, 1.0], [3.0, -0.5]]), np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]]))
     >>> arc.tolist(), dist.tolist()
     ([1.0, 2.0], [1.0, 1.118033988749895])
     """
-    return PolylineIndex.build(polyline).project(points)
+    points = np.asarray(points, dtype=np.float64)
+    line = np.ascontiguousarray(polyline, dtype=np.float64)
+    if points.shape[-1:] != (2,) or line.ndim != 2 or line.shape[1] != 2 or len(line) < 2:
+        return PolylineIndex.build(polyline).project(points)  # its checks, errors and the single-vertex case
+    if (points.size // 2) * (len(line) - 1) > BRUTE_FORCE_PAIRS:
+        return PolylineIndex.build(line).project(points)
+    seg = np.diff(line, axis=0)
+    cum = np.concatenate([[0.0], np.cumsum(np.sqrt(np.sum(seg**2, axis=-1)))])
+    arc, dist = _project_all(np.ascontiguousarray(points.reshape(-1, 2)), line, cum)
+    return arc.reshape(points.shape[:-1]), dist.reshape(points.shape[:-1])
+
+
+BRUTE_FORCE_PAIRS = 20_000  # below this many point-segment pairs, polyline_project needs no index
+
+
+@njit(cache=True)
+def _project_all(points, line, cum):
+    """:func:`_project` examining every segment: the first of the nearest (numpy's argmin over the pairs)."""
+    arc = np.empty(len(points))
+    dist = np.empty(len(points))
+    for p in range(len(points)):
+        px, py = points[p, 0], points[p, 1]
+        best, best_d2, best_u = -1, np.inf, 0.0
+        for i in range(len(line) - 1):
+            d2, u = _pair(px, py, line, i)
+            if np.isnan(d2):
+                best, best_d2, best_u = i, d2, u
+                break
+            if best < 0 or d2 < best_d2:
+                best, best_d2, best_u = i, d2, u
+        dx, dy = line[best + 1, 0] - line[best, 0], line[best + 1, 1] - line[best, 1]
+        arc[p] = cum[best] + best_u * np.sqrt(dx * dx + dy * dy)
+        dist[p] = np.sqrt(best_d2)
+    return arc, dist
 
 
 @dataclass(frozen=True, slots=True)

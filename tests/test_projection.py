@@ -10,6 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from simbench import geometry
 from simbench.geometry import PolylineIndex, polyline_project
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -51,6 +52,17 @@ def polylines_and_points(draw):
 def test_index_matches_brute_force(case):
     line, points, cell = case
     assert_same(points, line, None if cell is None else cell * max(float(np.ptp(line)), 1.0))
+
+
+@PROPERTY
+@given(case=polylines_and_points())
+def test_small_queries_take_the_compiled_brute_force_with_the_same_answers(case):
+    line, points, _ = case
+    points = np.vstack([points[:40], [[np.nan, 1.0], [np.inf, -np.inf]]])
+    assert len(points) * (len(line) - 1) <= geometry.BRUTE_FORCE_PAIRS
+    want_arc, want_dist = polyline_project_brute_force(points, line)
+    got_arc, got_dist = polyline_project(points, line)
+    assert np.array_equal(got_arc, want_arc, equal_nan=True) and np.array_equal(got_dist, want_dist, equal_nan=True)
 
 
 def test_zero_length_segments():

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 import time
 from collections.abc import Mapping, Sequence
 
@@ -51,9 +52,11 @@ class _Base:
         if self.binary:
             body = msgpack.packb(fields | {"trajectories": encode_array(plans)})
             return body, {"Content-Type": MSGPACK, "Accept": MSGPACK}
-        # orjson writes the array itself: json.dumps of plans.tolist() costs ~9 ms at B = 8, G = 64, orjson ~0.3 ms.
-        # A non-finite number goes as null, which the server refuses naming its field, as it refuses NaN.
-        body = orjson.dumps(fields | {"trajectories": np.ascontiguousarray(plans)}, option=orjson.OPT_SERIALIZE_NUMPY)
+        if np.isfinite(plans).all() and all(math.isfinite(w) for w in fields.get("weights", {}).values()):
+            # orjson writes the array itself: json.dumps of plans.tolist() costs ~9 ms at B = 8, G = 64, orjson ~0.3 ms.
+            body = orjson.dumps(fields | {"trajectories": np.ascontiguousarray(plans)}, option=orjson.OPT_SERIALIZE_NUMPY)
+        else:  # json's NaN / Infinity tokens (orjson would write null), which the server refuses as non-finite
+            body = json.dumps(fields | {"trajectories": plans.tolist()}).encode()
         return body, {"Content-Type": JSON}
 
     def _delay(self, attempt: int, response: httpx.Response | None) -> float:

@@ -50,8 +50,11 @@ def add_error_handlers(app: FastAPI, metrics: ServerMetrics) -> None:
         metrics.errors.inc(kind=kind)
         return error_response(status, kind, field, detail, headers)
 
+    async def refused(request, e):  # async: Starlette runs a plain function's handler in its thread pool
+        return refusal(e, metrics)
+
     for kind in REFUSED:
-        app.add_exception_handler(kind, lambda request, e: refusal(e, metrics))
+        app.add_exception_handler(kind, refused)
 
     @app.exception_handler(RequestValidationError)
     async def validationerror_response(request, e: RequestValidationError):
@@ -141,8 +144,7 @@ class FastPath:
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http" or scope["method"] != "POST" or scope["path"] != self.path:
             return await self.app(scope, receive, send)
-        headers = dict(scope["headers"])
-        kind = media_type(headers.get(b"content-type"))
+        kind = media_type(_first_header(scope, b"content-type"))
         if kind not in self.media_types:
             return await self.app(scope, receive, send)
         chunks, more = [], True
@@ -153,12 +155,18 @@ class FastPath:
             chunks.append(message.get("body", b""))
             more = message.get("more_body", False)
         try:
-            body, answer_type = await self.answer(b"".join(chunks), kind, headers.get(b"accept", b"").decode("latin-1"))
+            accept = (_first_header(scope, b"accept") or b"").decode("latin-1")
+            body, answer_type = await self.answer(b"".join(chunks), kind, accept)
         except REFUSED as e:
             return await refusal(e, self.metrics)(scope, receive, send)
         await send({"type": "http.response.start", "status": 200,
                     "headers": [(b"content-length", str(len(body)).encode()), (b"content-type", answer_type.encode())]})
         await send({"type": "http.response.body", "body": body})
+
+
+def _first_header(scope, name: bytes) -> bytes | None:
+    """The first value of header ``name`` (lower case), as Starlette's ``request.headers.get`` reads it."""
+    return next((v for k, v in scope["headers"] if k == name), None)
 
 
 def media_type(value: bytes | str | None) -> str:

@@ -248,6 +248,11 @@ class RewardPool:
             )
             worker.abandon()
 
+    def _forget_idle(self, worker: Worker) -> None:
+        """Take a worker that is found dead off the idle list at once (its exit is reported later)."""
+        if worker in self._idle:
+            self._idle.remove(worker)
+
     def _on_exit(self, worker: Worker, reason: str) -> None:
         if worker not in self._workers:
             return

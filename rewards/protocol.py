@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import functools
 import io
+import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -159,7 +160,7 @@ def validation_error(e: ValidationError, prefix: tuple = ()) -> ProtocolError:
 def parse_json_request(body: bytes, max_trajectories: int) -> RewardQuery:
     """A JSON body: orjson and numpy when pydantic would accept it as it is (:func:`_fast_json`), else pydantic, so
     that every refusal is pydantic's own: the same field path and message as before the fast path."""
-    fast = _fast_json(body)
+    fast = _fast_json(body, max_trajectories)
     if fast is None:
         return parse_json_request_pydantic(body, max_trajectories)
     return _query(*fast, max_trajectories)
@@ -331,7 +332,7 @@ def _float_array(array: np.ndarray, field: str) -> np.ndarray:
     return array
 
 
-def _fast_json(body: bytes) -> tuple[RewardOptions, np.ndarray] | None:
+def _fast_json(body: bytes, max_trajectories: int) -> tuple[RewardOptions, np.ndarray] | None:
     """The options and the ``(B, G, 8, 3)`` float64 trajectories of a JSON body that pydantic would accept as it is,
     or None: for anything else (malformed, NaN, ragged, out of bounds, a wrong type, pretty-printed) pydantic reads
     the body again.
@@ -339,7 +340,9 @@ def _fast_json(body: bytes) -> tuple[RewardOptions, np.ndarray] | None:
     Pydantic validates the [B][G][8][3] numbers one Python object at a time (2.7 ms at B=8, G=64), and orjson plus
     np.array of the nested lists still cost 2 ms (4,600 lists made, then walked). Here the trajectories' text is
     checked in bulk instead: its brackets and commas must be exactly those of a (B, G, 8, 3) array, and orjson reads
-    the numbers between them as one flat list; orjson and pydantic read the small fields, the array cut out."""
+    the numbers between them as one flat list; orjson and pydantic read the small fields, the array cut out. Bodies
+    over ``max_trajectories`` and bodies with a repeated key (pydantic checks every value of a repeated key, orjson
+    keeps the last) go to pydantic too."""
     span = _trajectories_span(body)
     if span is None:
         return None
@@ -352,8 +355,10 @@ def _fast_json(body: bytes) -> tuple[RewardOptions, np.ndarray] | None:
         return None
     if not isinstance(rest, dict) or rest.get("trajectories", 0) is not None or not isinstance(rest.get("scene_ids"), list):
         return None
+    if _repeats_a_key(body[:start] + b"null" + body[end:]):
+        return None
     del rest["trajectories"]
-    plans = _plans_text(body[start:end], len(rest["scene_ids"]))
+    plans = _plans_text(body[start:end], len(rest["scene_ids"]), max_trajectories)
     if plans is None or not (np.abs(plans) <= _LIMIT).all():
         return None
     try:
@@ -373,11 +378,12 @@ def _trajectories_span(body: bytes) -> tuple[int, int] | None:
     return None if end < 0 else (start, end + 4)
 
 
-def _plans_text(text: bytes, b: int) -> np.ndarray | None:
-    """The ``(b, G, 8, 3)`` float64 array that JSON ``text`` spells, or None if it spells anything else."""
+def _plans_text(text: bytes, b: int, max_trajectories: int) -> np.ndarray | None:
+    """The ``(b, G, 8, 3)`` float64 array that JSON ``text`` spells, or None if it spells anything else or more than
+    ``max_trajectories`` plans (whose skeleton is not built: its size is the client's to choose)."""
     skeleton = text.translate(None, _NUMBER_CHARS + _JSON_SPACE)  # what is left of [[[[1, 2, 3], ...]]]]: [[[[,,],...]]]]
     g, extra = divmod(len(skeleton) - 1 - 2 * b, (5 * NUM_POSES + 2) * b) if b else (0, 1)
-    if g < 1 or extra or skeleton != _skeleton(b, g):
+    if g < 1 or extra or b * g > max_trajectories or skeleton != _skeleton(b, g):
         return None
     try:  # every slot between those separators one JSON number (orjson refuses "", "1 2", ".5", "01", "1e", ...)
         numbers = orjson.loads(b"[" + text[1:-1].translate(_BRACKETS_TO_SPACES) + b"]")
@@ -386,6 +392,22 @@ def _plans_text(text: bytes, b: int) -> np.ndarray | None:
     if len(numbers) != b * g * NUM_POSES * 3:  # cannot differ once the skeleton matched; a guard, not a check
         return None
     return np.fromiter(numbers, np.float64, len(numbers)).reshape(b, g, NUM_POSES, 3)
+
+
+def _repeats_a_key(text: bytes) -> bool:
+    """Whether any JSON object in ``text`` (a small body: the trajectories cut out) has a key twice."""
+    repeated = False
+
+    def pairs(items: list) -> dict:
+        nonlocal repeated
+        repeated = repeated or len({k for k, _ in items}) < len(items)
+        return dict(items)
+
+    try:
+        json.loads(text, object_pairs_hook=pairs)
+    except ValueError:  # orjson read it; should json not, pydantic decides
+        return True
+    return repeated
 
 
 @functools.lru_cache(maxsize=64)

@@ -79,6 +79,12 @@ class ProcessWorker(Worker):
         self.gone = self.detached = False
         self.sock = mine
         self.connecting = self.loop.create_task(self._connect())
+        self.connecting.add_done_callback(self._connected)
+
+    def _connected(self, task: asyncio.Task) -> None:
+        if not task.cancelled() and task.exception() is not None:  # no transport: treat the worker as lost
+            self.failure = f"no connection to the worker: {task.exception()!r}"
+            self.lost()
 
     async def _connect(self) -> None:
         # A transport, not add_reader and Connection.recv: uvloop's add_reader makes the fd non-blocking, so a
@@ -105,7 +111,10 @@ class ProcessWorker(Worker):
         if self.gone or self.detached:
             return
         self.gone = True
-        self.transport.abort()
+        self.ready = False  # no batch goes to it while its exit is reported
+        self.pool._forget_idle(self)
+        if self.transport is not None:
+            self.transport.abort()
         self.process.kill()
         self.loop.run_in_executor(None, self._reap)
 
@@ -257,19 +266,22 @@ def worker_main(conn, cache: str, max_scenes: int, warmup: bool) -> None:
     try:
         scorer = _open_scorer(cache, max_scenes, warmup)
     except Exception as e:
-        conn.send(("failed", f"{type(e).__name__}: {e}"))
-        return
-    conn.send(("ready", os.getpid()))
-    while True:
         try:
+            conn.send(("failed", f"{type(e).__name__}: {e}"))
+        except OSError:  # the server is gone
+            pass
+        return
+    try:
+        conn.send(("ready", os.getpid()))
+        while True:
             message = conn.recv()
-        except (EOFError, OSError):  # the server is gone
-            return
-        if message[0] == "stop":
-            return
-        _, batch_id, *args = message
-        outcome = _score(scorer, *args)
-        conn.send_bytes(pickle.dumps((outcome[0], batch_id, *outcome[1:]), protocol=pickle.HIGHEST_PROTOCOL))
+            if message[0] == "stop":
+                return
+            _, batch_id, *args = message
+            outcome = _score(scorer, *args)
+            conn.send_bytes(pickle.dumps((outcome[0], batch_id, *outcome[1:]), protocol=pickle.HIGHEST_PROTOCOL))
+    except (EOFError, OSError):  # the server is gone or closing (its end closed after "stop", mid-batch)
+        return
 
 
 __all__ = ["ProcessWorker", "ThreadWorker", "Worker", "fail", "worker_main"]

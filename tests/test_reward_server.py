@@ -325,8 +325,6 @@ FAST_BODIES = [  # (what, body): bodies the orjson path reads itself
     ("options", json.dumps(_json(SCENES[:2], GOOD, reward="epdms", weights={"ep": 5, "ttc": 2.5}, advantage="loo")).encode()),
     ("integers", _text(_one(*[("1.5", "1")] * 8, *[("0.25", "0")] * 8))),
     ("exponents and hard roundings", _text(_one(*HARD_NUMBERS))),
-    ("duplicate keys", _text(_one(), '"reward": "pdmss", "scene_ids": ["scene-a"], "reward": "epdms"')),
-    ("more trajectories than a request may hold", _text("[[" + ", ".join([PLAN] * 101) + "]]")),
     ("trajectories first", f'{{"trajectories": {_one()}, "scene_ids": ["scene-a"], "advantage": "std"}}'.encode()),
     ("true and false in a scene id", _text(_one(), '"scene_ids": ["true-false"]')),
     ("spaces between brackets", _text(_one().replace("[[", "[ \n[", 1).replace("], [", "] ,\t[", 1))),
@@ -376,13 +374,27 @@ PYDANTIC_BODIES = [  # (what, body): bodies the orjson path leaves to pydantic, 
     ("a leading zero", _text(_one(("1.5", "01.5")))),
     ("a bare point", _text(_one(("1.5", "1.")))),
     ("an empty slot", _text(_one(("1.5", "")))),
+    ("more trajectories than a request may hold", _text("[[" + ", ".join([PLAN] * 101) + "]]")),
+    ("duplicate keys", _text(_one(), '"reward": "pdmss", "scene_ids": ["scene-a"], "reward": "epdms"')),
+    ("a repeated trajectories key, null last", _text(_one()).replace(b"]]}", b']], "trajectories": null}')),
+    ("a repeated escaped trajectories key", _text(_one()).replace(b"]]}", b']], "traj\\u0065ctories": null}')),
+    ("a repeated weight", _text(_one(), '"scene_ids": ["scene-a"], "weights": {"ep": -1, "ep": 5}')),
 ]
 
 
 @pytest.mark.parametrize("what, body", FAST_BODIES + PYDANTIC_BODIES, ids=[b[0] for b in FAST_BODIES + PYDANTIC_BODIES])
 def test_json_parse_is_pydantic_s_own_answer(what, body):
     assert _parsed(parse_json_request, body) == _parsed(parse_json_request_pydantic, body)
-    assert (protocol._fast_json(body) is not None) == ((what, body) in FAST_BODIES)  # which path answered
+    assert (protocol._fast_json(body, 100) is not None) == ((what, body) in FAST_BODIES)  # which path answered
+
+
+def test_an_oversized_json_body_leaves_no_skeleton_behind():
+    # The fast path's skeleton cache is keyed by the body's (B, G): a body past the trajectory limit must not add one.
+    before = protocol._skeleton.cache_info().currsize
+    for g in (300, 301, 302):
+        body = _text("[[" + ", ".join([PLAN] * g) + "]]")
+        assert _parsed(parse_json_request, body)[0] == "refused"
+    assert protocol._skeleton.cache_info().currsize == before
 
 
 _NUMBER = st.one_of(st.floats(-1e4, 1e4), st.integers(-(10**4), 10**4))  # in every bound
@@ -755,3 +767,16 @@ def test_fast_path_answers_json_and_msgpack_posts_and_leaves_the_rest_to_the_app
                                ("POST", "/get_reward", b"application/json")):
         assert call(method, path, kind, b"body") == (299, {}, b"app")
     assert seen == [("POST", "/v1/rewards"), ("GET", "/v1/rewards"), ("POST", "/get_reward")]
+
+
+def test_the_json_client_sends_non_finite_numbers_as_the_server_refuses_them(http):
+    from rewards.client import RewardClient as Client
+
+    plans = plan_groups(1, 1, seed=5)
+    plans[0, 0, 3, 1] = np.inf
+    body, headers = Client("http://reward.test", binary=False)._request(SCENES[:1], plans, "pdms", None, "mean")
+    answer = http.post("/v1/rewards", content=body, headers=headers)
+    assert answer.status_code == 422 and answer.json()["field"] == "trajectories[0][0][3][1]"
+    assert "finite" in answer.json()["detail"]
+    fast, _ = Client("http://reward.test", binary=False)._request(SCENES[:1], plan_groups(1, 1, seed=5), "pdms", None, "mean")
+    assert b" " not in fast  # orjson's compact body, which the server's fast path reads

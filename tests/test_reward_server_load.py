@@ -28,7 +28,7 @@ import pytest
 from test_reward_server import SCENES, WAMFLOW_ANSWER, plan_groups, write_reward_cache
 
 import rewards
-from rewards.pool import PoolConfig, RewardPool
+from rewards.pool import PoolConfig, RewardPool, ServiceUnavailable
 from rewards.protocol import RewardQuery, encode_array
 from rewards.server import BackgroundServer, ServerConfig
 
@@ -325,3 +325,21 @@ def test_a_process_pool_on_uvloop_sends_batches_and_answers_past_the_socket_buff
     for answer, alone in zip(answers, expected):
         assert np.array_equal(answer.rewards, alone.rewards)
         assert all(np.array_equal(answer.sub_scores[k], v) for k, v in alone.sub_scores.items())
+
+
+def test_closing_the_pool_mid_batch_stops_its_worker_cleanly(cache):
+    """A worker whose server end closes while it scores (the pool closing) exits 0, not on a broken pipe."""
+    big = plan_groups(3, 1000, seed=13)
+
+    async def run():
+        pool = RewardPool(PoolConfig(cache, workers=1, max_batch_trajectories=4096, warmup=False))
+        await pool.start()
+        worker = pool._workers[0]
+        pending = asyncio.ensure_future(pool.score(RewardQuery(tuple(SCENES), big)))
+        await asyncio.sleep(0.3)  # the worker is scoring
+        await pool.close()
+        with pytest.raises(ServiceUnavailable, match="shutting_down"):
+            await pending
+        return worker.process.exitcode
+
+    assert asyncio.run(run()) == 0

@@ -139,19 +139,29 @@ def _project_all(points, line, cum):
     arc = np.empty(len(points))
     dist = np.empty(len(points))
     for p in range(len(points)):
-        px, py = points[p, 0], points[p, 1]
-        best, best_d2, best_u = -1, np.inf, 0.0
-        for i in range(len(line) - 1):
-            d2, u = _pair(px, py, line, i)
-            if np.isnan(d2):
-                best, best_d2, best_u = i, d2, u
-                break
-            if best < 0 or d2 < best_d2:
-                best, best_d2, best_u = i, d2, u
-        dx, dy = line[best + 1, 0] - line[best, 0], line[best + 1, 1] - line[best, 1]
-        arc[p] = cum[best] + best_u * np.sqrt(dx * dx + dy * dy)
-        dist[p] = np.sqrt(best_d2)
+        best, best_d2, best_u = _scan_all(points[p, 0], points[p, 1], line)
+        arc[p], dist[p] = _arc_and_distance(line, cum, best, best_d2, best_u)
     return arc, dist
+
+
+@njit(cache=True, inline="always")
+def _scan_all(px, py, line):
+    """(segment, squared distance, parameter) of the nearest segment to p over all of them: numpy's argmin (the
+    first NaN, else the first minimum)."""
+    best, best_d2, best_u = -1, np.inf, 0.0
+    for i in range(len(line) - 1):
+        d2, u = _pair(px, py, line, i)
+        if np.isnan(d2):
+            return i, d2, u
+        if best < 0 or d2 < best_d2:
+            best, best_d2, best_u = i, d2, u
+    return best, best_d2, best_u
+
+
+@njit(cache=True, inline="always")
+def _arc_and_distance(line, cum, best, best_d2, best_u):
+    dx, dy = line[best + 1, 0] - line[best, 0], line[best + 1, 1] - line[best, 1]
+    return cum[best] + best_u * np.sqrt(dx * dx + dy * dy), np.sqrt(best_d2)
 
 
 @dataclass(frozen=True, slots=True)
@@ -284,17 +294,9 @@ def _project(points, line, cum, origin, cell, nx, ny, cell_start, cell_segments)
                 if best >= 0 and np.sqrt(best_d2) * (1.0 + 1e-9) + 1e-6 < gap:
                     break
                 r += 1
-        else:  # NaN or inf: numpy's argmin takes the first NaN, else the first minimum
-            for i in range(len(line) - 1):
-                d2, u = _pair(px, py, line, i)
-                if np.isnan(d2):
-                    best, best_d2, best_u = i, d2, u
-                    break
-                if best < 0 or d2 < best_d2:
-                    best, best_d2, best_u = i, d2, u
-        dx, dy = line[best + 1, 0] - line[best, 0], line[best + 1, 1] - line[best, 1]
-        arc[p] = cum[best] + best_u * np.sqrt(dx * dx + dy * dy)
-        dist[p] = np.sqrt(best_d2)
+        else:  # NaN or inf: every segment, as numpy's argmin would
+            best, best_d2, best_u = _scan_all(px, py, line)
+        arc[p], dist[p] = _arc_and_distance(line, cum, best, best_d2, best_u)
     return arc, dist
 
 

@@ -100,8 +100,8 @@ class PolygonIndex:
         once) does not pay for it, one queried thousands of times (a reward service's scene) skips most of its
         triangle tests. Built whole, then published with one assignment: safe under threads."""
         state = self._raster_state
-        state[0] += 1
-        if state[0] == RASTER_AFTER:
+        queries = state[0] = state[0] + 1  # a count two threads race on may miss one: at worst one builds it twice
+        if queries == RASTER_AFTER:
             state[1] = _inside_cells(self)
         return state[1]
 

@@ -40,7 +40,7 @@ class PolygonIndex:
     #: [queries so far, raster, (all-True mask)]: the raster, once built (:meth:`_raster`), holds per half-size
     #: cell of the same grid the one polygon holding all of it (no other polygon reaches into it), or
     #: HELD_BY_NONE / HELD_BY_SEVERAL where that holds for all of it, else UNKNOWN (an outline crosses it)
-    _raster_state: list = field(default_factory=lambda: [0, NO_RASTER], repr=False, compare=False)
+    _raster_state: list = field(default_factory=lambda: [0, NO_RASTER], init=False, repr=False, compare=False)
 
     @staticmethod
     def build(polygons: Ragged, cell: float = 2.0) -> "PolygonIndex":

@@ -22,7 +22,7 @@ import simbench.scene.polygon_index as polygon_index
 from simbench.collision import rotations
 from simbench.geometry import PolylineIndex, segment_hits_box
 from simbench.metrics.base import NO_VIOLATION, MetricResult
-from simbench.metrics.collision import AHEAD_ANGLE, BEHIND_ANGLE, STOPPED_SPEED, agent_mask, relative_angle
+from simbench.metrics.collision import AHEAD_ANGLE, BEHIND_ANGLE, STOPPED_SPEED, agent_mask
 from simbench.metrics.rollout import EgoRollout
 from simbench.metrics.ttc import STOPPED_SPEED as TTC_STOPPED_SPEED
 from simbench.metrics.ttc import _shifted_boxes, _slots
@@ -101,6 +101,16 @@ def candidate_pairs(ego_center, ego_heading, ego_half, agent_center, agent_headi
 
 def project(self: PolylineIndex, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return polyline_project_brute_force(points, self.polyline)
+
+
+def relative_angle(rear_axle: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Angle [rad, 0..pi] between the heading of rear-axle poses ``(K, 3)`` and the vector to ``target`` ``(K, 2)``."""
+    d = target - rear_axle[:, :2]
+    norm = np.linalg.norm(d, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = (d[:, 0] * np.cos(rear_axle[:, 2]) + d[:, 1] * np.sin(rear_axle[:, 2])) / norm
+    return np.arccos(np.clip(cos, -1.0, 1.0))  # NaN (never ahead or behind) for a coincident centre
+
 
 
 def multiple_lanes_at(self: EgoRollout, g: np.ndarray, t: np.ndarray) -> np.ndarray:

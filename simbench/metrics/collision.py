@@ -29,18 +29,10 @@ BEHIND_ANGLE = np.deg2rad(150.0)
 AHEAD_ANGLE = np.deg2rad(30.0)
 
 
-def relative_angle(rear_axle: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Angle [rad, 0..pi] between the heading of rear-axle poses ``(K, 3)`` and the vector to ``target`` ``(K, 2)``."""
-    d = target - rear_axle[:, :2]
-    norm = np.linalg.norm(d, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos = (d[:, 0] * np.cos(rear_axle[:, 2]) + d[:, 1] * np.sin(rear_axle[:, 2])) / norm
-    return np.arccos(np.clip(cos, -1.0, 1.0))  # NaN (never ahead or behind) for a coincident centre
-
-
 @njit(cache=True, inline="always", error_model="numpy")  # a coincident centre divides by 0: NaN
 def _relative_angle(x, y, c, s, tx, ty):
-    """:func:`relative_angle` of one rear-axle pose (position, cos and sin of its heading) and one target."""
+    """Angle [rad, 0..pi] between the heading (cos ``c``, sin ``s``) of a rear-axle pose at (x, y) and the vector to
+    (tx, ty); NaN (never ahead or behind) for a coincident centre."""
     dx, dy = tx - x, ty - y
     cos = (dx * c + dy * s) / math.sqrt(dx * dx + dy * dy)  # NaN for a coincident centre
     return math.acos(min(max(cos, -1.0), 1.0)) if cos == cos else cos

@@ -30,7 +30,8 @@ from simbench.presets import preset as get_preset
 from simbench.scene.index import SceneIndex
 from simbench.scene.record import Scene
 from simbench.tracking import Tracker, initial_state
-from simbench.trajectory import NUM_STATES, Trajectory, resample_plan
+from simbench.states import STATE_SIZE
+from simbench.trajectory import NUM_STATES, Trajectory, resample_plan, resample_poses
 
 EC_SHIFT = 5  # steps between consecutive plans (0.5 s), NAVSIM's and the default
 #: Preset fields that may differ between a PreparedScene's preset and the one it scores under.
@@ -201,20 +202,22 @@ def score_prepared(
 
     Returns a :class:`Scores` whose arrays carry a leading batch axis, ``(B, G)`` (states ``(B, G, 41, 11)``),
     each row bit-identical to ``score_trajectories(scenes[b], Trajectory(plans[b], interval), preset)``: the
-    rows are simulated and measured scene by scene, and the rest (EP, the human filter, the total) is done
-    for the whole batch at once, which for small groups costs as much as a scene's metrics.
+    plans are checked once, the rows of all scenes are simulated in one tracker call (one per wheel base), the
+    metrics are measured scene by scene, and the rest (EP, the human filter, the total) is done for the whole
+    batch at once; for small groups each of these per-call costs is as large as a scene's metrics.
     """
     if len(scenes) != len(plans):
         raise ValueError(f"plans: expected {len(scenes)} groups for {len(scenes)} scenes, got {len(plans)}")
     if not scenes:
         raise ValueError("scenes: expected at least one PreparedScene")
     p = scenes[0].preset if preset is None else get_preset(preset)
-    rows = []
-    for scene, group in zip(scenes, plans):
+    for scene in scenes:
         scene._check_preset(p)
-        rows.append(_score_rows(scene.index, p, _simulate(scene.index, [Trajectory(group, interval)]), p.metric_names))
-    raw = {n: np.stack([r.raw[n] for r in rows]) for n in rows[0].raw}
-    first = {n: np.stack([r.first[n] for r in rows]) for n in rows[0].first}
+    groups = _checked_groups(plans)
+    checked = Trajectory(groups.reshape((-1,) + groups.shape[2:]), interval)  # one check for every group
+    rows = [_score_rows(s.index, p, states, p.metric_names)
+            for s, states in zip(scenes, _simulate_groups([s.index for s in scenes], groups, checked.interval))]
+    raw, first = _stacked(rows, "raw"), _stacked(rows, "first")
     progress = np.stack([r.progress for r in rows])
     multiplier = np.stack([r.multiplier for r in rows])
     # No reference: each row against itself, as -inf leaves np.maximum(masked, reference) at masked.
@@ -225,6 +228,29 @@ def score_prepared(
         human = {n: np.array([[np.nan if s.human is None else s.human[n]] for s in scenes]) for n in p.filterable if n in raw}
     filtered = _human_filter(raw, human, p)
     return Scores(p.name, raw, filtered, first, combine(filtered, p), progress, np.stack([r.states for r in rows]))
+
+
+def _stacked(rows: list[_Rows], field: str) -> dict[str, np.ndarray]:
+    """Each name's ``(G,)`` arrays of ``rows`` (``raw`` or ``first``) as ``(B, G)``: one concatenation for every
+    name (views of one block), not one ``np.stack`` per name, which for small groups costs several times more."""
+    per_row = [getattr(r, field) for r in rows]
+    names = list(per_row[0])
+    block = np.concatenate([d[n] for n in names for d in per_row]).reshape(len(names), len(rows), -1)
+    return dict(zip(names, block))
+
+
+def _checked_groups(plans: np.ndarray) -> np.ndarray:
+    """``plans`` as finite float64 ``(B, G, K, 3)``, or a ValueError naming the first bad element ``plans[b, g, k, j]``."""
+    try:
+        groups = np.asarray(plans, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise TypeError(f"plans: expected numbers of shape (B, G, K, 3), got {plans!r:.80}") from None
+    if groups.ndim != 4 or groups.shape[-1] != 3:
+        raise ValueError(f"plans: expected shape (B, G, K, 3), got {groups.shape}")
+    if not np.all(np.isfinite(groups)):
+        index = tuple(int(i) for i in np.argwhere(~np.isfinite(groups))[0])
+        raise ValueError(f"plans[{', '.join(map(str, index))}]: expected a finite number, got {groups[index]}")
+    return groups
 
 
 def _uses_human(p: Preset, scene: Scene) -> bool:
@@ -252,9 +278,33 @@ def _simulate(index: SceneIndex, plans: list[Trajectory]) -> np.ndarray:
     """States ``(R, 41, 11)`` of ``plans`` (ego frame at t0), all rows in one tracker call."""
     s = index.scene
     tracker = _tracker_for(s.ego.vehicle.wheel_base)
-    start = initial_state(s.ego.pose, s.ego.velocity[0], s.ego.acceleration[0], s.ego.velocity[1], s.ego.acceleration[1])
+    start = _start_state(s.ego)
     world = [resample_plan(t, s.ego.pose, NUM_STATES, tracker.step) for t in plans]
     return tracker.simulate(world[0] if len(world) == 1 else np.concatenate(world), start)
+
+
+def _simulate_groups(indexes: Sequence[SceneIndex], groups: np.ndarray, interval: float) -> np.ndarray:
+    """States ``(B, G, 41, 11)`` of each scene's plans ``groups[b]`` ``(G, K, 3)`` (its ego frame at t0): the rows
+    of all scenes whose ego shares a wheel base resampled and simulated in one call each, as :func:`_simulate`
+    would give them one scene at a time (both kernels' rows are independent)."""
+    b_count, g_count = groups.shape[:2]
+    out = np.empty((b_count, g_count, NUM_STATES, STATE_SIZE))
+    by_wheel_base: dict[float, list[int]] = {}
+    for b, index in enumerate(indexes):
+        by_wheel_base.setdefault(float(index.scene.ego.vehicle.wheel_base), []).append(b)
+    for wheel_base, members in by_wheel_base.items():
+        tracker = _tracker_for(wheel_base)
+        starts = np.repeat([_start_state(indexes[b].scene.ego) for b in members], g_count, axis=0)  # per row
+        rows = groups[members].reshape((-1,) + groups.shape[2:])
+        world = resample_poses(rows, interval, starts[:, :3], NUM_STATES, tracker.step)
+        states = tracker.simulate(world, starts)
+        out[members] = states.reshape(len(members), g_count, NUM_STATES, STATE_SIZE)
+    return out
+
+
+def _start_state(ego) -> np.ndarray:
+    """The tracker's start state ``(11,)`` for a scene's ego (NAVSIM's: its pose, speeds and accelerations)."""
+    return initial_state(ego.pose, ego.velocity[0], ego.acceleration[0], ego.velocity[1], ego.acceleration[1])
 
 
 def _score_rows(index: SceneIndex, p: Preset, states: np.ndarray, names: tuple[str, ...]) -> _Rows:

@@ -87,12 +87,22 @@ def resample_plan(
     one; x and y are interpolated linearly and heading on the unwrapped angle; query times past the plan's end
     repeat its last pose (NAVSIM clips them).
     """
-    ego_pose = np.asarray(ego_pose, dtype=np.float64)
-    c, s = np.cos(ego_pose[..., 2]), np.sin(ego_pose[..., 2])  # the rotation to_world applies, computed as it does
-    first = np.broadcast_to(ego_pose, (trajectory.num_trajectories, 3)) if trajectory.start is None else to_world(
-        trajectory.start, ego_pose)
-    lower, frac = _knot_weights(trajectory.poses.shape[1] + 1, float(trajectory.interval), num_states, float(step))
-    return _resample(trajectory.poses, np.ascontiguousarray(first), ego_pose, float(c), float(s), lower, frac)
+    return resample_poses(trajectory.poses, trajectory.interval, ego_pose, num_states, step, trajectory.start)
+
+
+def resample_poses(
+    poses: np.ndarray, interval: float, ego_pose: np.ndarray, num_states: int = NUM_STATES, step: float = STEP,
+    start: np.ndarray | None = None,
+) -> np.ndarray:
+    """:func:`resample_plan` of checked poses ``(G, K, 3)`` float64 (a Trajectory's ``poses``, ``interval`` and
+    ``start``), for callers that checked many groups at once. ``ego_pose``: ``(3,)``, or ``(G, 3)``, one per row
+    (the rows of several scenes resampled in one call)."""
+    g_count = poses.shape[0]
+    ego_pose = np.ascontiguousarray(np.broadcast_to(np.asarray(ego_pose, dtype=np.float64), (g_count, 3)))
+    c, s = np.cos(ego_pose[:, 2]), np.sin(ego_pose[:, 2])  # the rotation to_world applies, computed as it does
+    first = ego_pose if start is None else to_world(start, ego_pose)
+    lower, frac = _knot_weights(poses.shape[1] + 1, float(interval), num_states, float(step))
+    return _resample(np.ascontiguousarray(poses), np.ascontiguousarray(first), ego_pose, c, s, lower, frac)
 
 
 @lru_cache(maxsize=64)
@@ -117,17 +127,19 @@ def _wrap(angle):
 def _resample(local, first, origin, c, s, lower, frac):
     """The loop form of: knots = [first, to_world(local)], headings unwrapped along each row, then interpolated
     at (lower, frac) and wrapped; each element is computed with the same operations, in the same order, as the
-    numpy formulation (``to_world``, ``unwrap_angles``, ``wrap_angle``), so the result is bit-identical."""
+    numpy formulation (``to_world``, ``unwrap_angles``, ``wrap_angle``), so the result is bit-identical. Row g's
+    frame: ``origin[g]`` ``(G, 3)``, with the cos ``c[g]`` and sin ``s[g]`` of its heading."""
     g_count, k_count = local.shape[0], local.shape[1]
     knots = np.empty((k_count + 1, 3))
     out = np.empty((g_count, len(lower), 3))
     for g in range(g_count):
         knots[0, 0], knots[0, 1], knots[0, 2] = first[g, 0], first[g, 1], first[g, 2]
+        ox, oy, oh, cg, sg = origin[g, 0], origin[g, 1], origin[g, 2], c[g], s[g]
         for k in range(k_count):
             lx, ly = local[g, k, 0], local[g, k, 1]
-            knots[k + 1, 0] = origin[0] + c * lx - s * ly
-            knots[k + 1, 1] = origin[1] + s * lx + c * ly
-            knots[k + 1, 2] = _wrap(origin[2] + local[g, k, 2])
+            knots[k + 1, 0] = ox + cg * lx - sg * ly
+            knots[k + 1, 1] = oy + sg * lx + cg * ly
+            knots[k + 1, 2] = _wrap(oh + local[g, k, 2])
         adjust = 0.0
         previous = knots[0, 2]
         for k in range(1, k_count + 1):

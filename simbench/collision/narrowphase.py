@@ -115,8 +115,14 @@ class PolygonCollider:
         self._boxes = BoxCollider()
         self._request = fcl.CollisionRequest()
 
-    def overlaps(self, center: np.ndarray, heading: np.ndarray, size: tuple[float, float], polygon: np.ndarray) -> np.ndarray:
-        """Whether boxes ``(K, 2)``/``(K,)`` of one ``size`` touch polygons ``(K,)`` (indices), ``(K,)`` bool."""
+    def overlaps(
+        self, center: np.ndarray, heading: np.ndarray, size: tuple[float, float], polygon: np.ndarray,
+        row: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """Whether boxes ``(K, 2)``/``(K,)`` of one ``size`` touch polygons ``(K,)`` (indices), ``(K,)`` bool.
+
+        ``row`` ``(K,)``, sorted: only each row's first touching pair is looked for; the row's later pairs are
+        left False (all a "first violation" needs)."""
         result = np.zeros(len(polygon), dtype=bool)
         if len(polygon) == 0:
             return result
@@ -131,13 +137,17 @@ class PolygonCollider:
             return result
         rot = rotations(heading[survivors])
         box = self._boxes._object(0, float(size[0]), float(size[1]))
+        rows = None if row is None else row.tolist()
+        done = None
         for j, k in enumerate(survivors.tolist()):
             model = self._models[polygon[k]]
-            if model is None:
+            if model is None or (rows is not None and rows[k] == done):
                 continue
             box.setRotation(rot[j])
             box.setTranslation(np.array([center[k, 0], center[k, 1], 0.0]))
             result[k] = fcl.collide(box, model, self._request, fcl.CollisionResult()) > 0
+            if result[k] and rows is not None:
+                done = rows[k]
         return result
 
 

@@ -8,7 +8,7 @@ agent on the proposal's ignore list for all later states. NC = 0 for an at-fault
 pedestrian or bicycle, 0.5 for a static object, the minimum over hits, 1 without.
 
 The classification of all candidates is one compiled kernel (as numpy calls it was most of a small
-group's NC time); only lateral contacts, usually none, go on to the lane test.
+group's NC time); only lateral contacts that FCL confirms go on to the lane test.
 """
 
 from __future__ import annotations
@@ -103,33 +103,36 @@ def classify_contacts(
 ) -> tuple[np.ndarray, np.ndarray]:
     """For candidate contacts (proposal g, state t, agent n), each ``(K,)``: whether the ego is at
     fault by the rules above, and NC's value for such a hit (0, or 0.5 for a static object)."""
-    at_fault, penalty, _ = _classified(rollout, index, g, t, n)
+    at_fault, lateral, penalty, _ = _classified(rollout, index, g, t, n)
+    if lateral.any():
+        at_fault[lateral] |= rollout.multiple_lanes_at(g[lateral], t[lateral])
     return at_fault, penalty
 
 
 def _classified(rollout: EgoRollout, index: SceneIndex, g: np.ndarray, t: np.ndarray, n: np.ndarray) -> tuple:
-    """:func:`classify_contacts`, and the candidates' ego boxes (centres, cos, sin) for the sweep."""
+    """At fault by every rule but the lane test, whether the lane test decides (lateral contacts), the penalty,
+    and the candidates' ego boxes (centres, cos, sin) for the sweep."""
     agents = index.scene.agents
     at_fault, lateral, penalty, *boxes = _classify(
         g, t, n, rollout.speed, rollout.states, rollout.center, rollout.cos_heading, rollout.sin_heading, rollout.corners,
         rollout.non_drivable, index.agent_static, index.agent_first_speed, agents.center, index.agent_cos, index.agent_sin,
         agents.length, agents.width, STOPPED_SPEED, BEHIND_ANGLE,
     )
-    if lateral.any():
-        at_fault[lateral] |= rollout.multiple_lanes_at(g[lateral], t[lateral])
-    return at_fault, penalty, boxes
+    return at_fault, lateral, penalty, boxes
 
 
 def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_overlaps: bool = False) -> MetricResult:
-    """NC per proposal, over all states of ``rollout`` (state t reads agent frame t)."""
+    """NC per proposal, over all states of ``rollout`` (state t reads agent frame t). The lane test runs only
+    for the lateral contacts FCL confirms and the sweep reaches."""
     g_count, t_count = rollout.states.shape[:2]
     center = rollout.center
     g, t, n = index.candidates(center[..., :2], center[..., 2], _all_frames(t_count), agent_mask(index, drop_initial_overlaps),
                                (rollout.cos_heading, rollout.sin_heading))
     if len(g) == 0:
         return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
-    at_fault, penalty, (ego_xy, ego_cos, ego_sin) = _classified(rollout, index, g, t, n)
-    value, first = sweep_contacts(index, g_count, g, t, n, t, ego_xy, ego_cos, ego_sin, at_fault, penalty)
+    at_fault, lateral, penalty, (ego_xy, ego_cos, ego_sin) = _classified(rollout, index, g, t, n)
+    value, first = sweep_contacts(index, g_count, g, t, n, t, ego_xy, ego_cos, ego_sin, at_fault, penalty, lateral,
+                                  lambda k: rollout.multiple_lanes_at(g[k], t[k]))
     return MetricResult(value, first)
 
 

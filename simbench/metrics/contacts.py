@@ -5,10 +5,13 @@ agent on that proposal's ignore list; an infraction lowers the proposal's value.
 candidates in that order lets the exact FCL test be skipped for everything that can no longer
 change the result: candidates of a proposal already at its lowest value, of ignored agents, and of
 agents already hit (their later contacts carry the same penalty, after the first infraction step).
-The boxes are posed only for the pairs FCL tests (a few per call), not for every candidate.
+The boxes are posed only for the pairs FCL tests (a few per call), not for every candidate, and the
+map-area tests that decide some infractions run only for the contacts FCL confirms (usually none).
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import fcl
 import numpy as np
@@ -29,6 +32,8 @@ def sweep_contacts(
     ego_sin: np.ndarray,
     infraction: np.ndarray,
     penalty: np.ndarray,
+    undecided: np.ndarray | None = None,
+    decide: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Value ``(G,)`` (1 without infractions, else the minimum ``penalty``) and the first infraction step ``(G,)``.
 
@@ -36,6 +41,8 @@ def sweep_contacts(
     them; ``step`` is the state index reported as first violation; ``penalty`` is the same for all candidates
     of one agent (NC: 0.5 for a static object, else 0). Per candidate: the agent ``agent``
     in agent frame ``frame``, and the ego box (centre ``ego_xy`` ``(K, 2)``, cos and sin of its heading).
+    ``undecided`` ``(K,)``: candidates whose infraction is ``infraction | decide(indices)`` (the map-area tests),
+    asked only for those that FCL finds touching and the walk reaches.
     """
     value = [1.0] * num_proposals
     first = [NO_VIOLATION] * num_proposals
@@ -48,6 +55,7 @@ def sweep_contacts(
     agent_xy, agent_cos, agent_sin = index.scene.agents.center, index.agent_cos, index.agent_sin
     g_list, agent_list, step_list, frame_list = g.tolist(), agent.tolist(), step.tolist(), frame.tolist()
     infraction_list, penalty_list = infraction.tolist(), penalty.tolist()
+    undecided_list = None if undecided is None else undecided.tolist()
     floor = min(penalty_list)
     rotation, translation = np.eye(3), np.zeros(3)  # FCL copies a pose in: one buffer serves every box
     ignored: set[int] = set()
@@ -70,7 +78,7 @@ def sweep_contacts(
         # list, and after an infraction its later ones cannot change the result (a penalty is the agent's own,
         # the first step is set).
         ignored.add(nk)
-        if not infraction_list[k]:
+        if not infraction_list[k] and not (undecided_list is not None and undecided_list[k] and decide(np.array([k]))[0]):
             continue
         value[gk] = min(value[gk], penalty_list[k])
         if first[gk] == NO_VIOLATION:

@@ -41,9 +41,12 @@ def time_to_collision(
     )
     if len(g) == 0:
         return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
-    if side.any():  # only these need the area tests
-        infraction[side] |= rollout.multiple_lanes_at(g[side], t[side]) | rollout.rear_axle_in_intersection_at(g[side], t[side])
-    value, first = sweep_contacts(index, g_count, g, t, n, frame, ego_xy, ego_cos, ego_sin, infraction, np.zeros(len(g)))
+
+    def area_tests(k: np.ndarray) -> np.ndarray:  # asked only for the side contacts FCL confirms
+        return rollout.multiple_lanes_at(g[k], t[k]) | rollout.rear_axle_in_intersection_at(g[k], t[k])
+
+    value, first = sweep_contacts(index, g_count, g, t, n, frame, ego_xy, ego_cos, ego_sin, infraction, np.zeros(len(g)), side,
+                                  area_tests)
     return MetricResult(value, first)
 
 

@@ -136,8 +136,11 @@ class SceneIndex:
         )
         return g[hit], s[hit], n[hit]
 
-    def red_light_hits(self, ego_center: np.ndarray, ego_heading: np.ndarray, frames: np.ndarray) -> np.ndarray:
-        """Whether each ego box (G, S) touches a polygon that is red in frame ``frames[s]``: (G, S) bool."""
+    def red_light_hits(
+        self, ego_center: np.ndarray, ego_heading: np.ndarray, frames: np.ndarray, first_only: bool = False
+    ) -> np.ndarray:
+        """Whether each ego box (G, S) touches a polygon that is red in frame ``frames[s]``: (G, S) bool.
+        ``first_only``: only each row's first such slot is set (what TLC reads), which spares the exact tests after it."""
         lights = self.scene.red_lights
         out = np.zeros(ego_heading.shape, dtype=bool)
         if len(lights.ids) == 0:
@@ -148,7 +151,7 @@ class SceneIndex:
                                    np.ascontiguousarray(lights.active), self.red_lights.center, reach * reach)
         if len(g) == 0:
             return out
-        hit = self.red_lights.overlaps(ego_center[g, s], ego_heading[g, s], self.ego_size, r)
+        hit = self.red_lights.overlaps(ego_center[g, s], ego_heading[g, s], self.ego_size, r, g if first_only else None)
         out[g[hit], s[hit]] = True
         return out
 

@@ -29,8 +29,8 @@ from simbench.presets import Preset
 from simbench.presets import preset as get_preset
 from simbench.scene.index import SceneIndex
 from simbench.scene.record import Scene
-from simbench.tracking import Tracker, initial_state
 from simbench.states import STATE_SIZE
+from simbench.tracking import Tracker, initial_state
 from simbench.trajectory import NUM_STATES, Trajectory, resample_plan, resample_poses
 
 EC_SHIFT = 5  # steps between consecutive plans (0.5 s), NAVSIM's and the default

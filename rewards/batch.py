@@ -148,7 +148,11 @@ def _first_violation_s(scores: Scores) -> dict[str, np.ndarray]:
     """Seconds from t0 of each metric's first violation ``(B, G)`` (NaN: none), after the human filter
     (:meth:`Scores.filtered_first_step`'s rule: no violation where the filter made the sub-score 1)."""
     per_second = round(1.0 / STEP)  # divide by the integer 10 so that step 33 is 3.3 s exactly, not 33 * 0.1
-    return {n: np.where(step < 0, np.nan, step / per_second) for n, step in scores.filtered_first_step().items()}
+    steps = scores.filtered_first_step()
+    if not steps:
+        return {}
+    block = np.array(list(steps.values()))  # one where for every metric, not one each
+    return dict(zip(steps, np.where(block < 0, np.nan, block / per_second)))
 
 
 @functools.lru_cache(maxsize=64)

@@ -61,7 +61,12 @@ class Scores:
 
     def filtered_first_step(self) -> dict[str, np.ndarray]:
         """``first_step`` with the human filter applied: -1 (no violation) where the filtered value is 1."""
-        return {k: np.where(self.filtered[k] >= 1.0, -1, v) if k in self.filtered else v for k, v in self.first_step.items()}
+        names = [k for k in self.first_step if k in self.filtered]
+        out = dict(self.first_step)
+        if names:  # one where for every metric: per metric, it is most of a small batch's bookkeeping
+            kept = np.where(np.array([self.filtered[k] for k in names]) >= 1.0, -1, np.array([self.first_step[k] for k in names]))
+            out.update(zip(names, kept))
+        return out
 
     def rows(self) -> list[dict]:
         """One plain dict per plan: ``score``, every filtered sub-score, and ``raw_<name>`` where filtering changed it."""
@@ -132,7 +137,7 @@ class PreparedScene:
 
     def _check_preset(self, preset: Preset) -> None:
         """Raise ValueError unless ``preset`` scores rows as this scene's preset does (weights and names may differ)."""
-        if not _scores_rows_alike(self.preset, preset):
+        if preset is not self.preset and not _scores_rows_alike(self.preset, preset):
             raise ValueError(
                 f"preset: this PreparedScene was built for {self.preset.name!r}, which scores the reference and human "
                 f"rows differently from {preset.name!r} (only weights and names may differ); build one per preset"
@@ -218,16 +223,18 @@ def score_prepared(
     rows = [_score_rows(s.index, p, states, p.metric_names)
             for s, states in zip(scenes, _simulate_groups([s.index for s in scenes], groups, checked.interval))]
     raw, first = _stacked(rows, "raw"), _stacked(rows, "first")
-    progress = np.stack([r.progress for r in rows])
-    multiplier = np.stack([r.multiplier for r in rows])
+    # np.array, not np.stack, on these short lists of equal shapes: the same result for a third of the cost.
+    progress = np.array([r.progress for r in rows])
+    multiplier = np.array([r.multiplier for r in rows])
     # No reference: each row against itself, as -inf leaves np.maximum(masked, reference) at masked.
     reference = np.array([[-np.inf if s.reference_progress is None else s.reference_progress] for s in scenes])
     raw["ep"] = _normalised_progress(progress, multiplier, reference, p)
-    human = None
-    if any(s.human is not None for s in scenes):  # NaN (no human row) is never 0: nothing filtered
-        human = {n: np.array([[np.nan if s.human is None else s.human[n]] for s in scenes]) for n in p.filterable if n in raw}
-    filtered = _human_filter(raw, human, p)
-    return Scores(p.name, raw, filtered, first, combine(filtered, p), progress, np.stack([r.states for r in rows]))
+    filtered = dict(raw)
+    names = [n for n in p.filterable if n in raw]
+    if names and any(s.human is not None for s in scenes):  # NaN (no human row) is never 0: nothing filtered
+        human = np.array([[[np.nan] if s.human is None else [s.human[n]] for s in scenes] for n in names])  # (F, B, 1)
+        filtered.update(zip(names, np.where(human == 0.0, 1.0, np.array([raw[n] for n in names]))))  # _human_filter's rule
+    return Scores(p.name, raw, filtered, first, combine(filtered, p), progress, np.array([r.states for r in rows]))
 
 
 def _stacked(rows: list[_Rows], field: str) -> dict[str, np.ndarray]:

@@ -31,6 +31,8 @@ class BoxCollider:
     def __init__(self) -> None:
         self._objects: dict[tuple[int, float, float], fcl.CollisionObject] = {}
         self._request = fcl.CollisionRequest()
+        #: a rotation (3, 3) and a translation (3,) to pose this collider's objects through (FCL copies them in)
+        self.pose_buffers = (np.eye(3), np.zeros(3))
 
     def _object(self, role: int, length: float, width: float) -> fcl.CollisionObject:
         key = (role, length, width)

@@ -57,7 +57,7 @@ def sweep_contacts(
     infraction_list, penalty_list = infraction.tolist(), penalty.tolist()
     undecided_list = None if undecided is None else undecided.tolist()
     floor = min(penalty_list)
-    rotation, translation = np.eye(3), np.zeros(3)  # FCL copies a pose in: one buffer serves every box
+    rotation, translation = index.boxes.pose_buffers  # FCL copies a pose in: one pair of buffers serves every box
     ignored: set[int] = set()
     done = -1  # a proposal whose result nothing later can change
     for k, gk in enumerate(g_list):

@@ -137,16 +137,19 @@ class PolygonCollider:
         survivors = np.flatnonzero(near)
         if len(survivors) == 0:
             return result
-        rot = rotations(heading[survivors])
+        cos, sin = np.cos(heading[survivors]).tolist(), np.sin(heading[survivors]).tolist()  # as rotations() has them
         box = self._boxes._object(0, float(size[0]), float(size[1]))
+        rotation, translation = self._boxes.pose_buffers
         rows = None if row is None else row.tolist()
         done = None
         for j, k in enumerate(survivors.tolist()):
             model = self._models[polygon[k]]
             if model is None or (rows is not None and rows[k] == done):
                 continue
-            box.setRotation(rot[j])
-            box.setTranslation(np.array([center[k, 0], center[k, 1], 0.0]))
+            rotation[0, 0], rotation[0, 1], rotation[1, 0], rotation[1, 1] = cos[j], -sin[j], sin[j], cos[j]
+            translation[0], translation[1] = center[k, 0], center[k, 1]
+            box.setRotation(rotation)
+            box.setTranslation(translation)
             result[k] = fcl.collide(box, model, self._request, fcl.CollisionResult()) > 0
             if result[k] and rows is not None:
                 done = rows[k]

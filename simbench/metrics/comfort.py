@@ -189,8 +189,24 @@ def comfort_checks(states: np.ndarray, windows: ComfortWindows, rear_to_center: 
 def comfort(states: np.ndarray, rear_to_center: float, windows: ComfortWindows = V1_1_WINDOWS) -> MetricResult:
     """C (v1.1): 1 iff all six checks pass on the simulated states ``(G, T, 11)``; ``first_step`` is the
     first state at which a smoothed signal is out of bounds (the checks themselves are over the whole run)."""
-    out_of_bounds = ~comfort_bounds(states, windows, rear_to_center).all(axis=1)  # (G, T)
-    return MetricResult.from_flags(out_of_bounds)
+    return MetricResult(*_first_out_of_bounds(comfort_bounds(states, windows, rear_to_center), 0))
+
+
+@njit(cache=True)
+def _first_out_of_bounds(within, offset):
+    """Per row of ``within`` ``(G, 6, T)``: 1 if every signal is within its bound at every state, else 0, and the
+    first state where one is not, counted from state ``offset`` and clipped at 0 (-1: none). One pass instead of
+    numpy's all, invert and :meth:`MetricResult.from_flags`."""
+    g_count, t_count = within.shape[0], within.shape[2]
+    value = np.ones(g_count)
+    first = np.full(g_count, -1, np.int64)
+    for g in range(g_count):
+        for t in range(t_count):
+            if not (within[g, 0, t] and within[g, 1, t] and within[g, 2, t] and within[g, 3, t] and within[g, 4, t]
+                    and within[g, 5, t]):
+                value[g], first[g] = 0.0, max(t - offset, 0)
+                break
+    return value, first
 
 
 def history_states(history: EgoHistory) -> np.ndarray:
@@ -228,10 +244,8 @@ def history_comfort(states: np.ndarray, history: EgoHistory, rear_to_center: flo
         return MetricResult(np.ones(len(states)), np.full(len(states), -1, dtype=np.int64))
     padded = np.empty((len(states), len(past) + states.shape[1], states.shape[2]))
     padded[:, : len(past)], padded[:, len(past) :] = past, states
-    result = comfort(padded, rear_to_center, V2_2_WINDOWS)
     # first_step counts the simulated states: a signal already out of bounds in the history reads as state 0.
-    first = np.where(result.first_step >= 0, np.maximum(result.first_step - len(past), 0), result.first_step)
-    return MetricResult(result.value, first)
+    return MetricResult(*_first_out_of_bounds(comfort_bounds(padded, V2_2_WINDOWS, rear_to_center), len(past)))
 
 
 def comfort_features(states: np.ndarray) -> np.ndarray:

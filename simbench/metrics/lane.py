@@ -15,8 +15,10 @@ LANE_KEEPING_STEPS = 20  # consecutive steps (2 s at 0.1 s)
 
 def raw_progress(rollout: EgoRollout, index: SceneIndex) -> np.ndarray:
     """Progress [m] along the centreline from the first to the last state (box centre), clipped at 0: (G,)."""
-    ends = rollout.center[:, [0, -1], :2]
-    arc, _ = index.centerline.project(ends)
+    if "centerline_projection" in rollout._lazy:  # LK projected every state already; a point's projection is its own
+        arc = rollout.centerline_projection[0][:, [0, -1]]
+    else:
+        arc, _ = index.centerline.project(rollout.center[:, [0, -1], :2])
     return np.maximum(arc[:, 1] - arc[:, 0], 0.0)
 
 
@@ -25,7 +27,7 @@ def lane_keeping(rollout: EgoRollout, index: SceneIndex) -> MetricResult:
 
     Steps with the centre in an intersection are skipped without resetting the count, as NAVSIM does.
     """
-    _, distance = index.centerline.project(rollout.center[..., :2])
+    _, distance = rollout.centerline_projection
     value, first = _lane_keeping(distance, rollout.center_in_intersection, LANE_KEEPING_LIMIT, LANE_KEEPING_STEPS)
     return MetricResult(value, first)
 

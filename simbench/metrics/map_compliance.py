@@ -14,6 +14,7 @@ from simbench.scene.index import SceneIndex
 DDC_HORIZON = 10  # steps: the window is t-10 ... t (11 samples, 1 s)
 DDC_COMPLIANT = 2.0  # [m] below: 1
 DDC_VIOLATION = 6.0  # [m] below: 0.5, else 0
+_NONE_SKIPPED = np.zeros((0, 0), np.bool_)  # v1.1's DDC skips no state: no intersection test to pay for
 
 
 def drivable_area_compliance(rollout: EgoRollout) -> MetricResult:
@@ -26,8 +27,9 @@ def driving_direction_compliance(rollout: EgoRollout, skip_intersections: bool) 
 
     v2.2 also skips steps whose centre lies in an intersection (``skip_intersections``).
     """
-    value, first = _driving_direction(rollout.center, rollout.oncoming, rollout.center_in_intersection, bool(skip_intersections),
-                                      DDC_HORIZON, DDC_COMPLIANT, DDC_VIOLATION)
+    skipped = rollout.center_in_intersection if skip_intersections else _NONE_SKIPPED  # read only when skipping
+    value, first = _driving_direction(rollout.center, rollout.oncoming, skipped, bool(skip_intersections), DDC_HORIZON,
+                                      DDC_COMPLIANT, DDC_VIOLATION)
     return MetricResult(value, first)
 
 

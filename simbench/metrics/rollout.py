@@ -9,7 +9,7 @@ and are computed for the states asked about.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import njit
@@ -28,10 +28,30 @@ class EgoRollout:
     corners: np.ndarray  # (G, T, 4, 2) FL, RL, RR, FR
     non_drivable: np.ndarray  # (G, T) bool: a corner lies in no roadblock, intersection or car park
     oncoming: np.ndarray  # (G, T) bool: centre in no on-route lane or connector
-    center_in_intersection: np.ndarray  # (G, T) bool
     speed: np.ndarray  # (G, T) [m/s]
     cos_heading: np.ndarray  # (G, T) cos and sin of the heading (box and rear axle share it)
     sin_heading: np.ndarray
+    #: what only some presets' metrics read, computed on first use and kept (v1.1 reads neither)
+    _lazy: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def center_in_intersection(self) -> np.ndarray:
+        """(G, T) bool: the box centre in an intersection (v2.2's DDC and LK skip those states)."""
+        hit = self._lazy.get("center_in_intersection")
+        if hit is None:
+            g, t = self.states.shape[:2]
+            hit = self._lazy["center_in_intersection"] = self.index.intersections.contains_any(
+                self.center[..., :2].reshape(-1, 2)).reshape(g, t)
+        return hit
+
+    @property
+    def centerline_projection(self) -> tuple[np.ndarray, np.ndarray]:
+        """Arc length and distance [m] ``(G, T)`` of each box centre on the reference centreline (LK's input; EP's
+        raw progress reads its first and last states)."""
+        hit = self._lazy.get("centerline_projection")
+        if hit is None:
+            hit = self._lazy["centerline_projection"] = self.index.centerline.project(self.center[..., :2])
+        return hit
 
     def multiple_lanes_at(self, g: np.ndarray, t: np.ndarray) -> np.ndarray:
         """(K,) bool at states (g, t): corners in more than one lane or connector, and no lane holds all four."""
@@ -65,7 +85,6 @@ class EgoRollout:
             corners=corners,
             non_drivable=~drivable.all(axis=1).reshape(g, t),
             oncoming=~index.lanes.contains_any(centers, index.scene.map.lanes.on_route).reshape(g, t),
-            center_in_intersection=index.intersections.contains_any(centers).reshape(g, t),
             speed=speed,
             cos_heading=c,
             sin_heading=s,

@@ -319,7 +319,7 @@ def _score_rows(index: SceneIndex, p: Preset, states: np.ndarray, names: tuple[s
     rollout = EgoRollout.build(states, index)
     results = {n: METRICS[n](rollout, index, p) for n in names if n in METRICS}
     raw = {n: r.value for n, r in results.items()}
-    multiplier = np.prod([raw[n] for n in p.multipliers], axis=0)
+    multiplier = _product([raw[n] for n in p.multipliers])
     return _Rows(raw, {n: r.first_step for n, r in results.items()}, raw_progress(rollout, index), multiplier, states)
 
 
@@ -341,12 +341,24 @@ def _normalised_progress(
     else:
         best = masked if reference is None else np.maximum(masked, reference)
     above = best > p.progress_threshold
-    with np.errstate(invalid="ignore", divide="ignore"):
-        if p.ep_masked:
-            ep = np.where(above, masked / best, np.where(multiplier == 0.0, 0.0, 1.0))
-        else:
-            ep = np.where(above, np.clip(progress / best, 0.0, 1.0), 1.0)
+    # Divided only where above the threshold (no 0/0 to silence: np.errstate costs more than the rest here).
+    if p.ep_masked:
+        ep = np.where(multiplier == 0.0, 0.0, 1.0)
+        np.divide(masked, best, out=ep, where=above)
+    else:
+        ep = np.ones(np.shape(above))
+        np.divide(progress, best, out=ep, where=above)
+        np.clip(ep, 0.0, 1.0, out=ep)
     return ep
+
+
+def _product(factors: list[np.ndarray]) -> np.ndarray:
+    """The element-wise product of ``factors`` (at least one), multiplied in order as ``np.prod(..., axis=0)`` does,
+    without building the stacked array first (for small groups, most of its cost)."""
+    out = factors[0]
+    for f in factors[1:]:
+        out = out * f
+    return out
 
 
 def _human_filter(raw: dict, human: dict | None, p: Preset) -> dict:
@@ -358,7 +370,7 @@ def _human_filter(raw: dict, human: dict | None, p: Preset) -> dict:
 
 def combine(sub: dict[str, np.ndarray], p: Preset) -> np.ndarray:
     """``prod(multipliers) * weighted mean`` over the sub-scores present (a missing metric's weight is dropped)."""
-    product = np.prod([sub[n] for n in p.multipliers], axis=0)
+    product = _product([sub[n] for n in p.multipliers])
     weighted = [(sub[n], w) for n, w in p.weights if n in sub]
     total = sum(w for _, w in weighted)
     return product * sum(v * w for v, w in weighted) / total

@@ -46,24 +46,34 @@ def candidate_pairs(
     if g_count * s_count * n_count == 0:
         empty = np.zeros(0, np.int64)
         return empty, empty, empty.copy()
-    agent_center = np.ascontiguousarray(agent_center, dtype=np.float64).reshape(s_count, n_count, 2)
-    agent_valid = np.ascontiguousarray(agent_valid, dtype=np.bool_)
+    agent_center = _as(agent_center, np.float64, (s_count, n_count, 2))
+    agent_valid = _as(agent_valid, np.bool_, (s_count, n_count))
     if ego_trig is None:
         ego_trig = np.cos(ego_heading), np.sin(ego_heading)
     if agent_trig is None:
         agent_trig = np.cos(agent_heading), np.sin(agent_heading)
     return _candidate_pairs(
-        np.ascontiguousarray(ego_center, dtype=np.float64).reshape(g_count, s_count, 2),
-        *(np.ascontiguousarray(a, dtype=np.float64).reshape(g_count, s_count) for a in ego_trig),
+        _as(ego_center, np.float64, (g_count, s_count, 2)),
+        _as(ego_trig[0], np.float64, (g_count, s_count)),
+        _as(ego_trig[1], np.float64, (g_count, s_count)),
         float(ego_half[0]),
         float(ego_half[1]),
         agent_center,
-        *(np.ascontiguousarray(a, dtype=np.float64).reshape(s_count, n_count) for a in agent_trig),
-        np.ascontiguousarray(agent_half, dtype=np.float64),
+        _as(agent_trig[0], np.float64, (s_count, n_count)),
+        _as(agent_trig[1], np.float64, (s_count, n_count)),
+        _as(agent_half, np.float64, (n_count, 2)),
         agent_valid,
         agent_boxes(agent_center, agent_valid) if agent_box is None else agent_box,
         SEPARATION_MARGIN,
     )
+
+
+def _as(a, dtype, shape: tuple[int, ...]) -> np.ndarray:
+    """``a`` as a C-contiguous array of ``dtype`` and ``shape``, itself where it already is one: the scorer's
+    arrays mostly are, and converting them anyway was most of this wrapper's cost for small groups."""
+    if type(a) is np.ndarray and a.dtype == dtype and a.shape == shape and a.flags.c_contiguous:
+        return a
+    return np.ascontiguousarray(a, dtype=dtype).reshape(shape)
 
 
 @njit(cache=True)

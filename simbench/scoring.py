@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simbench.metrics import METRICS, extended_comfort, raw_progress
-from simbench.metrics.rollout import EgoRollout
+from simbench.metrics import METRICS, SCENE_BATCH_METRICS, MetricResult, extended_comfort, raw_progress
+from simbench.metrics.rollout import EgoRollout, box_geometry
 from simbench.presets import Preset
 from simbench.presets import preset as get_preset
 from simbench.scene.index import SceneIndex
@@ -220,8 +220,12 @@ def score_prepared(
         scene._check_preset(p)
     groups = _checked_groups(plans)
     checked = Trajectory(groups.reshape((-1,) + groups.shape[2:]), interval)  # one check for every group
-    rows = [_score_rows(s.index, p, states, p.metric_names)
-            for s, states in zip(scenes, _simulate_groups([s.index for s in scenes], groups, checked.interval))]
+    indexes = [s.index for s in scenes]
+    states = _simulate_groups(indexes, groups, checked.interval)
+    batched = {n: SCENE_BATCH_METRICS[n](states, indexes, p) for n in p.metric_names if n in SCENE_BATCH_METRICS}
+    geometry = _geometry_of_scenes(states, indexes)
+    rows = [_score_rows(index, p, states[b], p.metric_names, {n: r.row(b) for n, r in batched.items()}, geometry[b])
+            for b, index in enumerate(indexes)]
     raw, first = _stacked(rows, "raw"), _stacked(rows, "first")
     # np.array, not np.stack, on these short lists of equal shapes: the same result for a third of the cost.
     progress = np.array([r.progress for r in rows])
@@ -309,15 +313,30 @@ def _simulate_groups(indexes: Sequence[SceneIndex], groups: np.ndarray, interval
     return out
 
 
+def _geometry_of_scenes(states: np.ndarray, indexes: Sequence[SceneIndex]) -> list[tuple | None]:
+    """Each scene's :func:`~simbench.metrics.rollout.box_geometry` of its states ``states[b]``, computed in one call
+    when every scene's ego has the same size (else None: each rollout computes its own)."""
+    vehicles = {index.scene.ego.vehicle for index in indexes}
+    if len(vehicles) != 1:
+        return [None] * len(indexes)
+    parts = box_geometry(states, vehicles.pop())
+    return [tuple(a[b] for a in parts) for b in range(len(indexes))]
+
+
 def _start_state(ego) -> np.ndarray:
     """The tracker's start state ``(11,)`` for a scene's ego (NAVSIM's: its pose, speeds and accelerations)."""
     return initial_state(ego.pose, ego.velocity[0], ego.acceleration[0], ego.velocity[1], ego.acceleration[1])
 
 
-def _score_rows(index: SceneIndex, p: Preset, states: np.ndarray, names: tuple[str, ...]) -> _Rows:
-    """Step 2 for every row of ``states``: the registered metrics among ``names``, raw progress and the multiplier."""
-    rollout = EgoRollout.build(states, index)
-    results = {n: METRICS[n](rollout, index, p) for n in names if n in METRICS}
+def _score_rows(
+    index: SceneIndex, p: Preset, states: np.ndarray, names: tuple[str, ...], given: dict[str, MetricResult] | None = None,
+    geometry: tuple | None = None,
+) -> _Rows:
+    """Step 2 for every row of ``states``: the registered metrics among ``names`` (those in ``given`` as computed
+    there), raw progress and the multiplier. ``geometry``: the rollout's box geometry, where the caller has it."""
+    rollout = EgoRollout.build(states, index, geometry)
+    given = given or {}
+    results = {n: given[n] if n in given else METRICS[n](rollout, index, p) for n in names if n in METRICS}
     raw = {n: r.value for n, r in results.items()}
     multiplier = _product([raw[n] for n in p.multipliers])
     return _Rows(raw, {n: r.first_step for n, r in results.items()}, raw_progress(rollout, index), multiplier, states)

@@ -11,7 +11,7 @@ from typing import Callable
 
 from simbench.metrics.base import NO_VIOLATION, MetricResult
 from simbench.metrics.collision import no_at_fault_collision
-from simbench.metrics.comfort import comfort, extended_comfort, history_comfort
+from simbench.metrics.comfort import comfort, comfort_of_scenes, extended_comfort, history_comfort, history_comfort_of_scenes
 from simbench.metrics.lane import lane_keeping, raw_progress
 from simbench.metrics.map_compliance import (
     drivable_area_compliance,
@@ -39,6 +39,13 @@ METRICS: dict[str, MetricFn] = {
     "hc": lambda r, i, p: history_comfort(r.states, i.scene.history, _rear_to_center(i)),
     "lk": lambda r, i, p: lane_keeping(r, i),
 }
+#: The metrics that read only the simulated states and the scene's ego (not its map or agents), for the plans of B
+#: scenes in one call: ``fn(states (B, G, T, 11), indexes, preset) -> MetricResult`` of ``(B, G)`` arrays, each row
+#: what METRICS gives for that scene (for small groups, one call per scene costs several times more).
+SCENE_BATCH_METRICS: dict[str, Callable] = {
+    "c": lambda s, ix, p: comfort_of_scenes(s, [_rear_to_center(i) for i in ix]),
+    "hc": lambda s, ix, p: history_comfort_of_scenes(s, [i.scene.history for i in ix], [_rear_to_center(i) for i in ix]),
+}
 #: Metrics computed from more than one rollout (see simbench.scoring).
 PAIRWISE_METRICS = ("ep", "ec")
 
@@ -55,6 +62,7 @@ __all__ = [
     "METRICS",
     "NO_VIOLATION",
     "PAIRWISE_METRICS",
+    "SCENE_BATCH_METRICS",
     "MetricResult",
     "comfort",
     "drivable_area_compliance",

@@ -28,6 +28,10 @@ class MetricResult:
     value: np.ndarray
     first_step: np.ndarray
 
+    def row(self, b: int) -> "MetricResult":
+        """Scene ``b``'s results, of a result over B scenes (``(B, G)`` arrays)."""
+        return MetricResult(self.value[b], self.first_step[b])
+
     @staticmethod
     def from_flags(violated: np.ndarray, fail_value: float = 0.0) -> "MetricResult":
         """1 where no state in ``violated`` (G, T) is set, else ``fail_value``; first_step at the first set state."""

@@ -248,6 +248,37 @@ def history_comfort(states: np.ndarray, history: EgoHistory, rear_to_center: flo
     return MetricResult(*_first_out_of_bounds(comfort_bounds(padded, V2_2_WINDOWS, rear_to_center), len(past)))
 
 
+def comfort_of_scenes(states: np.ndarray, rear_to_center: list[float]) -> MetricResult:
+    """C for the plans of B scenes at once, ``states`` ``(B, G, T, 11)`` and each scene's ego ``rear_to_center``:
+    ``(B, G)`` results, each row the same as :func:`comfort` of that scene's states (rows are independent)."""
+    return _of_scenes(states, [np.zeros((0, states.shape[-1]))] * len(states), rear_to_center, V1_1_WINDOWS)
+
+
+def history_comfort_of_scenes(states: np.ndarray, histories: list[EgoHistory], rear_to_center: list[float]) -> MetricResult:
+    """HC for the plans of B scenes at once (see :func:`comfort_of_scenes`), each with its own history."""
+    return _of_scenes(states, [history_states(h) for h in histories], rear_to_center, V2_2_WINDOWS, history=True)
+
+
+def _of_scenes(states: np.ndarray, pasts: list[np.ndarray], rear_to_center: list[float], windows: ComfortWindows,
+               history: bool = False) -> MetricResult:
+    """One compiled pass for all scenes whose past has the same length and whose ego the same rear axle offset."""
+    b_count, g_count = states.shape[:2]
+    value, first = np.ones((b_count, g_count)), np.full((b_count, g_count), -1, np.int64)
+    groups: dict[tuple[int, float], list[int]] = {}
+    for b, (past, offset) in enumerate(zip(pasts, rear_to_center)):
+        if not (history and len(past) == 0):  # HC without a history is 1 (as NAVSIM)
+            groups.setdefault((len(past), float(offset)), []).append(b)
+    for (length, offset), members in groups.items():
+        padded = np.empty((len(members), g_count, length + states.shape[2], states.shape[3]))
+        padded[:, :, length:] = states[members]
+        for i, b in enumerate(members):
+            padded[i, :, :length] = pasts[b]
+        within = comfort_bounds(padded.reshape((-1,) + padded.shape[2:]), windows, offset)
+        v, f = _first_out_of_bounds(within, length)
+        value[members], first[members] = v.reshape(len(members), g_count), f.reshape(len(members), g_count)
+    return MetricResult(value, first)
+
+
 def comfort_features(states: np.ndarray) -> np.ndarray:
     """EC's signals ``(4, G, T)``: rear-axle acceleration magnitude, jerk magnitude, yaw rate, yaw acceleration."""
     magnitude = _smooth(np.hypot(states[..., S.ACCELERATION_X], states[..., S.ACCELERATION_Y]), 8, 2)

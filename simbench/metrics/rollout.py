@@ -68,13 +68,13 @@ class EgoRollout:
         return self.multiple_lanes_at(g, t).reshape(self.states.shape[:2])
 
     @staticmethod
-    def build(states: np.ndarray, index: SceneIndex) -> "EgoRollout":
-        vehicle: VehicleParameters = index.scene.ego.vehicle
+    def build(states: np.ndarray, index: SceneIndex, geometry: tuple[np.ndarray, ...] | None = None) -> "EgoRollout":
+        """The rollout of ``states`` ``(G, T, 11)`` in ``index``'s scene; ``geometry``: its :func:`box_geometry`, where
+        the caller has it (computed for many scenes at once)."""
         states = np.ascontiguousarray(states, dtype=np.float64)
-        heading = states[..., StateIndex.HEADING]
-        c, s = np.cos(heading), np.sin(heading)
-        center, corners, speed = _box_geometry(states, c, s, vehicle.rear_axle_to_center, vehicle.length / 2.0,
-                                               vehicle.width / 2.0)
+        if geometry is None:
+            geometry = box_geometry(states, index.scene.ego.vehicle)
+        center, corners, speed, c, s = geometry
         g, t = states.shape[:2]
         drivable = index.drivable.contains_any(corners.reshape(-1, 2)).reshape(g * t, 4)
         centers = center[..., :2].reshape(-1, 2)
@@ -89,6 +89,17 @@ class EgoRollout:
             cos_heading=c,
             sin_heading=s,
         )
+
+
+def box_geometry(states: np.ndarray, vehicle: VehicleParameters) -> tuple[np.ndarray, ...]:
+    """Box-centre poses ``(..., 3)``, corners ``(..., 4, 2)``, speeds and the heading's cos and sin of rear-axle
+    states ``(..., T, 11)`` (any leading axes: several scenes' plans at once, when their egos are alike)."""
+    shape = states.shape[:-1]
+    flat = np.ascontiguousarray(states, dtype=np.float64).reshape(-1, shape[-1], states.shape[-1])
+    heading = flat[..., StateIndex.HEADING]
+    c, s = np.cos(heading), np.sin(heading)
+    center, corners, speed = _box_geometry(flat, c, s, vehicle.rear_axle_to_center, vehicle.length / 2.0, vehicle.width / 2.0)
+    return center.reshape(shape + (3,)), corners.reshape(shape + (4, 2)), speed.reshape(shape), c.reshape(shape), s.reshape(shape)
 
 
 @njit(cache=True)

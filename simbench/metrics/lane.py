@@ -16,10 +16,10 @@ LANE_KEEPING_STEPS = 20  # consecutive steps (2 s at 0.1 s)
 def raw_progress(rollout: EgoRollout, index: SceneIndex) -> np.ndarray:
     """Progress [m] along the centreline from the first to the last state (box centre), clipped at 0: (G,)."""
     if "centerline_projection" in rollout._lazy:  # LK projected every state already; a point's projection is its own
-        arc = rollout.centerline_projection[0][:, [0, -1]]
+        arc = rollout.centerline_projection[0]
     else:
         arc, _ = index.centerline.project(rollout.center[:, [0, -1], :2])
-    return np.maximum(arc[:, 1] - arc[:, 0], 0.0)
+    return np.maximum(arc[:, -1] - arc[:, 0], 0.0)
 
 
 def lane_keeping(rollout: EgoRollout, index: SceneIndex) -> MetricResult:

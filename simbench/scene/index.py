@@ -33,7 +33,8 @@ class SceneIndex:
     agent_cos: np.ndarray  # (T, N) cos and sin of every agent heading (np.cos, np.sin: what FCL's poses use)
     agent_sin: np.ndarray
     initial_overlap: np.ndarray  # (N,) bool: box overlaps the ego box at frame 0
-    #: per-scene inputs of the broad phase, keyed by the slots' frames and the agent mask (scene-only work, done once)
+    #: per-scene inputs of the broad phase, keyed by the slots' frames and the agent mask, and of the red-light test
+    #: (scene-only work, done once)
     _frames_memo: dict = field(default_factory=dict, repr=False, compare=False)
 
     @staticmethod
@@ -146,14 +147,23 @@ class SceneIndex:
         if len(lights.ids) == 0:
             return out
         f = np.minimum(np.asarray(frames, dtype=np.int64), lights.active.shape[0] - 1)
-        reach = float(np.hypot(*self.ego_size)) / 2 + self.red_lights.radius  # (R,)
-        g, s, r = _near_red_lights(np.ascontiguousarray(ego_center[..., :2], dtype=np.float64), f,
-                                   np.ascontiguousarray(lights.active), self.red_lights.center, reach * reach)
+        active, reach2 = self._red_light_inputs()
+        g, s, r = _near_red_lights(np.ascontiguousarray(ego_center[..., :2], dtype=np.float64), f, active,
+                                   self.red_lights.center, reach2)
         if len(g) == 0:
             return out
         hit = self.red_lights.overlaps(ego_center[g, s], ego_heading[g, s], self.ego_size, r, g if first_only else None)
         out[g[hit], s[hit]] = True
         return out
+
+    def _red_light_inputs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The red lights' activity ``(T, R)`` (contiguous) and each light's squared reach from an ego box centre
+        ``(R,)``: scene-only inputs of :meth:`red_light_hits`, made once and kept."""
+        hit = self._frames_memo.get("red_lights")
+        if hit is None:
+            reach = float(np.hypot(*self.ego_size)) / 2 + self.red_lights.radius
+            hit = self._frames_memo["red_lights"] = (np.ascontiguousarray(self.scene.red_lights.active), reach * reach)
+        return hit
 
     def _initial_overlap(self) -> np.ndarray:
         ego = self.scene.ego

@@ -87,3 +87,17 @@ def _straddles_numpy(lanes, quads: np.ndarray) -> np.ndarray:
         full = any(all(x in h for h in held) for x in touched)
         out[q] = len(touched) > 1 and not full
     return out
+
+
+def test_area_tests_run_only_for_confirmed_side_contacts(monkeypatch):
+    # NC's lateral and TTC's side contacts are infractions only by the map-area tests; the sweep asks them for just
+    # the contacts FCL confirms and the walk reaches, one at a time, and the results stay the numpy code's (above).
+    asked = []
+    lanes = EgoRollout.multiple_lanes_at
+    monkeypatch.setattr(EgoRollout, "multiple_lanes_at", lambda self, g, t: asked.append(len(g)) or lanes(self, g, t))
+    for seed in SEEDS:
+        rollout, index = _rollout(seed)
+        no_at_fault_collision(rollout, index)
+        time_to_collision(rollout, index, 0)
+    assert asked and set(asked) == {1}  # asked, and only ever for one contact
+    assert len(asked) < 100  # of thousands of candidates (test_nc_classification_matches_numpy's > 5000 pairs)

@@ -370,6 +370,24 @@ def test_tlc_touching_red_light_fails(active_frames, expected):
         assert result.first_step[0] == max(16, (active_frames.start or 0))  # front bumper reaches x = 20 at 1.595 s
 
 
+@pytest.mark.parametrize("active_frames, several", [(slice(None), True), (slice(20, 26), True), (slice(18, 19), False),
+                                                    (None, False)])
+def test_red_light_hits_first_only_keeps_each_rows_first_hit(active_frames, several):
+    # TLC asks only for each row's first red-light slot, which spares the exact tests after it: the rows it sets are
+    # exactly the first set slot of the full answer, for rows that hit and rows that do not.
+    index = SceneIndex.build(_red_light_scene(active_frames))
+    speeds = (10.0, 7.0, 0.0, 12.5)
+    r = EgoRollout.build(np.concatenate([states(speed * TIME, 0.0, 0.0, speed) for speed in speeds]), index)
+    t = np.arange(T)
+    full = index.red_light_hits(r.center[..., :2], r.center[..., 2], t)
+    first = index.red_light_hits(r.center[..., :2], r.center[..., 2], t, first_only=True)
+    assert (first.sum(axis=1) == full.any(axis=1)).all()
+    assert np.array_equal(first.argmax(axis=1)[full.any(axis=1)], full.argmax(axis=1)[full.any(axis=1)])
+    assert full.any() == (active_frames is not None) and not full[2].any()  # the standing ego never reaches the light
+    if several:
+        assert full.sum() > first.sum()  # rows touch the light over several slots: the later ones are skipped
+
+
 def test_tlc_no_exemption_when_inside_at_t0():
     # Standing ego already on the red connector at t = 0.
     r, index = rollout(_red_light_scene(slice(None), ego_x=20.0), states(np.full(T, 20.0)))

@@ -125,3 +125,47 @@ def test_score_prepared_rows_match_each_scene_scored_alone(preset):
         assert np.array_equal(batch.score[b], alone.score) and np.array_equal(batch.states[b], alone.states)
     with pytest.raises(ValueError, match="plans: expected 4 groups"):
         score_prepared(prepared, plans[:2], preset)
+
+
+def _with_ego(scene, vehicle=None, history=None):
+    """``scene`` with another ego vehicle and/or history."""
+    ego = scene.ego if vehicle is None else dataclasses.replace(scene.ego, vehicle=vehicle)
+    return dataclasses.replace(scene, ego=ego, history=scene.history if history is None else history)
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_score_prepared_batches_unlike_egos_and_histories_exactly(preset):
+    # score_prepared simulates all rows of one wheel base in one tracker call, computes the box geometry in one call
+    # when the egos are alike, and C / HC for scenes with the same history length together: scenes with another
+    # vehicle, a shorter history and no history must each still score as they do alone.
+    from simbench.scene.record import EgoHistory
+    from simbench.states import PACIFICA
+
+    busy = busy_scene()
+    short = EgoHistory(busy.history.t[-6:], busy.history.states[-6:])
+    long_van = dataclasses.replace(PACIFICA, wheel_base=3.4, front=4.4, width=2.2)
+    scenes = [busy, _with_ego(busy, long_van), _with_ego(busy, history=short), _with_ego(busy, history=EgoHistory.empty()),
+              _with_ego(_slow_reference_scene(), long_van, short), busy]
+    prepared = [PreparedScene.build(s, preset) for s in scenes]
+    plans = np.stack([busy_plans().poses[[k, (k + 3) % 8, 7 - k]] for k in range(len(scenes))])
+    batch = score_prepared(prepared, plans, preset)
+    for b, scene in enumerate(prepared):
+        alone = score_trajectories(scene, Trajectory(plans[b]), preset)
+        for name in ("raw", "filtered", "first_step"):
+            for k, want in getattr(alone, name).items():
+                assert np.array_equal(getattr(batch, name)[k][b], want), (b, name, k)
+        assert np.array_equal(batch.score[b], alone.score) and np.array_equal(batch.states[b], alone.states), b
+    # The ego's size and history change the rows (so the grouping is exercised, not trivially equal).
+    assert not np.array_equal(batch.states[0], batch.states[1])
+    comfort = "hc" if preset == "navsim-v2.2" else "c"
+    assert not np.array_equal(batch.raw[comfort][0], batch.raw[comfort][3]) or preset == "navsim-v1.1"
+
+
+def test_score_prepared_names_the_bad_plan_element():
+    prepared = [PreparedScene.build(busy_scene())] * 2
+    plans = np.stack([busy_plans().poses[:3]] * 2)
+    plans[1, 2, 4, 1] = np.nan
+    with pytest.raises(ValueError, match=r"plans\[1, 2, 4, 1\]: expected a finite number, got nan"):
+        score_prepared(prepared, plans)
+    with pytest.raises(ValueError, match=r"plans: expected shape \(B, G, K, 3\), got \(2, 3, 8\)"):
+        score_prepared(prepared, plans[..., 0])

@@ -118,7 +118,7 @@ def _candidate_pairs(ego_center, ego_cos, ego_sin, ego_hl, ego_hw, agent_center,
             num_active += 1
     # (1) per slot, the agents near the box around all proposals' centres, as CSR lists.
     near_start = np.zeros(s_count + 1, np.int64)
-    near = np.empty(s_count * n_count, np.int64)
+    near = np.empty(s_count * num_active, np.int64)
     count = 0
     for s in range(s_count):
         lo_x = hi_x = ego_center[0, s, 0]

@@ -81,24 +81,27 @@ class Row:
     steps: int | None = None
     checkpoint: Path | None = None
     missing: str = ""
+    decode: str | None = None  # the DFM's last-step decoding (None: the policy's default, the paper's argmax)
 
     @property
     def options(self) -> dict:
         """The policy's options as ``make_policy`` takes them."""
         out = {} if self.checkpoint is None else {"checkpoint": str(self.checkpoint)}
-        return out | ({"steps": self.steps} if self.steps is not None else {})
+        out |= {"steps": self.steps} if self.steps is not None else {}
+        return out | ({"decode": self.decode} if self.decode is not None else {})
 
     def option_texts(self) -> tuple[str, ...]:
         """The same as ``--policy-option KEY=VALUE`` texts (for ``run_suite``)."""
         return tuple(f"{k}={v}" for k, v in self.options.items())
 
 
-def _checkpoint_row(label: str, planner: str, policy: str, steps: int | None, folder: Path | None, flag: str) -> Row:
+def _checkpoint_row(label: str, planner: str, policy: str, steps: int | None, folder: Path | None, flag: str,
+                    decode: str | None = None) -> Row:
     if folder is None:
-        return Row(label, planner, policy, steps, None, f"no checkpoint given ({flag} PATH)")
+        return Row(label, planner, policy, steps, None, f"no checkpoint given ({flag} PATH)", decode)
     folder = folder.resolve()
     missing = "" if (folder / CONFIG).is_file() else f"no checkpoint at {folder} (no {CONFIG}; {flag} PATH)"
-    return Row(label, planner, policy, steps, folder, missing)
+    return Row(label, planner, policy, steps, folder, missing, decode)
 
 
 def study_rows(args) -> list[Row]:
@@ -106,6 +109,9 @@ def study_rows(args) -> list[Row]:
     dfm = Path(args.checkpoint) if args.checkpoint else DEFAULT_CHECKPOINTS["dfm"]
     ar = Path(args.ar_checkpoint) if args.ar_checkpoint else DEFAULT_CHECKPOINTS["ar"]
     rows = [_checkpoint_row(f"dfm-{n}", "WAM-Flow DFM", "wamflow", n, dfm, "--checkpoint") for n in DFM_STEPS]
+    for decode in (d.strip() for d in args.decodes.split(",") if d.strip()):
+        rows += [_checkpoint_row(f"dfm-{n}-{decode}", f"WAM-Flow DFM, {decode} decode", "wamflow", n, dfm, "--checkpoint",
+                                 decode) for n in DFM_STEPS]
     rows.append(_checkpoint_row("ar", "WAM-Flow AR twin", "wamflow_ar", None, ar, "--ar-checkpoint"))
     for kind, flag in (("metric", args.ablation_metric), ("plain", args.ablation_plain)):
         rows.append(_checkpoint_row(f"ablation-{kind}", f"DFM, {kind} embedding (ablation)", "wamflow", args.ablation_steps,
@@ -340,7 +346,7 @@ def run_study(args, console) -> dict:
 
     out_rows = []
     for row in wanted:
-        entry = {"label": row.label, "planner": row.planner, "policy": row.policy, "steps": row.steps,
+        entry = {"label": row.label, "planner": row.planner, "policy": row.policy, "steps": row.steps, "decode": row.decode,
                  "checkpoint": str(row.checkpoint) if row.checkpoint else None,
                  "checkpoint_meta": _checkpoint_meta(row.checkpoint)}
         if row.label in skipped:
@@ -373,6 +379,8 @@ def parse_args(argv=None):
     p.add_argument("--ablation-plain", help="checkpoint trained with --embedding plain")
     p.add_argument("--ablation-steps", type=int, default=5, help="sampler steps of the ablation rows")
     p.add_argument("--rows", default="", help="comma-separated row labels (default: all)")
+    p.add_argument("--decodes", default="",
+                   help="also DFM rows dfm-N-DECODE with the policy option decode=DECODE (comma-separated: mean, window)")
     p.add_argument("--torch-threads", type=int, default=1,
                    help="torch threads in this process (0 = torch's default; see the module doc)")
     p.add_argument("--out", default="runs/study-wamflow", help="figures.json and the closed-loop runs")

@@ -419,3 +419,84 @@ def test_the_docstring_examples_run():
 
     for module in (tokenizer, schedule):
         assert doctest.testmod(module).failed == 0, module.__name__
+
+
+# ---------------------------------------------------------------- sampler: codes only, last-step decoding
+
+
+@pytest.mark.parametrize("temperature", [0.0, 1.0])
+@pytest.mark.parametrize("how", ["argmax", "mean", "window"])
+def test_sample_codes_are_the_codes_of_sample(embedding, temperature, how):
+    """The policies' fast path (no log-probabilities, the table read lazily) gives sample()'s codes bit for bit."""
+    sampler = EulerSampler(MetricPath(embedding))
+    posterior = random_posterior(6, seed=3)
+    for steps in (1, 2, 4):
+        full = sampler.sample(posterior, 3, 6, steps, gens(4, 5, 6), temperature, decode=how, window=7)
+        fast = sampler.sample_codes(posterior, 3, 6, steps, gens(4, 5, 6), temperature, decode=how, window=7,
+                                    table=embedding.unit().detach())
+        assert torch.equal(full.codes, fast), (steps, how)
+
+
+def _two_bumps(length_codes):
+    """Logits over one position: p(1000) = 0.5, p(1002) = 0.3, p(1100) = 0.2 (a main mode and a far one)."""
+    logits = torch.full((1, 1, NUM_CODES), -math.inf)
+    for code, p in length_codes.items():
+        logits[0, 0, code] = math.log(p)
+    return lambda x_t, t: logits
+
+
+def test_mean_and_window_decodes_are_the_posterior_means(embedding):
+    posterior = _two_bumps({1000: 0.5, 1002: 0.3, 1100: 0.2})
+    sampler = EulerSampler(MetricPath(embedding))
+    decoded = {d: int(sampler.sample_codes(posterior, 1, 1, 1, gens(0), decode=d, window=5)[0, 0])
+               for d in ("argmax", "mean", "window")}
+    # mean: 0.5 * 1000 + 0.3 * 1002 + 0.2 * 1100 = 1020.6; window of 5 around the mode 1000: (500 + 300.6) / 0.8
+    assert decoded == {"argmax": 1000, "mean": 1021, "window": 1001}
+    result = sampler.sample(posterior, 1, 1, 1, gens(0), decode="window", window=5)
+    torch.testing.assert_close(result.posterior_log_probs[0, -1, 0], torch.tensor(-math.inf))  # p(1001) = 0: not a choice
+    # a window at the end of the slice keeps only the codes inside it
+    edge = _two_bumps({NUM_CODES - 1: 0.75, NUM_CODES - 3: 0.25})
+    assert int(sampler.sample_codes(edge, 1, 1, 1, gens(0), decode="window", window=4)[0, 0]) == NUM_CODES - 2
+    with pytest.raises(SamplerError, match="decode: expected one of argmax, mean, window, smooth, got 'median'"):
+        sampler.sample_codes(posterior, 1, 1, 1, gens(0), decode="median")
+
+
+def test_decoding_changes_only_the_last_step(embedding):
+    """Earlier steps' x_1 draws and jumps, and so the random stream, are those of argmax decoding."""
+    sampler = EulerSampler(MetricPath(embedding))
+    posterior = random_posterior(5, seed=1)
+    plain = sampler.sample(posterior, 2, 5, 3, gens(1, 2))
+    window = sampler.sample(posterior, 2, 5, 3, gens(1, 2), decode="window", window=50)
+    assert torch.equal(plain.x_t, window.x_t) and torch.equal(plain.x_1[:, :-1], window.x_1[:, :-1])
+    assert torch.equal(window.codes, window.x_1[:, -1])
+
+
+def test_the_fast_path_still_names_bad_logits(embedding):
+    sampler = EulerSampler(MetricPath(embedding))
+    nan = torch.zeros(1, 2, NUM_CODES)
+    nan[0, 1, 7] = math.nan
+    for logits, match in ((nan, "NaN"), (torch.full((1, 2, NUM_CODES), -math.inf), "no finite logit")):
+        for how in ("argmax", "mean"):
+            with pytest.raises(SamplerError, match=match):
+                sampler.sample_codes(lambda x_t, t, logits=logits: logits, 1, 2, 2, gens(0), decode=how)
+
+
+def test_smooth_decode_fits_a_cubic_to_x_and_keeps_the_argmax_of_y(embedding):
+    """x modes on a cubic with +-6-code jitter, y modes anywhere: x comes back on a cubic (4th differences within
+    rounding), y exactly at its argmax; a too-short answer is named."""
+    t = torch.arange(1, 9, dtype=torch.float64)
+    cubic = 10000 + 150 * t + 12 * t ** 2 - 0.5 * t ** 3
+    jitter = torch.tensor([6.0, -6.0] * 4, dtype=torch.float64)
+    x_modes = (cubic + jitter).round().long()
+    y_modes = torch.tensor([10000, 10000, 10003, 10320, 10320, 10321, 10320, 10320])
+    codes = torch.arange(NUM_CODES, dtype=torch.float64)
+    centres = torch.stack([x_modes, y_modes], dim=1).reshape(-1)  # x1, y1, ..., x8, y8
+    logits = (-0.5 * ((codes[None] - centres[:, None].double()) / 8.0) ** 2).float()[None]
+    sampler = EulerSampler(MetricPath(embedding))
+    out = sampler.sample_codes(lambda x_t, t_: logits, 1, 16, 1, gens(0), decode="smooth", window=50)[0]
+    assert torch.equal(out[1::2], y_modes)
+    x = out[0::2].double()
+    assert (torch.diff(torch.cat([torch.tensor([10000.0], dtype=torch.float64), x]), n=4).abs() <= 8).all(), x
+    assert (x - cubic).abs().max() <= 6  # the jitter is gone, not the cubic
+    with pytest.raises(SamplerError, match="decode 'smooth': expected interleaved"):
+        sampler.sample_codes(lambda x_t, t_: logits[:, :3], 1, 3, 1, gens(0), decode="smooth")

@@ -319,7 +319,7 @@ def test_trained_policy_stays_in_its_lane_on_a_straight_empty_road(trained_dfm):
 
 def test_options_errors_name_the_field():
     for field, value in (("steps", 0), ("steps", 11), ("temperature", -1.0), ("batch_size", 0), ("threads", -1),
-                         ("device", "warp-drive"), ("steps", True)):
+                         ("device", "warp-drive"), ("steps", True), ("decode", "median"), ("window", 0)):
         with pytest.raises(ValueError, match=f"WamFlowOptions.{field}"):
             WamFlowOptions(**{field: value})
     assert not hasattr(WamFlowAROptions(), "steps")
@@ -346,3 +346,44 @@ def test_torch_threads_in_worker_and_main_processes(untrained_ar, monkeypatch):
         calls.clear()
         WamFlowAR(WamFlowAROptions(checkpoint=str(untrained_ar), threads=threads)).reset(ScenarioInfo("s", "f", 0, 0.5))
         assert calls == expected, (parent, threads)
+
+
+def test_the_posterior_with_its_context_made_once_is_forward():
+    model = _tiny("dfm")
+    inputs = _inputs(model, (0.0, 7.0)).to_torch()
+    posterior = model.posterior(inputs)
+    with torch.inference_mode():
+        for seed in (0, 1):
+            x = torch.randint(0, NUM_CODES, (2, 16), generator=torch.Generator().manual_seed(seed))
+            assert torch.equal(posterior(x, 0.5), model(inputs, x))
+
+
+def test_ar_generate_is_decode_without_log_probs():
+    model = _tiny("ar")
+    inputs = _inputs(model, (0.0, 7.0)).to_torch()
+    full = model.decode(inputs)
+    fast = model.decode(inputs, log_probs=False)
+    assert torch.equal(model.generate(inputs), full.codes) and torch.equal(fast.codes, full.codes)
+    assert fast.log_probs is None and full.log_probs.shape == (2, 16)
+
+
+def test_decode_option_reaches_the_plan(trained_dfm):
+    """decode=window is the sampler's window decode of the same run (and the parsed option of --policy-option)."""
+    from simbench.policy import make_policy, parse_policy_options
+
+    options = parse_policy_options(WamFlow, ["decode=window", "window=20", f"checkpoint={trained_dfm[0]}", "steps=2"])
+    assert options == WamFlowOptions(checkpoint=str(trained_dfm[0]), steps=2, decode="window", window=20)
+    obs = _observation(5.0)
+    plans = {}
+    for decode in ("argmax", "window", "mean"):
+        policy = make_policy("wamflow", options={"checkpoint": str(trained_dfm[0]), "steps": 2, "decode": decode,
+                                                 "window": 20})
+        policy.reset(ScenarioInfo("hand-built", "straight", 0, 0.5))
+        plans[decode] = policy.plan(obs).poses
+        model = policy.model
+        inputs = inputs_from_observations([obs], model.config)[0].to_torch()
+        with torch.inference_mode():
+            expected = policy._sampler.sample(lambda x_t, t: model(inputs, x_t), 1, 16, 2, [policy._generator(obs)],
+                                              decode=decode, window=20).codes
+        np.testing.assert_array_equal(plans[decode], poses_from_codes(expected))
+    assert not np.array_equal(plans["argmax"], plans["mean"])

@@ -145,11 +145,12 @@ class Block(nn.Module):
 @dataclass(frozen=True)
 class Decoded:
     """What :meth:`WamFlowModel.decode` returns: ``codes`` (B, L) long; ``log_probs`` (B, L) the log-probability of
-    each chosen code under the distribution it was drawn from (softmax(logits / T); the greedy code's under T = 1);
+    each chosen code under the distribution it was drawn from (softmax(logits / T); the greedy code's under T = 1), None
+    when not asked for;
     ``logits`` (B, L, NUM_CODES) each step's logits when asked for, else None."""
 
     codes: torch.Tensor
-    log_probs: torch.Tensor
+    log_probs: torch.Tensor | None
     logits: torch.Tensor | None
 
 
@@ -240,27 +241,39 @@ class WamFlowModel(nn.Module):
 
     # --- the model --------------------------------------------------------------------------------------------
 
-    def forward(self, inputs: TorchInputs, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, inputs: TorchInputs, x: torch.Tensor, context: torch.Tensor | None = None) -> torch.Tensor:
         """(B, answer_length) long codes -> (B, answer_length, NUM_CODES) logits.
 
         dfm: logits of x1 at every answer position given x = x_t. ar: teacher-forced, given x = the answer
-        itself, position i predicts x[:, i] from x[:, :i].
+        itself, position i predicts x[:, i] from x[:, :i]. ``context``: ``self.context(inputs)`` made earlier (it
+        does not depend on x), else made now.
         """
         self._check_answer(x)
-        h = torch.cat([self._context(inputs), self._answer(x)], dim=1)
+        h = torch.cat([self._context(inputs) if context is None else context, self._answer(x)], dim=1)
         h = h + self.position + self.token_type(self.type_ids)
         mask = self.causal_mask() if self.config.objective == "ar" else None
         for block in self.blocks:
             h = block(h, mask)
         return self._logits(h[:, self.config.context_length:])
 
+    def context(self, inputs: TorchInputs) -> torch.Tensor:
+        """(B, context_length, d_model) embedded context tokens (raster patches, command, ego), for ``forward``."""
+        return self._context(inputs)
+
+    def posterior(self, inputs: TorchInputs):
+        """dfm: the sampler's posterior, (x_t, t) -> ``forward(inputs, x_t)``, with the context embedded once for
+        all steps (the patchify convolution and the ego tokens do not depend on x_t; the same logits, bit for bit)."""
+        context = self._context(inputs)
+        return lambda x_t, t: self(inputs, x_t, context)
+
     @torch.inference_mode()
     def decode(self, inputs: TorchInputs, generators: Sequence[torch.Generator] | None = None, temperature: float = 0.0,
-               keep_logits: bool = False) -> Decoded:
+               keep_logits: bool = False, log_probs: bool = True) -> Decoded:
         """ar only: left-to-right decoding with a KV cache (each block's keys and values are written once per
         position; the prefix is never recomputed). Greedy at ``temperature`` 0; otherwise row b draws from
         softmax(logits / temperature) with one uniform from ``generators[b]`` per step (inverse CDF), so a row's
-        result does not depend on the other rows of the batch."""
+        result does not depend on the other rows of the batch. ``log_probs`` False: the same codes, ``log_probs``
+        None, and at temperature 0 no log-softmax over the 20,001 codes per step."""
         c = self.config
         if c.objective != "ar":
             raise ValueError(f"generate/decode: needs an 'ar' model, this one's objective is {c.objective!r} (use the sampler)")
@@ -279,29 +292,34 @@ class WamFlowModel(nn.Module):
         unit = self._table_unit()
         bos = self.special.weight[BOS - NUM_CODES].expand(b, 1, -1)
         h, start, mask = torch.cat([context, bos], dim=1) + bias[: n + 1], 0, self.causal_mask(slice(0, n + 1))
-        codes, log_probs, logits_kept = [], [], []
+        codes, log_probs_kept, logits_kept = [], [], []
         for i in range(length):
             for block, cache in zip(self.blocks, caches):
                 h = block(h, mask, cache, start)
             logits = self._logits(h[:, -1], unit)
-            code, log_prob = _choose(logits, generators, temperature)
+            code, log_prob = _choose(logits, generators, temperature, log_probs)
             codes.append(code)
-            log_probs.append(log_prob)
+            log_probs_kept.append(log_prob)
             if keep_logits:
                 logits_kept.append(logits)
             start, mask = n + i + 1, None  # the next input: the code just chosen, at position n + i + 1
             h = self.numeric_in(self.numeric(code))[:, None] + bias[start:start + 1]
-        return Decoded(torch.stack(codes, 1), torch.stack(log_probs, 1), torch.stack(logits_kept, 1) if keep_logits else None)
+        return Decoded(torch.stack(codes, 1), torch.stack(log_probs_kept, 1) if log_probs else None,
+                       torch.stack(logits_kept, 1) if keep_logits else None)
 
     def generate(self, inputs: TorchInputs, generators: Sequence[torch.Generator] | None = None,
                  temperature: float = 0.0) -> torch.Tensor:
-        """ar only: (B, answer_length) long codes decoded left to right (see :meth:`decode`)."""
-        return self.decode(inputs, generators, temperature).codes
+        """ar only: (B, answer_length) long codes decoded left to right (see :meth:`decode`; no log-probabilities)."""
+        return self.decode(inputs, generators, temperature, log_probs=False).codes
 
 
-def _choose(logits: torch.Tensor, generators: Sequence[torch.Generator] | None, temperature: float):
-    """(B, K) logits -> the chosen codes (B,) and their log-probabilities (B,): argmax at temperature 0, else an
-    inverse-CDF draw from softmax(logits / temperature) with one uniform per row from that row's generator."""
+def _choose(logits: torch.Tensor, generators: Sequence[torch.Generator] | None, temperature: float,
+            log_probs: bool = True):
+    """(B, K) logits -> the chosen codes (B,) and their log-probabilities (B,) (None unless ``log_probs``): argmax at
+    temperature 0, else an inverse-CDF draw from softmax(logits / temperature) with one uniform per row from that
+    row's generator."""
+    if temperature == 0 and not log_probs:
+        return logits.argmax(dim=-1), None
     if temperature == 0:
         log_p = torch.log_softmax(logits, dim=-1)
         code = logits.argmax(dim=-1)
@@ -309,7 +327,7 @@ def _choose(logits: torch.Tensor, generators: Sequence[torch.Generator] | None, 
     log_p = torch.log_softmax(logits / temperature, dim=-1)
     u = torch.stack([torch.rand((), generator=g, device=g.device) for g in generators]).to(logits.device)
     code = categorical(log_p.exp(), u)
-    return code, log_p.gather(1, code[:, None])[:, 0]
+    return code, log_p.gather(1, code[:, None])[:, 0] if log_probs else None
 
 
 def num_parameters(model: nn.Module) -> int:

@@ -31,7 +31,7 @@ from policies.wamflow.checkpoint import CONFIG, DEFAULT_CHECKPOINTS, WEIGHTS, Ch
 from policies.wamflow.features import INTERVAL, inputs_from_observations, poses_from_codes
 from policies.wamflow.model import WamFlowModel
 from policies.wamflow.path import MetricPath
-from policies.wamflow.sampler import EulerSampler
+from policies.wamflow.sampler import DECODES, EulerSampler
 from simbench import Observation, ScenarioInfo, Trajectory
 
 MAX_STEPS = 10
@@ -59,7 +59,10 @@ class WamFlowOptions:
     """``checkpoint``: a checkpoint folder ('' = the shipped default); ``steps``: Euler steps 1..10 (NFEs);
     ``temperature``: 0 = greedy x1 (the paper's evaluation), > 0 samples x1 from softmax(logits / T);
     ``device``: torch device; ``batch_size``: observations per forward pass; ``threads``: torch threads (0 = see
-    the module doc)."""
+    the module doc); ``decode``: the last step's output, "argmax" (the paper's), "mean" (each position's posterior
+    mean value, rounded to the 0.01 grid) or "window" (that mean over the codes within ``window`` codes of the
+    argmax), "smooth" (experimental: a cubic fit of those window means); see policies/wamflow/sampler.py and
+    docs/wamflow.md."""
 
     checkpoint: str = ""
     steps: int = 1  # the best of n = 1..10 for the shipped checkpoint, open and closed loop (docs/wamflow.md)
@@ -67,12 +70,19 @@ class WamFlowOptions:
     device: str = "cpu"
     batch_size: int = 32
     threads: int = 0
+    decode: str = "argmax"
+    window: int = 50  # codes either side of the argmax for decode=window (50 = 0.5 m)
 
     def __post_init__(self) -> None:
         _check_common(self, "WamFlowOptions")
         s = self.steps
         if isinstance(s, bool) or not isinstance(s, int) or not 1 <= s <= MAX_STEPS:
             raise ValueError(f"WamFlowOptions.steps: expected an integer in 1..{MAX_STEPS}, got {s!r}")
+        if self.decode not in DECODES:
+            raise ValueError(f"WamFlowOptions.decode: expected one of {', '.join(DECODES)}, got {self.decode!r}")
+        w = self.window
+        if isinstance(w, bool) or not isinstance(w, int) or w < 1:
+            raise ValueError(f"WamFlowOptions.window: expected an integer >= 1 (codes of 0.01), got {w!r}")
 
 
 @dataclass(frozen=True)
@@ -152,9 +162,12 @@ class WamFlow:
         return plans
 
     def _sample(self, model: WamFlowModel, inputs, generators: list[torch.Generator]) -> torch.Tensor:
-        result = self._sampler.sample(lambda x_t, t: model(inputs, x_t), len(generators), model.config.answer_length,
-                                      self.options.steps, generators, self.options.temperature)
-        return result.codes
+        o = self.options
+        # sample_codes: sample(...).codes bit for bit, without the log-probabilities a plan does not use; the context
+        # embedded once for all steps; the metric's unit rows: the model's cached copy (the same numbers)
+        return self._sampler.sample_codes(model.posterior(inputs), len(generators), model.config.answer_length, o.steps,
+                                          generators, o.temperature, decode=o.decode, window=o.window,
+                                          table=model._table_unit() if o.steps > 1 else None)
 
     def _generator(self, observation: Observation) -> torch.Generator:
         g = torch.Generator(device=self.options.device)

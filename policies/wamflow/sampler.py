@@ -29,6 +29,25 @@ to x', 0 on the last step. ``posterior_log_probs[b, k, i]`` is log p_{1|t}(x_1 |
 distribution (softmax(logits / T); softmax(logits) at T = 0); it keeps the posterior's autograd graph. The
 sum of both over steps and positions is the exact log-likelihood of the sampler's choices. The path
 quantities use the embedding as a fixed metric (no gradient).
+
+Decoding the last step (``decode``; not the paper's, which takes the argmax): ``"argmax"`` draws x_1 as every other
+step does (the argmax at T = 0); ``"mean"`` outputs, per position, the posterior mean of the code,
+round(sum_k p(k) k), where p = softmax(logits / T) (T = 0: softmax(logits)), i.e. the mean numeric value rounded to the
+0.01 grid; ``"window"`` the same mean over the codes within ``window`` of the argmax (p renormalised there), which a
+multi-modal posterior cannot pull between its modes; ``"smooth"`` (for the policy's answer layout, interleaved
+(x, y) pairs 0.5 s apart): the even (x, longitudinal) positions are the precision-weighted least-squares fit of a
+cubic through the origin, c1 t + c2 t^2 + c3 t^3, to the window means (weights 1 / (window variance + 1 code^2)):
+the MAP among cubic speed profiles under Gaussian approximations of the per-position posteriors, which are broad
+along x (the shipped model's top code holds 0.5-2 % of the mass there); the odd (y, lateral) positions keep the
+argmax (peaked posteriors, and lane-change steps a cubic would blur). These are deterministic functions of the last posterior and
+draw nothing (the last step's uniforms are drawn and unused, as at T = 0), so earlier steps and the random stream are
+unchanged; the last ``posterior_log_probs`` entry is then log p(output) under the sampling distribution, which is not
+the probability of a choice (GRPO needs ``"argmax"`` with T > 0).
+
+:meth:`EulerSampler.sample_codes` is :meth:`EulerSampler.sample` for a caller that wants the codes only (the
+policies): the same codes for the same generators, without the log-probabilities and records (at T = 0 no
+logsumexp over the 20,001 codes: the finiteness check reads the argmax's logit, which is NaN or infinite exactly
+when the logsumexp would be), and the metric's unit rows read only when a jump step needs them.
 """
 
 from __future__ import annotations
@@ -44,6 +63,7 @@ from .schedule import beta
 from .tokenizer import NUM_CODES
 
 PosteriorFn = Callable[[torch.Tensor, float], torch.Tensor]  # (x_t (B, L) int64, t) -> logits (B, L, NUM_CODES)
+DECODES = ("argmax", "mean", "window", "smooth")  # the last step's output (see the module doc)
 
 
 class SamplerError(ValueError):
@@ -106,8 +126,11 @@ def euler_step(
         return torch.where(jump, target, x_t), torch.where(jump, log_jump, -rate)
 
 
-def _check_request(batch: int, length: int, steps: int, generators: Sequence[torch.Generator], temperature: float) -> None:
-    for name, value in (("batch", batch), ("length", length), ("steps", steps)):
+def _check_request(batch: int, length: int, steps: int, generators: Sequence[torch.Generator], temperature: float,
+                   decode: str = "argmax", window: int = 1) -> None:
+    if decode not in DECODES:
+        raise SamplerError(f"decode: expected one of {', '.join(DECODES)}, got {decode!r}")
+    for name, value in (("batch", batch), ("length", length), ("steps", steps), ("window", window)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise SamplerError(f"{name}: expected a positive int, got {value!r}")
     if len(generators) != batch or not all(isinstance(g, torch.Generator) for g in generators):
@@ -139,26 +162,59 @@ class EulerSampler:
         generators: Sequence[torch.Generator],
         temperature: float = 0.0,
         x_init: torch.Tensor | None = None,
+        decode: str = "argmax",
+        window: int = 50,
+        table: torch.Tensor | None = None,
     ) -> SampleResult:
-        """Run ``steps`` Euler steps from x_init (default: uniform noise over the slice) and return the result."""
-        _check_request(batch, length, steps, generators, temperature)
+        """Run ``steps`` Euler steps from x_init (default: uniform noise over the slice) and return the result.
+
+        ``decode``, ``window``: the last step's output (module doc); ``table``: the metric's unit rows (default:
+        ``path.embedding.unit()``, read now)."""
+        return self._run(posterior, batch, length, steps, generators, temperature, x_init, decode, window, table, True)
+
+    def sample_codes(
+        self,
+        posterior: PosteriorFn,
+        batch: int,
+        length: int,
+        steps: int,
+        generators: Sequence[torch.Generator],
+        temperature: float = 0.0,
+        x_init: torch.Tensor | None = None,
+        decode: str = "argmax",
+        window: int = 50,
+        table: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """``sample(...).codes`` (B, L) int64, bit for bit, without the log-probabilities and records (module doc)."""
+        return self._run(posterior, batch, length, steps, generators, temperature, x_init, decode, window, table, False)
+
+    def _run(self, posterior, batch, length, steps, generators, temperature, x_init, decode, window, table, keep):
+        _check_request(batch, length, steps, generators, temperature, decode, window)
         device = self.path.embedding.weight.device
         x_t = self._initial(x_init, batch, length, generators, device)
-        with torch.no_grad():
-            table = self.path.embedding.unit()
         records = []
         for k in range(steps):
             t, t_next = k / steps, (k + 1) / steps
             uniforms = _row_uniforms(generators, (3, length), device)  # (B, 3, L)
             logits = posterior(x_t, t)
             _check_logits(logits, batch, length, t)
-            x_1, posterior_log_prob = _draw_x_1(logits, temperature, uniforms[:, 0], t)
-            if k == steps - 1:
-                x_next, step_log_prob = x_1, torch.zeros(batch, length, device=device)
+            last = k == steps - 1
+            if last and decode != "argmax":
+                x_1, posterior_log_prob = _decode(logits, temperature, decode, window, t, keep)
             else:
+                x_1, posterior_log_prob = _draw_x_1(logits, temperature, uniforms[:, 0], t, keep)
+            if last:
+                x_next, step_log_prob = x_1, torch.zeros(batch, length, device=device) if keep else None
+            else:
+                if table is None:
+                    with torch.no_grad():
+                        table = self.path.embedding.unit()
                 x_next, step_log_prob = euler_step(self.path, x_t, x_1, t, t_next, uniforms[:, 1], uniforms[:, 2], table)
-            records.append((x_t, x_1, step_log_prob, posterior_log_prob))
+            if keep:
+                records.append((x_t, x_1, step_log_prob, posterior_log_prob))
             x_t = x_next
+        if not keep:
+            return x_t
         states, drawn, step_lp, post_lp = (torch.stack(column, dim=1) for column in zip(*records))
         return SampleResult(codes=x_t, step_log_probs=step_lp, posterior_log_probs=post_lp, x_t=states, x_1=drawn)
 
@@ -182,15 +238,80 @@ def _row_uniforms(generators: Sequence[torch.Generator], shape: tuple[int, ...],
     return torch.stack([row.to(device) for row in rows])
 
 
-def _draw_x_1(logits: torch.Tensor, temperature: float, uniforms: torch.Tensor, t: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """x_1 (B, L) int64 from logits (B, L, K) and its log-probability under the sampling distribution (with grad)."""
+def _draw_x_1(logits: torch.Tensor, temperature: float, uniforms: torch.Tensor, t: float,
+              keep: bool = True) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """x_1 (B, L) int64 from logits (B, L, K) and its log-probability under the sampling distribution (with grad);
+    ``keep`` False: the same x_1 and None (at T = 0 without the logsumexp)."""
     logits = logits.float()  # draws and log-probabilities in float32 even from half-precision models
+    if temperature == 0 and not keep:
+        x_1 = logits.argmax(dim=-1)
+        # argmax picks a NaN or +inf where there is one, and -inf only where every logit is: the logsumexp's cases
+        _check_finite(logits.gather(-1, x_1[..., None]), t)
+        return x_1, None
     scaled = logits / temperature if temperature > 0 else logits
     log_z = torch.logsumexp(scaled, dim=-1)
-    if not bool(torch.isfinite(log_z).all()):
-        raise SamplerError(f"posterior at t = {t:g}: the logits contain NaN or +inf, or a position has no finite logit")
+    _check_finite(log_z, t)
     if temperature > 0:
         x_1 = categorical(torch.exp(scaled.detach() - log_z.detach()[..., None]), uniforms)
     else:
         x_1 = logits.detach().argmax(dim=-1)
+    if not keep:
+        return x_1, None
     return x_1, scaled.gather(-1, x_1[..., None]).squeeze(-1) - log_z
+
+
+def _check_finite(values: torch.Tensor, t: float) -> None:
+    if not bool(torch.isfinite(values).all()):
+        raise SamplerError(f"posterior at t = {t:g}: the logits contain NaN or +inf, or a position has no finite logit")
+
+
+def _decode(logits: torch.Tensor, temperature: float, decode: str, window: int, t: float,
+            keep: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The last step's output (B, L) int64 by ``decode`` "mean" or "window" (module doc), and log p(output) (or None)."""
+    logits = logits.float()
+    scaled = logits / temperature if temperature > 0 else logits
+    log_z = torch.logsumexp(scaled, dim=-1)
+    _check_finite(log_z, t)
+    with torch.no_grad():
+        log_p = scaled.detach() - log_z.detach()[..., None]
+        k = logits.shape[-1]
+        if decode == "mean":
+            codes = torch.arange(k, dtype=torch.float64, device=logits.device)
+            mean = torch.exp(log_p).double() @ codes  # float64: 20,001 terms up to 20,000
+        else:
+            mode = scaled.detach().argmax(dim=-1, keepdim=True)  # the argmax decode's code (not log_p's: rounding)
+            offsets = torch.arange(-window, window + 1, device=logits.device)
+            index = mode + offsets  # (B, L, 2 window + 1)
+            inside = (index >= 0) & (index < k)
+            index = index.clamp(0, k - 1)
+            weight = torch.exp(log_p.gather(-1, index)).double() * inside
+            mass = weight.sum(-1)
+            mean = (weight * index).sum(-1) / mass
+            if decode == "smooth":
+                var = (weight * (index - mean[..., None]) ** 2).sum(-1) / mass
+                smooth = _smooth(mean, var + 1.0)
+                mean = torch.where(torch.arange(mean.shape[-1], device=mean.device) % 2 == 0, smooth,
+                                   mode[..., 0].double())  # x smoothed, y the argmax
+        out = torch.round(mean).to(torch.int64).clamp_(0, k - 1)
+    if not keep:
+        return out, None
+    return out, scaled.gather(-1, out[..., None]).squeeze(-1) - log_z
+
+
+def _smooth(mean: torch.Tensor, var: torch.Tensor) -> torch.Tensor:
+    """(B, L) float64 per-position means and variances (codes) of interleaved (x, y) pairs at equal time steps ->
+    (B, L) the weighted least-squares fit of c1 t + c2 t^2 + c3 t^3 (through the origin: the code of 0.00 at t = 0)
+    per coordinate, weights 1 / var: the MAP among cubic trajectories under Gaussian approximations of the posteriors."""
+    if mean.shape[-1] % 2 or mean.shape[-1] < 6:
+        raise SamplerError(f"decode 'smooth': expected interleaved (x, y) pairs, at least 3, got length {mean.shape[-1]}")
+    b, length = mean.shape
+    zero = float(NUM_CODES // 2)  # the code of 0.00
+    y = (mean - zero).view(b, length // 2, 2).transpose(1, 2)  # (B, 2, K)
+    w = (1.0 / var).view(b, length // 2, 2).transpose(1, 2)
+    t = torch.arange(1, length // 2 + 1, dtype=torch.float64, device=mean.device)
+    basis = torch.stack([t, t ** 2, t ** 3], dim=-1)  # (K, 3)
+    lhs = torch.einsum("ki,bck,kj->bcij", basis, w, basis)
+    rhs = torch.einsum("ki,bck->bci", basis, w * y)
+    coef = torch.linalg.solve(lhs, rhs)  # (B, 2, 3)
+    fit = coef @ basis.T  # (B, 2, K)
+    return fit.transpose(1, 2).reshape(b, length) + zero

@@ -3,7 +3,9 @@ of the AR twin and of the embedding ablation, beside constant velocity, IDM and 
 
 Run: ``python benchmarks/bench_wamflow.py [--write-docs]`` (a full study: about 25 minutes on 2 cores). Quick looks:
 ``--scenarios-per-family 1 --rows dfm-1,idm --no-closed-loop``. ``--render FIGURES.json`` prints (and with
-``--write-docs`` writes) a saved study again without measuring.
+``--write-docs`` writes) a saved study again without measuring. ``--decodes smooth`` (or mean, window) adds rows
+``dfm-N-smooth``: the DFM with ``-O decode=smooth`` (docs/wamflow.md, "Decoding the last step"), e.g. ``--rows
+dfm-1,dfm-1-smooth,dfm-5,dfm-5-smooth --decodes smooth --no-closed-loop``.
 
 Columns, all measured on this machine in this run:
 

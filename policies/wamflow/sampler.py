@@ -38,7 +38,7 @@ multi-modal posterior cannot pull between its modes; ``"smooth"`` (for the polic
 (x, y) pairs 0.5 s apart): the even (x, longitudinal) positions are the precision-weighted least-squares fit of a
 cubic through the origin, c1 t + c2 t^2 + c3 t^3, to the window means (weights 1 / (window variance + 1 code^2)):
 the MAP among cubic speed profiles under Gaussian approximations of the per-position posteriors, which are broad
-along x (the shipped model's top code holds 0.5-2 % of the mass there); the odd (y, lateral) positions keep the
+along x (the shipped model's top code holds 0.3-2.4 % of the mass there); the odd (y, lateral) positions keep the
 argmax (peaked posteriors, and lane-change steps a cubic would blur). These are deterministic functions of the last posterior and
 draw nothing (the last step's uniforms are drawn and unused, as at T = 0), so earlier steps and the random stream are
 unchanged; the last ``posterior_log_probs`` entry is then log p(output) under the sampling distribution, which is not

@@ -89,15 +89,23 @@ def _straddles_numpy(lanes, quads: np.ndarray) -> np.ndarray:
     return out
 
 
-def test_area_tests_run_only_for_confirmed_side_contacts(monkeypatch):
-    # NC's lateral and TTC's side contacts are infractions only by the map-area tests; the sweep asks them for just
-    # the contacts FCL confirms and the walk reaches, one at a time, and the results stay the numpy code's (above).
-    asked = []
+def test_area_tests_run_once_a_confirmed_side_contact_needs_them(monkeypatch):
+    # NC's lateral and TTC's side contacts are infractions only by the map-area tests; the sweep asks them once per
+    # call, for all such candidates together, and only when a contact FCL confirms needs the answer. The results stay
+    # the numpy code's (test_nc_and_ttc_match_numpy).
+    calls = []
     lanes = EgoRollout.multiple_lanes_at
-    monkeypatch.setattr(EgoRollout, "multiple_lanes_at", lambda self, g, t: asked.append(len(g)) or lanes(self, g, t))
+    monkeypatch.setattr(EgoRollout, "multiple_lanes_at", lambda self, g, t: calls[-1].append(len(g)) or lanes(self, g, t))
     for seed in SEEDS:
         rollout, index = _rollout(seed)
-        no_at_fault_collision(rollout, index)
-        time_to_collision(rollout, index, 0)
-    assert asked and set(asked) == {1}  # asked, and only ever for one contact
-    assert len(asked) < 100  # of thousands of candidates (test_nc_classification_matches_numpy's > 5000 pairs)
+        for metric in (lambda: no_at_fault_collision(rollout, index), lambda: time_to_collision(rollout, index, 0)):
+            calls.append([])
+            metric()
+    assert all(len(c) <= 1 for c in calls) and any(calls)  # at most one batched call per metric call, and some
+    # A plan that touches nothing to its side never pays for the test: one plan alone, standing still, asks nothing.
+    rollout, index = _rollout(0)
+    still = EgoRollout.build(np.repeat(rollout.states[:1, :1], rollout.states.shape[1], axis=1), index)
+    calls.append([])
+    no_at_fault_collision(still, index)
+    time_to_collision(still, index, 0)
+    assert calls[-1] == []

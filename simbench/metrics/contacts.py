@@ -6,7 +6,7 @@ candidates in that order lets the exact FCL test be skipped for everything that 
 change the result: candidates of a proposal already at its lowest value, of ignored agents, and of
 agents already hit (their later contacts carry the same penalty, after the first infraction step).
 The boxes are posed only for the pairs FCL tests (a few per call), not for every candidate, and the
-map-area tests that decide some infractions run only for the contacts FCL confirms (usually none).
+map-area tests that decide some infractions run only once a contact FCL confirms needs them.
 """
 
 from __future__ import annotations
@@ -42,22 +42,18 @@ def sweep_contacts(
     of one agent (NC: 0.5 for a static object, else 0). Per candidate: the agent ``agent``
     in agent frame ``frame``, and the ego box (centre ``ego_xy`` ``(K, 2)``, cos and sin of its heading).
     ``undecided`` ``(K,)``: candidates whose infraction is ``infraction | decide(indices)`` (the map-area tests),
-    asked only for those that FCL finds touching and the walk reaches.
+    asked (for all of them in one call) only once FCL confirms one that the walk reaches.
     """
     value = [1.0] * num_proposals
     first = [NO_VIOLATION] * num_proposals
     if len(g) == 0:
         return np.array(value), np.array(first, dtype=np.int64)
-    objects, which = index.agent_objects
-    length, width = index.ego_size
-    ego = index.boxes._object(0, float(length), float(width))
-    request = index.boxes._request
+    objects, which, ego, request, (rotation, translation) = index.fcl_boxes
     agent_xy, agent_cos, agent_sin = index.scene.agents.center, index.agent_cos, index.agent_sin
     g_list, agent_list, step_list, frame_list = g.tolist(), agent.tolist(), step.tolist(), frame.tolist()
     infraction_list, penalty_list = infraction.tolist(), penalty.tolist()
-    undecided_list = None if undecided is None else undecided.tolist()
+    decided = None  # decide's answers, asked once for all undecided candidates when a confirmed contact needs one
     floor = min(penalty_list)
-    rotation, translation = index.boxes.pose_buffers  # FCL copies a pose in: one pair of buffers serves every box
     ignored: set[int] = set()
     done = -1  # a proposal whose result nothing later can change
     for k, gk in enumerate(g_list):
@@ -78,8 +74,14 @@ def sweep_contacts(
         # list, and after an infraction its later ones cannot change the result (a penalty is the agent's own,
         # the first step is set).
         ignored.add(nk)
-        if not infraction_list[k] and not (undecided_list is not None and undecided_list[k] and decide(np.array([k]))[0]):
-            continue
+        if not infraction_list[k]:
+            if undecided is None or not undecided[k]:
+                continue
+            if decided is None:  # one batched area test, not one per contact (each call costs ~10 us)
+                asked = np.flatnonzero(undecided)
+                decided = dict(zip(asked.tolist(), decide(asked).tolist()))
+            if not decided[k]:
+                continue
         value[gk] = min(value[gk], penalty_list[k])
         if first[gk] == NO_VIOLATION:
             first[gk] = step_list[k]

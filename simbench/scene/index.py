@@ -33,8 +33,8 @@ class SceneIndex:
     agent_cos: np.ndarray  # (T, N) cos and sin of every agent heading (np.cos, np.sin: what FCL's poses use)
     agent_sin: np.ndarray
     initial_overlap: np.ndarray  # (N,) bool: box overlaps the ego box at frame 0
-    #: per-scene inputs of the broad phase, keyed by the slots' frames and the agent mask, and of the red-light test
-    #: (scene-only work, done once)
+    #: per-scene inputs of the broad phase, keyed by the slots' frames and the agent mask, of the red-light test and of
+    #: the contact sweep (scene-only work, done once)
     _frames_memo: dict = field(default_factory=dict, repr=False, compare=False)
 
     @staticmethod
@@ -74,6 +74,17 @@ class SceneIndex:
         )
         object.__setattr__(index, "initial_overlap", index._initial_overlap())
         return index
+
+    @property
+    def fcl_boxes(self) -> tuple:
+        """What the contact sweep poses: the agents' FCL boxes and each agent's box index (``agent_objects``), the
+        ego's box, the collision request and the pose buffers, gathered once per index."""
+        hit = self._frames_memo.get("fcl_boxes")
+        if hit is None:
+            length, width = self.ego_size
+            hit = self._frames_memo["fcl_boxes"] = (*self.agent_objects, self.boxes._object(0, float(length), float(width)),
+                                                    self.boxes._request, self.boxes.pose_buffers)
+        return hit
 
     @property
     def ego_size(self) -> tuple[float, float]:

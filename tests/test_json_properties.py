@@ -35,6 +35,9 @@ DEFAULT_RUN = settings(
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
 SLOW_RUN = settings(DEFAULT_RUN, max_examples=10_000)
+# A 10,000-example run split in two tests of 5,000, each derandomised from its own name, so that the slow step's two
+# workers can share it (as one test, the scene documents' run took 165 s).
+SLOW_HALF = settings(DEFAULT_RUN, max_examples=5_000)
 
 # ---------------------------------------------------------------- the valid documents the mutations start from
 
@@ -332,9 +335,17 @@ def test_mutated_scene_json_raises_only_scene_format_errors(doc, data):
 
 
 @pytest.mark.slow
-@SLOW_RUN
+@SLOW_HALF
 @given(doc=mutated(SCENES), data=file_bytes(SCENES))
-def test_mutated_scene_json_raises_only_scene_format_errors_10k(doc, data):
+def test_mutated_scene_json_raises_only_scene_format_errors_10k_part_1(doc, data):
+    _check_scene(doc)
+    _check_scene_file(data)
+
+
+@pytest.mark.slow
+@SLOW_HALF
+@given(doc=mutated(SCENES), data=file_bytes(SCENES))
+def test_mutated_scene_json_raises_only_scene_format_errors_10k_part_2(doc, data):
     _check_scene(doc)
     _check_scene_file(data)
 

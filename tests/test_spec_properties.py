@@ -27,6 +27,9 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_RUN = settings(max_examples=200, deadline=None, derandomize=True, database=None,
                        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 SLOW_RUN = settings(DEFAULT_RUN, max_examples=10_000)
+# A 10,000-example run split in two tests of 5,000, each derandomised from its own name, so that the slow step's two
+# workers can share it: as one test, the family files' run was the slow step's longest (218 s of its 9 minutes).
+SLOW_HALF = settings(DEFAULT_RUN, max_examples=5_000)
 
 # ---------------------------------------------------------------- the valid files the mutations start from
 
@@ -229,9 +232,16 @@ def test_mutated_family_yaml_raises_only_spec_errors_naming_a_field(folders, fil
 
 
 @pytest.mark.slow
-@SLOW_RUN
+@SLOW_HALF
 @given(file=yaml_file(FAMILIES, FAMILY_KEYS), seed=seeds)
-def test_mutated_family_yaml_raises_only_spec_errors_naming_a_field_10k(folders, file, seed):
+def test_mutated_family_yaml_raises_only_spec_errors_naming_a_field_10k_part_1(folders, file, seed):
+    _check_family(folders, *file, seed)
+
+
+@pytest.mark.slow
+@SLOW_HALF
+@given(file=yaml_file(FAMILIES, FAMILY_KEYS), seed=seeds)
+def test_mutated_family_yaml_raises_only_spec_errors_naming_a_field_10k_part_2(folders, file, seed):
     _check_family(folders, *file, seed)
 
 

@@ -238,14 +238,9 @@ def _history_states(t_bytes: bytes, state_bytes: bytes, width: int) -> np.ndarra
 
 
 def history_comfort(states: np.ndarray, history: EgoHistory, rear_to_center: float) -> MetricResult:
-    """HC (v2.2): the six checks over [history, simulated states]; 1 where there is no history (as NAVSIM)."""
-    past = history_states(history)
-    if len(past) == 0:
-        return MetricResult(np.ones(len(states)), np.full(len(states), -1, dtype=np.int64))
-    padded = np.empty((len(states), len(past) + states.shape[1], states.shape[2]))
-    padded[:, : len(past)], padded[:, len(past) :] = past, states
-    # first_step counts the simulated states: a signal already out of bounds in the history reads as state 0.
-    return MetricResult(*_first_out_of_bounds(comfort_bounds(padded, V2_2_WINDOWS, rear_to_center), len(past)))
+    """HC (v2.2): the six checks over [history, simulated states]; 1 where there is no history (as NAVSIM).
+    ``first_step`` counts the simulated states: a signal already out of bounds in the history reads as state 0."""
+    return history_comfort_of_scenes(np.asarray(states)[None], [history], [rear_to_center]).row(0)
 
 
 def comfort_of_scenes(states: np.ndarray, rear_to_center: list[float]) -> MetricResult:

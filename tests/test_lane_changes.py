@@ -12,6 +12,8 @@ from simbench.sim.episode import run_episode
 from simbench.sim.episode_scoring import episode_metrics
 from simbench.sim.scenario import load_spec
 from simbench.sim.sumo_build import build
+from simbench.sim.sumo_world import LATERAL_ACCELERATION, LATERAL_SPEED_FACTOR
+from simbench.states import PACIFICA, STEP
 
 CHANGE = 3.0  # [s] the cut_in's duration
 LANE_WIDTH = 3.2  # [m] netconvert's default
@@ -67,3 +69,39 @@ def test_scoring_sees_a_collision_with_a_car_half_way_across(cut_in_log):
     step = int(nc.first_step[0])
     across = center[step, 1] - center[0, 1]
     assert 0.5 < across < LANE_WIDTH - 0.5  # the hit comes while the car straddles the two lanes
+
+
+@pytest.fixture(scope="module")
+def expert_lane_change_log(tmp_path_factory):
+    """SUMO's own driver (the expert) at 12 m/s in the right lane of a straight two-lane road, a parked car 80 m
+    ahead in its lane: it changes to the left lane to pass."""
+    tmp = tmp_path_factory.mktemp("expert_lane_change")
+    family = {
+        "family": "expert_pass", "description": "d", "tests": "t", "duration": 8.0,
+        "network": {"plain": {"nodes": [{"id": "W", "x": 0.0, "y": 0.0}, {"id": "E", "x": 400.0, "y": 0.0}],
+                              "edges": [{"id": "WE", "from": "W", "to": "E", "lanes": 2, "speed": 13.9}]}},
+        "ego": {"route": ["WE"], "position": 50.0, "lane": 0, "speed": 12.0},
+        "actors": [{"id": "parked", "kind": "parked", "route": ["WE"], "position": 130.0, "lane": 0}],
+    }
+    path = tmp / "families" / "expert_pass.yaml"
+    path.parent.mkdir()
+    path.write_text(yaml.safe_dump(family))
+    built = build(load_spec(path, seed=1), path.parent, tmp / "cache")
+    return run_episode(built, make_policy("expert"))
+
+
+def test_the_expert_changes_lanes_as_a_person_does(expert_lane_change_log):
+    """Sideways at most LATERAL_SPEED_FACTOR times the speed, ramping at most LATERAL_ACCELERATION (SUMO alone
+    jumps to lane width / duration on the first step and stops dead on the last), over 4 s or more."""
+    states = expert_lane_change_log.ego_states
+    front_y = states[:, 1] + PACIFICA.front * np.sin(states[:, 2])  # SUMO's own position: the front bumper
+    right, left = -1.5 * LANE_WIDTH, -0.5 * LANE_WIDTH  # lane centres (SUMO lays lanes right of the edge's line)
+    assert front_y[0] == pytest.approx(right, abs=0.05) and front_y[-1] == pytest.approx(left, abs=0.05)
+    lateral_speed = np.diff(front_y) / STEP
+    assert np.all(lateral_speed >= -1e-9)  # one sweep across
+    assert np.all(lateral_speed <= LATERAL_SPEED_FACTOR * states[:-1, 3] + 1e-6)
+    moving = np.flatnonzero(lateral_speed > 1e-6)
+    assert lateral_speed[moving[0]] <= LATERAL_ACCELERATION * STEP + 1e-3  # starts from rest, not at 1.07 m/s
+    # ramps up and down (the front bumper's y also carries the body's turn, hence the margin): SUMO alone steps by 1.07
+    assert np.abs(np.diff(lateral_speed)).max() <= 2.0 * LATERAL_ACCELERATION * STEP
+    assert (moving[-1] - moving[0] + 1) * STEP >= 4.0

@@ -157,12 +157,14 @@ class GridNetwork:
     lanes: int = 1
     speed: float = 13.89
     traffic_lights: bool = True
+    junction_radius: float = 10.0  # [m] as PlainNetwork's (netgenerate's default, 4 m, turns right on a 5 m radius)
 
     def __post_init__(self) -> None:
         _check_range(self, "number", 2)
         _check_range(self, "length", 0.0, low_open=True, unit="m")
         _check_range(self, "lanes", 1)
         _check_range(self, "speed", 0.0, low_open=True, unit="m/s")
+        _check_range(self, "junction_radius", 0.0, unit="m")
 
 
 @dataclass(frozen=True, slots=True)

@@ -29,7 +29,7 @@ from simbench.sim.route_draw import draw_route, lanes_through, route_rng
 from simbench.sim.scenario import DEFAULT_TYPES, EGO_ID, ScenarioSpec, VehicleType
 from simbench.states import PACIFICA, STEP
 
-BUILD_VERSION = 10  # bump when the generated files change
+BUILD_VERSION = 11  # bump when the generated files change
 TLS_PROGRAM = "simbench"  # programID of the spec's traffic-light programmes
 EGO_TYPE = "simbench_ego"
 #: Options shared by libsumo runs and the generated .sumocfg (SUMO's sumo options: https://sumo.dlr.de/docs/sumo.html).
@@ -185,7 +185,8 @@ def _write_network(spec: ScenarioSpec, spec_dir: Path, out: Path) -> None:
     elif n.grid is not None:
         g = n.grid
         cmd = [str(bin_dir / "netgenerate"), "--grid", "--grid.number", str(g.number), "--grid.length", str(g.length),
-               "-L", str(g.lanes), "--default.speed", str(g.speed), "--no-turnarounds", "true", *JUNCTION_LANES,
+               "-L", str(g.lanes), "--default.speed", str(g.speed), "--default.junctions.radius", str(g.junction_radius),
+               "--no-turnarounds", "true", *JUNCTION_LANES,
                "-o", str(net)]
         if g.traffic_lights:
             cmd += ["--tls.guess", "true"]

@@ -34,6 +34,9 @@ from simbench.states import PACIFICA, STATE_SIZE, STEP, rear_axle_to_center
 from simbench.states import StateIndex as S
 
 SHADOW_ID = "ego.shadow"
+LATERAL_SPEED_FACTOR = 0.2  # the expert's sideways speed over its speed: a lane-change path angle of at most 11 deg
+LATERAL_ACCELERATION = 0.6  # [m/s^2] the expert's sideways speed ramps up and down at most this fast
+LANE_CHANGE_SPEED = 3.2 / float(SUMO_OPTIONS["lanechange.duration"])  # [m/s] SUMO's own: a 3.2 m lane in the duration
 INSERTION_WAIT = 100  # [steps] after a warm-up, how long the ego may wait for a gap to enter the network
 
 
@@ -122,6 +125,8 @@ class SumoWorld:
         self._jaywalkers: JaywalkerControl | None = None
         self._lane_lines: dict[int, PolylineIndex] = {}  # lane index -> its centreline's PolylineIndex
         self._route_line = PolylineIndex.build(self.map.geometry.centerline)  # progress, every step
+        self._lateral = 0.0  # the expert's offset from its lane's centre [m], SUMO's, at the last step
+        self._lateral_speed = 0.0  # [m/s] the sideways speed limit set for the last step
 
     # -- lifecycle -------------------------------------------------------------------------------
 
@@ -179,6 +184,7 @@ class SumoWorld:
     def step(self, ego_next: np.ndarray | None = None) -> None:
         """Advance 0.1 s. ``ego_next``: the ego's state after the step (rear axle); None in expert mode."""
         if self.expert:
+            self._limit_lateral_speed()
             self._jaywalkers.move(self.time + STEP)
             self.sumo.simulationStep()
             self._ego = self._read_ego(previous=self._ego)
@@ -215,6 +221,24 @@ class SumoWorld:
             speed = max(state[S.VELOCITY_X], 1e-3)
             state[S.STEERING_ANGLE] = math.atan(PACIFICA.wheel_base * state[S.ANGULAR_VELOCITY] / speed) if speed > 0.1 else 0.0
         return state
+
+    def _limit_lateral_speed(self) -> None:
+        """Shape the expert's next sideways step as a person's lane change.
+
+        SUMO's continuous lane change moves sideways at a constant lane width / duration from the first step to the
+        last, whatever the speed: a path angle that jumps on and off (5 deg at 12 m/s, 45 deg at 1 m/s). Here the
+        sideways speed is at most LATERAL_SPEED_FACTOR times the speed, and it ramps up and down at
+        LATERAL_ACCELERATION (a trapezoid: about 5 s for a 3.2 m lane at 12 m/s, as people take 4-6 s)."""
+        lateral = float(self.sumo.vehicle.getLateralLanePosition(EGO_ID))
+        previous, self._lateral = self._lateral, lateral
+        if abs(lateral) < 1e-6 and abs(previous) < 1e-6:
+            self._lateral_speed = 0.0  # in lane: a lane change starts from rest
+        ramp = LATERAL_ACCELERATION * STEP
+        limit = min(LANE_CHANGE_SPEED, LATERAL_SPEED_FACTOR * float(self._ego[S.VELOCITY_X]), self._lateral_speed + ramp)
+        if abs(lateral) < abs(previous):  # on the new lane, closing in on its centre: brake the sideways motion
+            limit = min(limit, max(math.sqrt(2.0 * LATERAL_ACCELERATION * abs(lateral)), ramp))
+        self._lateral_speed = limit
+        self.sumo.vehicle.setMaxSpeedLat(EGO_ID, max(limit, 1e-3))
 
     def _place_shadow(self, ego_next: np.ndarray) -> None:
         """Keep a shadow on the second lane the ego's box covers, or remove it (see the module docstring)."""

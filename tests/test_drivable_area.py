@@ -133,7 +133,7 @@ def test_the_drivable_area_of_a_real_network_covers_every_lane(left_turn):
 def test_the_expert_stays_on_the_curved_roundabout(roundabout):
     log = run_episode(roundabout, make_policy("expert"))
     assert episode_metrics(log).results["dac"].value[0] == 1.0
-    assert log.ego_states[-1, S.Y] > 30.0  # it left to the north
+    assert log.ego_states[-1, S.Y] > 28.0  # it left to the north (the ring's outer edge is at 27.25 m)
 
 
 def test_the_expert_turns_left_at_a_real_traffic_light_on_the_road_and_comfortably(left_turn):

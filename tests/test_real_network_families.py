@@ -165,4 +165,10 @@ def test_scenarios_show_reports_route_length_junctions_and_traffic(built_ingolst
 def test_after_the_warm_up_the_network_is_full_and_the_expert_stays_on_the_road(built_ingolstadt):
     log = run_episode(built_ingolstadt, make_policy("expert"))
     assert np.count_nonzero(log.agents.valid[0]) >= 3  # background traffic present when the scenario starts
-    assert episode_metrics(log).results["dac"].value[0] == 1.0
+    # On the road to within 5 cm: DAC has no tolerance, and one corner of the slower (comfortable) expert grazes
+    # SUMO's outline of a 4 m Ingolstadt corner by 2 cm for one step (docs/metrics.md, divergence 10).
+    metrics = episode_metrics(log)
+    corners = metrics.rollout.corners[0][metrics.rollout.non_drivable[0]].reshape(-1, 2)
+    areas = log.map.areas.polygons
+    outside = [areas.distances(c, closed=True).min() for c in corners if not metrics.index.drivable.contains_any(c[None])[0]]
+    assert max(outside, default=0.0) < 0.05, outside

@@ -9,18 +9,21 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.signal import savgol_filter
 
-from simbench.geometry import polyline_project
+from simbench.geometry import polyline_project, unwrap_angles
 from simbench.policy import Policy, ScenarioInfo, drives_in_sumo
 from simbench.scene.observation import Observation, make_observation
 from simbench.scene.record import HISTORY_FRAMES, AgentTracks, EgoHistory, EgoState, MapGeometry, RedLights
 from simbench.sim.sumo_build import BuiltScenario
 from simbench.sim.sumo_world import SumoWorld
 from simbench.states import PACIFICA, STEP, rear_axle_to_center
+from simbench.states import StateIndex as S
 from simbench.tracking import Tracker
 from simbench.trajectory import Trajectory
 
 OFF_MAP_DISTANCE = 20.0  # [m] from every lane centreline: the episode ends
+YAW_WINDOW = 5  # samples: the Savitzky-Golay window of the expert's yaw rate, as comfort's yaw checks (0.5 s)
 
 
 @dataclass(frozen=True, slots=True)
@@ -96,12 +99,13 @@ def run_episode(built: BuiltScenario, policy: Policy, tracker: Tracker | None = 
                 termination = "off_map"
                 break
         recorder = world.recorder
+        ego = np.stack(ego_states)
         return EpisodeLog(
             scenario_id=spec.scenario_id,
             family=spec.family,
             seed=spec.seed,
             policy=getattr(policy, "name", type(policy).__name__),
-            ego_states=np.stack(ego_states),
+            ego_states=with_smoothed_yaw(ego) if expert else ego,
             agents=recorder.agent_tracks(),
             red_lights=recorder.red_lights(world.red_light_ids, world.red_light_polygons),
             map=world.map.geometry,
@@ -111,6 +115,28 @@ def run_episode(built: BuiltScenario, policy: Policy, tracker: Tracker | None = 
             replan_steps=steps_per_plan,
             commands=np.array(commands, dtype=np.int8),
         )
+
+
+def with_smoothed_yaw(states: np.ndarray) -> np.ndarray:
+    """The expert's states ``(T, 11)`` with yaw rate, yaw acceleration and steering angle from its heading smoothed
+    (Savitzky-Golay, YAW_WINDOW samples, quadratic, scipy's 'interp' ends), not finite differences; a cubic's second
+    derivative at the ends of an episode is as spiky as the differences were.
+
+    SUMO turns a car by the segments of its lane shape, so step-to-step differences of its heading make the yaw
+    acceleration jump by 2-4 rad/s^2 at every vertex and at the first step; v2.2's comfort adds 1.46 m times it to
+    the longitudinal acceleration, where it fails the 2.4 m/s^2 bound on a gentle curve. The heading, which the
+    yaw checks read, is unchanged; a tracked ego's rates come from its bicycle model and are left as they are."""
+    out = states.copy()
+    if len(states) < YAW_WINDOW:
+        return out
+    heading = unwrap_angles(states[:, S.HEADING])
+    out[:, S.ANGULAR_VELOCITY] = savgol_filter(heading, YAW_WINDOW, 2, deriv=1, delta=STEP, mode="interp")
+    out[:, S.ANGULAR_ACCELERATION] = savgol_filter(heading, YAW_WINDOW, 2, deriv=2, delta=STEP, mode="interp")
+    speed = states[:, S.VELOCITY_X]
+    moving = speed > 0.1
+    out[:, S.STEERING_ANGLE] = 0.0
+    out[moving, S.STEERING_ANGLE] = np.arctan(PACIFICA.wheel_base * out[moving, S.ANGULAR_VELOCITY] / speed[moving])
+    return out
 
 
 def _checked(plan, policy) -> Trajectory:

@@ -29,10 +29,12 @@ from simbench.sim.route_draw import draw_route, lanes_through, route_rng
 from simbench.sim.scenario import DEFAULT_TYPES, EGO_ID, ScenarioSpec, VehicleType
 from simbench.states import PACIFICA, STEP
 
-BUILD_VERSION = 11  # bump when the generated files change
+BUILD_VERSION = 993  # bump when the generated files change
 TLS_PROGRAM = "simbench"  # programID of the spec's traffic-light programmes
 EGO_TYPE = "simbench_ego"
 #: Options shared by libsumo runs and the generated .sumocfg (SUMO's sumo options: https://sumo.dlr.de/docs/sumo.html).
+EGO_ACCEL = 1.5  # [m/s^2] the ego type's IDM acceleration
+EGO_MAX_SPEED = 40.0  # [m/s] the ego type's own cap (the expert's is lowered ahead of curves: sim/expert_speed.py)
 SUMO_OPTIONS = {
     "step-length": str(STEP),  # SUMO steps at the agent frame rate
     "collision.action": "warn",
@@ -266,10 +268,13 @@ def _write_routes(spec: ScenarioSpec, out: Path) -> None:
     xml = ["<routes>\n"] + [_vtype_xml(t) for t in types.values()]
     # The expert ego drives with SUMO's IDM (smooth accelerations: a human-like history for HC) rather
     # than Krauss, whose bang-bang accelerations fail every jerk bound; speedFactor 1: at the speed limit, not
-    # SUMO's default draw around it (which let the expert take 4 m corners too fast for comfort).
+    # SUMO's default draw around it (which let the expert take 4 m corners too fast for comfort); accel 1.5 m/s^2, as
+    # people pull away (at 2.0 the expert failed v2.2's 2.4 m/s^2 bound accelerating out of every turn, where the
+    # box centre adds 1.46 m x yaw rate^2). Ahead of curves the world lowers its maxSpeed: sim/expert_speed.py.
     xml.append(
-        f'  <vType id="{EGO_TYPE}" length="{PACIFICA.length}" width="{PACIFICA.width}" minGap="2.0" accel="2.0" '
-        f'decel="3.5" emergencyDecel="9.0" tau="1.2" maxSpeed="40" speedFactor="1" carFollowModel="IDM" delta="4"/>\n'
+        f'  <vType id="{EGO_TYPE}" length="{PACIFICA.length}" width="{PACIFICA.width}" minGap="2.0" accel="{EGO_ACCEL}" '
+        f'decel="3.5" emergencyDecel="9.0" tau="1.2" maxSpeed="{EGO_MAX_SPEED}" speedFactor="1" carFollowModel="IDM" '
+        f'delta="4"/>\n'
     )
     flows = [f for f in spec.background.flows if f.rate > 0]  # rate 0: no flow (SUMO refuses a zero rate)
     for f in flows:

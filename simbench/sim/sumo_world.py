@@ -26,9 +26,10 @@ import numpy as np
 
 from simbench.geometry import PolylineIndex, wrap_angle
 from simbench.scene.record import AgentTracks, AgentType, NavigationCommand, Ragged, RedLights
+from simbench.sim.expert_speed import DECELERATION, curve_speeds, speed_cap
 from simbench.sim.jaywalkers import JaywalkerControl
 from simbench.sim.scenario import ScenarioSpec
-from simbench.sim.sumo_build import EGO_ID, SUMO_OPTIONS, BuiltScenario, route_files
+from simbench.sim.sumo_build import EGO_ID, EGO_MAX_SPEED, SUMO_OPTIONS, BuiltScenario, route_files
 from simbench.sim.sumo_map import SumoMap, scenario_map
 from simbench.states import PACIFICA, STATE_SIZE, STEP, rear_axle_to_center
 from simbench.states import StateIndex as S
@@ -125,6 +126,7 @@ class SumoWorld:
         self._jaywalkers: JaywalkerControl | None = None
         self._lane_lines: dict[int, PolylineIndex] = {}  # lane index -> its centreline's PolylineIndex
         self._route_line = PolylineIndex.build(self.map.geometry.centerline)  # progress, every step
+        self._curve_speeds = curve_speeds(self.map.geometry.centerline) if expert else None  # see expert_speed
         self._lateral = 0.0  # the expert's offset from its lane's centre [m], SUMO's, at the last step
         self._lateral_speed = 0.0  # [m/s] the sideways speed limit set for the last step
 
@@ -185,6 +187,7 @@ class SumoWorld:
         """Advance 0.1 s. ``ego_next``: the ego's state after the step (rear axle); None in expert mode."""
         if self.expert:
             self._limit_lateral_speed()
+            self._slow_for_curves()
             self._jaywalkers.move(self.time + STEP)
             self.sumo.simulationStep()
             self._ego = self._read_ego(previous=self._ego)
@@ -221,6 +224,14 @@ class SumoWorld:
             speed = max(state[S.VELOCITY_X], 1e-3)
             state[S.STEERING_ANGLE] = math.atan(PACIFICA.wheel_base * state[S.ANGULAR_VELOCITY] / speed) if speed > 0.1 else 0.0
         return state
+
+    def _slow_for_curves(self) -> None:
+        """Cap the expert's speed ahead of a curve (:mod:`simbench.sim.expert_speed`) with SUMO's per-vehicle
+        maxSpeed, lowered by at most DECELERATION a step (SUMO clamps a car above its maxSpeed at once, at up to the
+        emergency deceleration, where a scenario starts too fast before a curve)."""
+        cap = speed_cap(*self._curve_speeds, self.ego_route_progress())
+        speed = float(self._ego[S.VELOCITY_X])
+        self.sumo.vehicle.setMaxSpeed(EGO_ID, min(max(cap, speed - DECELERATION * STEP), EGO_MAX_SPEED))
 
     def _limit_lateral_speed(self) -> None:
         """Shape the expert's next sideways step as a person's lane change.

@@ -29,7 +29,7 @@ from simbench.sim.route_draw import draw_route, lanes_through, route_rng
 from simbench.sim.scenario import DEFAULT_TYPES, EGO_ID, ScenarioSpec, VehicleType
 from simbench.states import PACIFICA, STEP
 
-BUILD_VERSION = 993  # bump when the generated files change
+BUILD_VERSION = 12  # bump when the generated files change
 TLS_PROGRAM = "simbench"  # programID of the spec's traffic-light programmes
 EGO_TYPE = "simbench_ego"
 #: Options shared by libsumo runs and the generated .sumocfg (SUMO's sumo options: https://sumo.dlr.de/docs/sumo.html).

@@ -157,7 +157,10 @@ class GridNetwork:
     lanes: int = 1
     speed: float = 13.89
     traffic_lights: bool = True
-    junction_radius: float = 10.0  # [m] as PlainNetwork's (netgenerate's default, 4 m, turns right on a 5 m radius)
+    # [m] netgenerate's default. urban_grid's test seeds at 10 m (PlainNetwork's) against 4 m, with the expert that
+    # slows for curves: the tracked human future leaves the road in 53 against 30 of 330 scenes, PDM-Closed's
+    # open-loop DAC is 0.980 against 0.982, the expert's closed-loop EPDMS 0.990 against 0.979: no clear winner
+    junction_radius: float = 4.0
 
     def __post_init__(self) -> None:
         _check_range(self, "number", 2)

@@ -34,11 +34,15 @@ def cut_in_log(tmp_path_factory):
                     "events": [{"when": {"time": 0.0}, "do": {"kind": "set_speed", "speed": 6.0}},
                                {"when": {"time": 0.0}, "do": {"kind": "cut_in", "lane": 1, "duration": CHANGE}}]}],
     }
-    path = tmp / "families" / "cut_in_short.yaml"
+    return _episode(tmp, family, "constant_velocity")
+
+
+def _episode(tmp, family: dict, policy: str):
+    """``policy`` driven through seed 1 of the one-off ``family`` (a family YAML's fields) built under ``tmp``."""
+    path = tmp / "families" / f"{family['family']}.yaml"
     path.parent.mkdir()
     path.write_text(yaml.safe_dump(family))
-    built = build(load_spec(path, seed=1), path.parent, tmp / "cache")
-    return run_episode(built, make_policy("constant_velocity"))
+    return run_episode(build(load_spec(path, seed=1), path.parent, tmp / "cache"), make_policy(policy))
 
 
 def _cutter(log):
@@ -83,11 +87,7 @@ def expert_lane_change_log(tmp_path_factory):
         "ego": {"route": ["WE"], "position": 50.0, "lane": 0, "speed": 12.0},
         "actors": [{"id": "parked", "kind": "parked", "route": ["WE"], "position": 130.0, "lane": 0}],
     }
-    path = tmp / "families" / "expert_pass.yaml"
-    path.parent.mkdir()
-    path.write_text(yaml.safe_dump(family))
-    built = build(load_spec(path, seed=1), path.parent, tmp / "cache")
-    return run_episode(built, make_policy("expert"))
+    return _episode(tmp, family, "expert")
 
 
 def test_the_expert_changes_lanes_as_a_person_does(expert_lane_change_log):

@@ -32,9 +32,9 @@ from simbench.states import PACIFICA, STEP
 BUILD_VERSION = 12  # bump when the generated files change
 TLS_PROGRAM = "simbench"  # programID of the spec's traffic-light programmes
 EGO_TYPE = "simbench_ego"
-#: Options shared by libsumo runs and the generated .sumocfg (SUMO's sumo options: https://sumo.dlr.de/docs/sumo.html).
 EGO_ACCEL = 1.5  # [m/s^2] the ego type's IDM acceleration
 EGO_MAX_SPEED = 40.0  # [m/s] the ego type's own cap (the expert's is lowered ahead of curves: sim/expert_speed.py)
+#: Options shared by libsumo runs and the generated .sumocfg (SUMO's sumo options: https://sumo.dlr.de/docs/sumo.html).
 SUMO_OPTIONS = {
     "step-length": str(STEP),  # SUMO steps at the agent frame rate
     "collision.action": "warn",

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import libsumo
 import numpy as np
 
-from simbench.geometry import PolylineIndex, wrap_angle
+from simbench.geometry import PolylineIndex
 from simbench.scene.record import AgentTracks, AgentType, NavigationCommand, Ragged, RedLights
 from simbench.sim.expert_speed import DECELERATION, curve_speeds, speed_cap
 from simbench.sim.jaywalkers import JaywalkerControl
@@ -164,7 +164,7 @@ class SumoWorld:
         if not self.expert:
             self.sumo.vehicle.setSpeedMode(EGO_ID, 0)
             self.sumo.vehicle.setLaneChangeMode(EGO_ID, 0)
-        self._ego = self._read_ego(previous=None)
+        self._ego = self._read_ego()
         self._record()
         return self
 
@@ -190,7 +190,7 @@ class SumoWorld:
             self._slow_for_curves()
             self._jaywalkers.move(self.time + STEP)
             self.sumo.simulationStep()
-            self._ego = self._read_ego(previous=self._ego)
+            self._ego = self._read_ego()
         else:
             x, y, heading = ego_next[S.X], ego_next[S.Y], ego_next[S.HEADING]
             fx, fy = x + PACIFICA.front * math.cos(heading), y + PACIFICA.front * math.sin(heading)
@@ -207,7 +207,10 @@ class SumoWorld:
         self._fire_events()
         self._record()
 
-    def _read_ego(self, previous: np.ndarray | None) -> np.ndarray:
+    def _read_ego(self) -> np.ndarray:
+        """The ego's rear-axle pose, speed and acceleration as SUMO has it (the expert's, or the inserted ego's at t = 0).
+        Its yaw rate, yaw acceleration and steering stay 0: an episode derives the expert's from its whole heading
+        record (:func:`simbench.sim.episode.with_smoothed_yaw`), which step differences here would only jitter."""
         v = self.sumo.vehicle
         fx, fy = v.getPosition(EGO_ID)
         heading = heading_from_sumo(v.getAngle(EGO_ID))
@@ -217,12 +220,6 @@ class SumoWorld:
         state[S.HEADING] = heading
         state[S.VELOCITY_X] = v.getSpeed(EGO_ID)
         state[S.ACCELERATION_X] = v.getAcceleration(EGO_ID)
-        if previous is not None:
-            dh = float(wrap_angle(heading - previous[S.HEADING]))
-            state[S.ANGULAR_VELOCITY] = dh / STEP
-            state[S.ANGULAR_ACCELERATION] = (state[S.ANGULAR_VELOCITY] - previous[S.ANGULAR_VELOCITY]) / STEP
-            speed = max(state[S.VELOCITY_X], 1e-3)
-            state[S.STEERING_ANGLE] = math.atan(PACIFICA.wheel_base * state[S.ANGULAR_VELOCITY] / speed) if speed > 0.1 else 0.0
         return state
 
     def _slow_for_curves(self) -> None:

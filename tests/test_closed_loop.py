@@ -177,3 +177,17 @@ def test_traffic_in_the_second_lane_brakes_for_an_ego_straddling_two_lanes():
     # Without the shadow SUMO does not see the ego in the second lane: the follower drives on through it.
     lowest_without, _ = _straddle(shadow=False)
     assert lowest_without > 10.0
+
+
+def test_a_stopped_car_drawn_near_a_fast_ego_is_still_inserted():
+    """stationary_lead-0037 drew the stopped car 65.2 m ahead of an ego at 13.8 m/s, inside the ego's IDM secure gap,
+    and SUMO refused to insert it (the scenario failed); the family now raises such a gap to what SUMO accepts."""
+    from simbench.sim.suites import load_scenario
+    from simbench.sim.sumo_build import build
+
+    spec, folder = load_scenario("stationary_lead-0037")
+    gap = spec.actors[0].position - spec.ego.position
+    assert gap > 69.0  # the drawn 65.2 m, raised
+    log = run_episode(build(spec, folder), make_policy("constant_velocity"))
+    k = log.agents.ids.index("stopped_car")
+    assert log.agents.valid[0, k]

@@ -153,6 +153,20 @@ def test_an_ego_driving_the_lane_centreline_stays_on_it_within_5cm_in_the_closed
         assert world.ego_route_progress() > 50.0
 
 
+def test_a_shadow_is_placed_for_an_ego_faster_than_its_type_allows():
+    """A wild policy drove the ego at 60 m/s astride two lanes: SUMO refused the shadow's departure speed (above the ego
+    type's 40 m/s) and the scenario failed (red_light_stop-9000 under the plain-embedding ablation)."""
+    with SumoWorld(built("straddle-0001")) as world:
+        lanes = world.map.geometry.lanes
+        index = world.map.lane_index
+        y_mid = (lanes.centerlines[index["WE_0"]][0, 1] + lanes.centerlines[index["WE_1"]][0, 1]) / 2
+        state = world.ego_state.copy()
+        state[S.VELOCITY_X], state[S.Y] = 60.0, y_mid
+        state[S.X] += 6.0
+        world.step(state)
+        assert "ego.shadow" in world.sumo.vehicle.getIDList()
+
+
 def _straddle(shadow: bool) -> tuple[float, list]:
     """The ego slows to 2 m/s astride its lane boundary; returns the left-lane follower's lowest speed."""
     with SumoWorld(built("straddle-0001"), shadow=shadow) as world:

@@ -275,13 +275,17 @@ class SumoWorld:
         front = min(pos + PACIFICA.length / 2, self.sumo.lane.getLength(lane))
         if SHADOW_ID not in v.getIDList():
             self.sumo.route.add(f"{SHADOW_ID}.route.{self.step_index}", [edge])
+            # A policy may drive the ego faster than its type or the lane allows (moveToXY does not care); SUMO refuses
+            # such a departure speed, and the shadow's own speed is never used (it is moved, not driven).
+            type_id = v.getTypeID(EGO_ID)
+            limit = min(self.sumo.vehicletype.getMaxSpeed(type_id), self.sumo.lane.getMaxSpeed(lane))
             v.add(
                 SHADOW_ID,
                 f"{SHADOW_ID}.route.{self.step_index}",
-                typeID=v.getTypeID(EGO_ID),
+                typeID=type_id,
                 departLane=lane.rsplit("_", 1)[1],
                 departPos=f"{front:.2f}",
-                departSpeed=f"{max(ego_next[S.VELOCITY_X], 0.0):.2f}",
+                departSpeed=f"{min(max(ego_next[S.VELOCITY_X], 0.0), limit):.2f}",
             )
             v.setSpeedMode(SHADOW_ID, 0)
             v.setLaneChangeMode(SHADOW_ID, 0)

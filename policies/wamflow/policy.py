@@ -65,7 +65,7 @@ class WamFlowOptions:
     docs/wamflow.md."""
 
     checkpoint: str = ""
-    steps: int = 1  # the best of n = 1..10 for the shipped checkpoint, open and closed loop (docs/wamflow.md)
+    steps: int = 5  # the paper's; the best closed loop of n = 1..10 for the shipped checkpoint (docs/wamflow.md)
     temperature: float = 0.0
     device: str = "cpu"
     batch_size: int = 32

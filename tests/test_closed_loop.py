@@ -194,14 +194,13 @@ def test_traffic_in_the_second_lane_brakes_for_an_ego_straddling_two_lanes():
 
 
 def test_a_stopped_car_drawn_near_a_fast_ego_is_still_inserted():
-    """stationary_lead-0037 drew the stopped car 65.2 m ahead of an ego at 13.8 m/s, inside the ego's IDM secure gap,
-    and SUMO refused to insert it (the scenario failed); the family now raises such a gap to what SUMO accepts."""
+    """stationary_lead-0037 draws the stopped car 65.2 m ahead of an ego at 13.8 m/s, inside the ego's IDM secure gap,
+    where SUMO's insertion checks refused it (the scenario failed); a parked actor is now inserted where it is drawn."""
     from simbench.sim.suites import load_scenario
     from simbench.sim.sumo_build import build
 
     spec, folder = load_scenario("stationary_lead-0037")
-    gap = spec.actors[0].position - spec.ego.position
-    assert gap > 69.0  # the drawn 65.2 m, raised
+    assert spec.actors[0].position - spec.ego.position == pytest.approx(65.24, abs=0.01)
     log = run_episode(build(spec, folder), make_policy("constant_velocity"))
     k = log.agents.ids.index("stopped_car")
     assert log.agents.valid[0, k]

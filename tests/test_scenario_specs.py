@@ -45,19 +45,6 @@ def test_a_good_spec_resolves_its_parameters_per_seed(tmp_path):
     assert a.scenario_id == "tiny-0001" and a.content_hash() != b.content_hash()
 
 
-def test_min_and_max_bound_a_drawn_value(tmp_path):
-    def bounded(d):
-        d["actors"][0]["position"] = "max($speed * 2, 17) + min($speed, 6, 100)"
-        d["parameters"]["speed"] = {"uniform": [5.0, 10.0]}
-    for seed in range(8):
-        spec = load_spec(write(tmp_path, edited(bounded)), seed=seed)
-        v = spec.actors[0].speed
-        assert spec.actors[0].position == pytest.approx(max(2 * v, 17.0) + min(v, 6.0), abs=1e-6)
-    for text in ("max($speed)", "abs($speed)", "max($speed, key=1)", "$speed.real"):
-        with pytest.raises(SpecError, match=r"actors\[0\]\.position: expected \$parameter arithmetic \(\+ - \* /, min, max\)"):
-            load_spec(write(tmp_path, edited(lambda d: d["actors"][0].__setitem__("position", text))), seed=0)
-
-
 @pytest.mark.parametrize(
     "change, message",
     [

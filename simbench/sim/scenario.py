@@ -488,12 +488,10 @@ DEFAULT_TYPES = (VehicleType("car"), BICYCLE_TYPE)
 
 
 _OPERATORS = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul, ast.Div: operator.truediv}
-_FUNCTIONS = {"min": min, "max": max}
 
 
 def _evaluate(text: str, params: dict[str, float], source: str, path: str) -> float:
-    """``$name`` or an arithmetic expression of parameters and numbers, e.g. ``$gap + 50`` or
-    ``max($gap, 4 * $speed)`` (``min`` and ``max`` of two or more terms)."""
+    """``$name`` or an arithmetic expression of parameters and numbers, e.g. ``$gap + 50``."""
 
     def walk(node):
         if isinstance(node, ast.Expression):
@@ -509,15 +507,12 @@ def _evaluate(text: str, params: dict[str, float], source: str, path: str) -> fl
             return _OPERATORS[type(node.op)](walk(node.left), walk(node.right))
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
             return -walk(node.operand)
-        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in _FUNCTIONS
-                and len(node.args) >= 2 and not node.keywords):
-            return _FUNCTIONS[node.func.id](walk(a) for a in node.args)
-        raise SpecError(f"{source}: {path}: expected $parameter arithmetic (+ - * /, min, max), got {show_value(text)}")
+        raise SpecError(f"{source}: {path}: expected $parameter arithmetic (+ - * /), got {show_value(text)}")
 
     try:
         tree = ast.parse(text.replace("$", ""), mode="eval")
     except (SyntaxError, ValueError, RecursionError, MemoryError):  # ValueError: NUL characters
-        raise SpecError(f"{source}: {path}: expected $parameter arithmetic (+ - * /, min, max), got {show_value(text)}") from None
+        raise SpecError(f"{source}: {path}: expected $parameter arithmetic (+ - * /), got {show_value(text)}") from None
     try:
         result = walk(tree)
     except ArithmeticError as e:  # division by zero, an integer beyond float range

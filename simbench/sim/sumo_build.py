@@ -29,7 +29,7 @@ from simbench.sim.route_draw import draw_route, lanes_through, route_rng
 from simbench.sim.scenario import DEFAULT_TYPES, EGO_ID, ScenarioSpec, VehicleType
 from simbench.states import PACIFICA, STEP
 
-BUILD_VERSION = 12  # bump when the generated files change
+BUILD_VERSION = 13  # bump when the generated files change
 TLS_PROGRAM = "simbench"  # programID of the spec's traffic-light programmes
 EGO_TYPE = "simbench_ego"
 EGO_ACCEL = 1.5  # [m/s^2] the ego type's IDM acceleration
@@ -303,14 +303,17 @@ def _write_routes(spec: ScenarioSpec, out: Path) -> None:
             )
             continue
         front = a.position + types[a.type].length / 2  # actor positions are box centres
-        stop = ""
+        stop = checks = ""
         if a.kind == "parked":
             stop = f'    <stop lane="{a.route[0]}_{a.lane}" endPos="{front:.3f}" duration="100000"/>\n'
+            # A standing car stands where the scenario puts it: SUMO's insertion checks would refuse it inside a
+            # follower's secure gap (stationary_lead-0037: 65.2 m ahead of an ego at 13.8 m/s failed to build).
+            checks = ' insertionChecks="none"'
         departures.append(
             (
                 a.depart + warmup,
                 f'  <vehicle id={quoteattr(a.id)} type="{a.type}" depart="{a.depart + warmup}" departLane="{a.lane}" '
-                f'departPos="{front:.3f}" departSpeed="{a.speed}">\n'
+                f'departPos="{front:.3f}" departSpeed="{a.speed}"{checks}>\n'
                 f'    <route edges="{" ".join(a.route)}"/>\n{stop}  </vehicle>\n',
             )
         )

@@ -224,7 +224,8 @@ def cmd_cache(args: argparse.Namespace) -> int:
         suite = load_suite(args.suite)
         out = Path(args.out or f"cache/{Path(args.suite).stem}")
         options = CacheOptions(
-            native_10hz=args.native_10hz, two_stage_every=args.two_stage_every, reference_preset=args.reference_preset
+            native_10hz=args.native_10hz, two_stage_every=args.two_stage_every, reference_preset=args.reference_preset,
+            driver=args.driver, driver_options=tuple(args.driver_option),
         )
         stats = {"failed": 0, "scenes": 0}
         with progress_bar(f"cache {suite.name}", len(suite.scenario_ids)) as (progress, task):
@@ -407,6 +408,16 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.0,
         metavar="SECONDS",
         help="also cache v2.2 second-stage scenes for a group every SECONDS (0: none)",
+    )
+    cbuild.add_argument(
+        "--driver",
+        default="expert",
+        help="who drives the ego: 'expert' (SUMO's driver: the human log) or a policy, whose closed-loop states give "
+        "on-policy scenes for DAgger-style training, labelled by their reference plans (default: expert)",
+    )
+    cbuild.add_argument(
+        "--driver-option", action="append", default=[], metavar="KEY=VALUE", dest="driver_option",
+        help="an option of the --driver policy (repeatable), as --policy-option for 'simbench run'",
     )
     cinfo = cache_sub.add_parser("info", help="scene counts per split and family")
     cinfo.add_argument("dir")

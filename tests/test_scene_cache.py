@@ -434,3 +434,34 @@ def test_scene_metrics_follow_the_human_filter(cache_dir):
     metrics = scores_as_episode_metrics(index, faked)
     assert metrics.results["dac"].value[0] == 1.0 and metrics.results["dac"].first_step[0] == -1
     assert faked.filtered_first_step()["dac"][0] == -1
+
+
+def test_an_on_policy_cache_holds_the_drivers_closed_loop_labelled_by_pdm_closed(cache_dir, tmp_path):
+    """``driver``: the scenes are cut from that policy's closed loop (DAgger's states), their references planned
+    from the state it reached; the expert cache of the same scenario holds other futures."""
+    folder = tmp_path / "constant-velocity"
+    _build(folder, NATIVE, CacheOptions(driver="constant_velocity"))
+    cache, expert = SceneCache(folder), SceneCache(cache_dir)
+    assert cache.options.driver == "constant_velocity" and cache.options.on_policy and not expert.options.on_policy
+    spec, spec_dir = load_scenario(NATIVE[0])
+    log = run_episode(build(spec, spec_dir), make_policy("constant_velocity"))
+    reference = make_policy("pdm_closed", preset="navsim-v1.1")
+    assert [e.step for e in cache.entries] == scene_steps(log)
+    differs = 0
+    for entry in cache.entries:
+        scene = cache.load(entry.scene_id)
+        want = with_reference(scene_from_log(log, entry.step), reference)
+        assert np.array_equal(scene.human.poses, want.human.poses), entry.scene_id
+        assert np.array_equal(scene.reference.poses, want.reference.poses), entry.scene_id
+        differs += not np.allclose(scene.human.poses, expert.load(entry.scene_id).human.poses, atol=0.1)
+    assert differs > len(cache.entries) // 2, "constant velocity does not brake for the lead as the expert does"
+
+
+def test_a_bad_driver_or_driver_option_fails_before_any_scenario_is_built(tmp_path):
+    from simbench.policy import PolicyOptionError
+
+    with pytest.raises(PolicyOptionError, match="unknown option 'nope'"):
+        build_cache(NATIVE, "test", tmp_path / "a", CacheOptions(driver="idm", driver_options=("nope=1",)))
+    with pytest.raises(ValueError, match="no_such_policy"):
+        build_cache(NATIVE, "test", tmp_path / "b", CacheOptions(driver="no_such_policy"))
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()

@@ -193,3 +193,64 @@ def test_the_features_are_stored_once_and_read_back_equal(cache, tmp_path):
     assert inputs.raster.shape == (3, 5, 24, 24) and set(np.unique(inputs.raster)) <= {0, 1}
     assert again.target[0, 0] == 10000 + 200  # scene s0@0000: x1 = 4 m/s x 0.5 s = 2.00 m
     assert json.dumps(again.clip_report())
+
+
+@pytest.fixture(scope="module")
+def on_policy_cache(tmp_path_factory) -> Path:
+    """The first 4 scenarios of ``cache`` as an on-policy cache: the logged future drives on at v, the reference
+    plan (0.1 s) brakes to a stop at 1 m/s^2: the label to learn."""
+    folder = tmp_path_factory.mktemp("tiny-on-policy")
+    init_cache(folder, CacheOptions(reference_policy="given", reference_preset="", driver="idm"), resume=False)
+    t = 0.1 * np.arange(1, 41)
+    for scenario in range(4):
+        entries = []
+        for k in range(3):
+            scene = _scene(scenario, k)
+            v = float(scene.ego.velocity[0])
+            braking = np.zeros((1, 40, 3))
+            braking[0, :, 0] = np.where(t < v, v * t - 0.5 * t**2, 0.5 * v * v)
+            scene = replace(scene, reference=Trajectory(braking, 0.1))
+            relative = f"scenes/s{scenario}/{5 * k:04d}.bin"
+            save_scene_binary(scene.validate(), folder / relative)
+            entries.append(asdict(CacheEntry(scene.meta.scene_id, f"s{scenario}", "straight", scenario, "train", 5 * k,
+                                             relative)))
+        record_scenario(folder, f"s{scenario}", "ok", entries)
+    return folder
+
+
+def test_an_on_policy_cache_trains_on_its_reference_plans_at_half_seconds(on_policy_cache, tmp_path):
+    data = load_training_set(on_policy_cache, FeatureConfig(24, 4.0), tmp_path)
+    row = int(np.flatnonzero(data.scene_ids == "s0@0000")[0])  # v = 4 m/s: x(t) = 4t - t^2/2 until t = 4 s
+    x = (data.target[row, 0::2] - 10000) / 100.0
+    assert x == pytest.approx(4 * TIMES - 0.5 * TIMES**2, abs=0.005)
+    assert np.all(data.target[:, 1::2] == 10000)
+
+
+def test_extra_caches_train_with_the_main_one_and_are_never_validated_on(straight, cache, on_policy_cache, tmp_path):
+    out = tmp_path / "with-extra"
+    assert _train(cache, out, "--extra-cache", str(on_policy_cache)) == 0
+    config = json.loads((out / "config.json").read_text())
+    data = config["trained"]["data"]
+    assert data["extra_caches"] == [str(on_policy_cache)] and data["scenes"] == 18 + 12
+    assert data["train_scenes"] + data["val_scenes"] == 30
+    # one validation split by scenario over both caches: a held-out scenario is held out of both
+    ids = np.array([f"s{s}" for s in range(6)] * 3 + [f"s{s}" for s in range(4)] * 3)
+    assert data["val_scenes"] == int(validation_mask(ids, 0.2).sum())
+    assert config["data_hash"] != json.loads((straight / "config.json").read_text())["data_hash"]
+    assert not np.array_equal(_weights(out)["head.weight"], _weights(straight)["head.weight"])
+
+
+def test_init_starts_from_a_checkpoints_weights_and_config(straight, cache, tmp_path, capsys):
+    out = tmp_path / "fine-tuned"
+    # the size flags of _train's TINY set d_model 32; --init's checkpoint decides, and lr 1e-12 leaves its weights
+    assert _train(cache, out, "--init", str(straight), "--stage1-steps", "0", "--steps", "1", "--lr", "1e-12",
+                  "--d-model", "64") == 0
+    model, config = load_checkpoint(out)
+    assert model.config == load_checkpoint(straight)[0].config
+    assert config["trained"]["init"] == str(straight) and config["trained"]["settings"]["init"] == str(straight)
+    for name, want in _weights(straight).items():
+        assert np.allclose(_weights(out)[name], want, atol=1e-6), name
+    assert _train(cache, tmp_path / "ar", "--init", str(straight), "--objective", "ar") == 2
+    assert "a 'dfm' checkpoint, not --objective 'ar'" in capsys.readouterr().err
+    assert _train(cache, tmp_path / "none", "--init", str(tmp_path / "missing")) == 2
+    assert "no such checkpoint folder" in capsys.readouterr().err

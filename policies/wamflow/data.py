@@ -1,4 +1,8 @@
-"""The WAM-Flow training set: model inputs and human-future targets of a scene cache's stage-1 scenes, on disk once.
+"""The WAM-Flow training set: model inputs and targets of a scene cache's stage-1 scenes, on disk once.
+
+The target is the human future in an expert cache, and the reference plan (PDM-Closed's) in an on-policy cache
+(``CacheOptions.driver`` not the expert: scenes cut from a policy's own closed loop, DAgger's states, whose logged
+future is the policy's own and no label). :func:`combine` joins several caches' sets into one.
 
 Rasterising is the slow part (a few ms per scene), so :func:`load_training_set` computes the features once, in a
 process pool, and stores them as one ``.npz`` in a features folder, named by the data hash: the sha256 of the
@@ -130,7 +134,7 @@ def load_training_set(
     if not entries:
         raise DataError(f"{cache.folder}: no stage-1 scenes in the cache ({len(cache.entries)} scenes in all)")
     ids = [e.scene_id for e in entries]
-    parts = _compute(cache.folder, ids, config, workers, progress)
+    parts = _compute(cache.folder, ids, config, target_source(cache), workers, progress)
     data = TrainingSet(
         data_hash=digest,
         scene_ids=np.array(ids),
@@ -145,6 +149,27 @@ def load_training_set(
     )
     _write_store(store, data)
     return data
+
+
+def target_source(cache: SceneCache) -> str:
+    """"human" for an expert cache, "reference" for an on-policy one (see the module docstring)."""
+    return "reference" if cache.options.on_policy else "human"
+
+
+def combine(sets: Sequence[TrainingSet]) -> TrainingSet:
+    """One training set of ``sets`` in order (rows of the first first); one set is returned as it is. The data hash
+    is the sha256 of the sets' hashes. Scene ids may repeat across sets (the same scenario driven by the expert and
+    by a policy), so rows are told apart by position; scenario ids keep the validation split by scenario."""
+    if not sets:
+        raise DataError("combine: expected at least one training set, got none")
+    if len(sets) == 1:
+        return sets[0]
+    shapes = {s.raster_shape for s in sets}
+    if len(shapes) > 1:
+        raise DataError(f"combine: the sets' rasters differ in shape ({sorted(shapes)}): build them with one config")
+    digest = hashlib.sha256(":".join(s.data_hash for s in sets).encode()).hexdigest()
+    joined = {k: np.concatenate([getattr(s, k) for s in sets]) for k in _ARRAYS}
+    return TrainingSet(digest, raster_shape=sets[0].raster_shape, input_clipped=sum(s.input_clipped for s in sets), **joined)
 
 
 def validation_mask(scenario_ids: np.ndarray, fraction: float) -> np.ndarray:
@@ -167,11 +192,11 @@ def validation_mask(scenario_ids: np.ndarray, fraction: float) -> np.ndarray:
 # --- computing and storing -------------------------------------------------------------------------------------
 
 
-def _compute(folder: Path, ids: list[str], config: FeatureConfig, workers: int, progress) -> list[dict]:
+def _compute(folder: Path, ids: list[str], config: FeatureConfig, source: str, workers: int, progress) -> list[dict]:
     chunks = [ids[i : i + CHUNK] for i in range(0, len(ids), CHUNK)]
     parts, done = [], 0
     if workers <= 1 or len(chunks) == 1:
-        results = (_chunk_features(folder, c, config) for c in chunks)
+        results = (_chunk_features(folder, c, config, source) for c in chunks)
         for part in results:
             parts.append(part)
             done += len(part["command"])
@@ -180,7 +205,7 @@ def _compute(folder: Path, ids: list[str], config: FeatureConfig, workers: int, 
         return parts
     # spawn: the parent has torch's thread pools running; a forked child must not inherit them
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        for part in pool.map(_chunk_features, [folder] * len(chunks), chunks, [config] * len(chunks)):
+        for part in pool.map(_chunk_features, [folder] * len(chunks), chunks, [config] * len(chunks), [source] * len(chunks)):
             parts.append(part)
             done += len(part["command"])
             if progress:
@@ -188,8 +213,8 @@ def _compute(folder: Path, ids: list[str], config: FeatureConfig, workers: int, 
     return parts
 
 
-def _chunk_features(folder: Path, scene_ids: Sequence[str], config: FeatureConfig) -> dict:
-    """The features of some scenes of one cache (a pool task): packed rasters, command, ego, target codes."""
+def _chunk_features(folder: Path, scene_ids: Sequence[str], config: FeatureConfig, source: str = "human") -> dict:
+    """The features of some scenes of one cache (a pool task): packed rasters, command, ego, ``source`` target codes."""
     cache = SceneCache(folder)
     model_config = ModelConfig(raster_size=config.raster_size, raster_resolution=config.raster_resolution)
     scenes = [cache.load(s) for s in scene_ids]
@@ -197,7 +222,7 @@ def _chunk_features(folder: Path, scene_ids: Sequence[str], config: FeatureConfi
     targets, clipped = [], []
     for scene_id, scene in zip(scene_ids, scenes):
         try:
-            codes, n = target_codes(scene)
+            codes, n = target_codes(scene, source)
         except ValueError as e:
             raise DataError(f"{folder}: scene {scene_id}: {e}") from None
         targets.append(codes)
@@ -248,8 +273,10 @@ __all__ = [
     "DataError",
     "FeatureConfig",
     "TrainingSet",
+    "combine",
     "data_hash",
     "load_training_set",
     "open_cache",
+    "target_source",
     "validation_mask",
 ]

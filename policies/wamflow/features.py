@@ -19,6 +19,7 @@ import torch
 
 from policies.wamflow.tokenizer import command_token, decode, encode
 from simbench import Observation, Scene, waypoint_headings
+from simbench.trajectory import resample_poses
 
 if TYPE_CHECKING:
     from policies.wamflow.model import ModelConfig
@@ -100,24 +101,35 @@ def codes_from_positions(xy: np.ndarray) -> tuple[np.ndarray, int]:
     return np.asarray(encoded.codes, dtype=np.int64), int(encoded.clipped)
 
 
-def target_codes(scene: Scene) -> tuple[np.ndarray, int]:
-    """The human future of ``scene`` as (16,) int64 codes ``x1, y1, ..., x8, y8`` (rear axle, ego frame at t0),
-    and how many values lay outside [-100, 100] m and were clipped."""
-    codes, clipped = targets_from_scenes([scene])
+def target_codes(scene: Scene, source: str = "human") -> tuple[np.ndarray, int]:
+    """The ``source`` future of ``scene`` as (16,) int64 codes ``x1, y1, ..., x8, y8`` (rear axle, ego frame at t0),
+    and how many values lay outside [-100, 100] m and were clipped. ``source``: "human" (the logged future) or
+    "reference" (the reference plan, resampled at 0.5 s: the label of an on-policy scene)."""
+    codes, clipped = targets_from_scenes([scene], source)
     return codes[0], clipped
 
 
-def targets_from_scenes(scenes: Sequence[Scene]) -> tuple[np.ndarray, int]:
+TARGET_SOURCES = ("human", "reference")
+
+
+def targets_from_scenes(scenes: Sequence[Scene], source: str = "human") -> tuple[np.ndarray, int]:
     """:func:`target_codes` of many scenes: (B, 16) int64 codes and the total clipped count."""
+    if source not in TARGET_SOURCES:
+        raise ValueError(f"target source: expected one of {TARGET_SOURCES}, got {source!r}")
     rows = []
     for s in scenes:
-        human = s.human
-        if human is None:
-            raise ValueError(f"scene {s.meta.scene_id!r}: human is None; the WAM-Flow target is the human future")
-        if human.poses.shape[1] != HORIZON or abs(human.interval - INTERVAL) > 1e-9:
+        future = s.human if source == "human" else s.reference
+        if future is None:
+            raise ValueError(f"scene {s.meta.scene_id!r}: {source} is None; the WAM-Flow target is the {source} future")
+        if source == "reference":
+            # PDM-Closed plans at 0.1 s; the answer is 8 poses at 0.5 s (interpolated as the scorer does)
+            rows.append(resample_poses(future.poses[:1], future.interval, np.zeros(3), HORIZON + 1, INTERVAL,
+                                       None if future.start is None else future.start[:1])[0, 1:, :2])
+            continue
+        if future.poses.shape[1] != HORIZON or abs(future.interval - INTERVAL) > 1e-9:
             raise ValueError(f"scene {s.meta.scene_id!r}: human: expected {HORIZON} poses at {INTERVAL} s, "
-                             f"got {human.poses.shape[1]} at {human.interval} s")
-        rows.append(human.poses[0, :, :2])
+                             f"got {future.poses.shape[1]} at {future.interval} s")
+        rows.append(future.poses[0, :, :2])
     if not rows:
         raise ValueError("targets_from_scenes: expected at least one scene, got none")
     return codes_from_positions(np.stack(rows))

@@ -19,6 +19,12 @@ AdamW (betas 0.9, 0.95; weight decay 0.05 on matrices), gradient-norm clip 1.0, 
 generators seeded by (seed, s), so a run is a pure function of its settings and ``--resume`` continues bit-exactly
 (same ``--threads``: torch's CPU reductions may round differently with another thread count).
 
+On-policy data (DAgger, Ross et al. 2011): ``--extra-cache DIR`` adds a cache built with ``simbench cache build
+--driver wamflow``, the states the policy itself reaches in closed loop, each labelled with PDM-Closed's plan from
+that state (the expert cannot be asked what it would do from a state it never drove into); ``--init CHECKPOINT``
+starts from a trained model's weights, so one round is ``--init`` the shipped model, ``--stage1-steps 0``, a
+fine-tuning run on both caches. Validation stays on ``--cache``'s held-out scenarios (expert states, human labels).
+
 Writes into ``--out``: ``model.safetensors`` + ``config.json`` (the checkpoint the policy loads, every
 ``--checkpoint-every`` steps and at the end), ``trainer_state.safetensors`` (for ``--resume``), ``curves.csv`` and
 ``curves.png``. Validation every ``--val-every`` steps: open-loop PDMS and L2 of ``--val-scenes`` held-out scenes
@@ -42,8 +48,16 @@ import numpy as np
 import torch
 
 from policies.wamflow import curves
-from policies.wamflow.checkpoint import CONFIG, save_checkpoint
-from policies.wamflow.data import DataError, FeatureConfig, TrainingSet, load_training_set, open_cache, validation_mask
+from policies.wamflow.checkpoint import CONFIG, CheckpointError, load_checkpoint, save_checkpoint
+from policies.wamflow.data import (
+    DataError,
+    FeatureConfig,
+    TrainingSet,
+    combine,
+    load_training_set,
+    open_cache,
+    validation_mask,
+)
 from policies.wamflow.model import ModelConfig, WamFlowModel, num_parameters
 from policies.wamflow.optimization import Recipe, freeze_table, make_optimizer, prepare_model, train_step
 from policies.wamflow.trainer_state import (
@@ -60,12 +74,20 @@ from policies.wamflow.validation import Validator
 #: The flags that shape the weights: a --resume with any of them different is refused, naming it.
 WEIGHT_SETTINGS = ("objective", "embedding", "stage1_steps", "steps", "batch_size", "lr", "warmup", "num_weight",
                    "seed", "val_fraction", "d_model", "layers", "heads", "embed_dim", "raster_size",
-                   "raster_resolution", "patch")
+                   "raster_resolution", "patch", "init")
+MODEL_SETTINGS = ("objective", "d_model", "layers", "heads", "embed_dim", "raster_size", "raster_resolution", "patch")
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="simbench train wamflow", description=__doc__.split("\n\n")[0])
     p.add_argument("--cache", required=True, type=Path, help="a scene cache built by 'simbench cache build' (stage-1 scenes)")
+    p.add_argument("--extra-cache", action="append", default=[], type=Path, metavar="DIR", dest="extra_cache",
+                   help="another scene cache to train on (repeatable), e.g. an on-policy one built with "
+                   "'simbench cache build --driver wamflow', whose scenes train on their reference plans; "
+                   "validation stays on --cache")
+    p.add_argument("--init", type=Path, default=None, metavar="CHECKPOINT",
+                   help="start from this checkpoint's weights (its model config; the size flags are ignored): "
+                   "fine-tuning, e.g. a DAgger round with --stage1-steps 0")
     p.add_argument("--out", required=True, type=Path, help="the checkpoint folder (model.safetensors + config.json, curves)")
     p.add_argument("--objective", choices=("dfm", "ar"), default="dfm")
     p.add_argument("--embedding", choices=("metric", "plain"), default="metric",
@@ -136,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         torch.use_deterministic_algorithms(True)
         deterministic.fill_uninitialized_memory = False  # NaN-filling every new tensor costs ~10% and guards no op we use
         return _train(args)
-    except (DataError, ResumeError, UsageError) as e:
+    except (DataError, ResumeError, UsageError, CheckpointError) as e:
         print(f"simbench train wamflow: {e}", file=sys.stderr)
         return 2
     finally:
@@ -147,15 +169,23 @@ def main(argv: list[str] | None = None) -> int:
 
 def _train(args: argparse.Namespace) -> int:
     started = time.monotonic()
-    config = _model_config(args)
+    init = load_checkpoint(args.init)[0] if args.init else None
+    config = init.config if init is not None else _model_config(args)
+    if init is not None and config.objective != args.objective:
+        raise UsageError(f"--init {args.init}: a {config.objective!r} checkpoint, not --objective {args.objective!r}")
     cache = open_cache(args.cache)
+    extras = [open_cache(folder) for folder in args.extra_cache]
     _check_out(Path(args.out), args.resume)
+    sets = []
     with _progress() as progress:
-        task = progress.add_task("features", total=None, info="")
-        data = load_training_set(cache.folder, FeatureConfig.of(config), args.features, args.workers,
-                                 lambda done, total: progress.update(task, completed=done, total=total))
-        progress.remove_task(task)
-    run = _setup(args, config, data, cache)
+        for c in [cache, *extras]:
+            task = progress.add_task("features", total=None, info=str(c.folder))
+            # an extra cache's features live in its own folder unless --features names one for all
+            sets.append(load_training_set(c.folder, FeatureConfig.of(config), args.features, args.workers,
+                                          lambda done, total, task=task: progress.update(task, completed=done, total=total)))
+            progress.remove_task(task)
+    data = combine(sets)
+    run = _setup(args, config, data, cache, primary_rows=len(sets[0]), init=init)
     print(_describe(run), file=sys.stderr)
     if run.step >= run.total:
         print(f"{args.out}: already trained {run.step} steps; checkpoint rewritten", file=sys.stderr)
@@ -167,9 +197,15 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _setup(args, config: ModelConfig, data: TrainingSet, cache) -> Run:
+def _setup(args, config: ModelConfig, data: TrainingSet, cache, primary_rows: int | None = None,
+           init: WamFlowModel | None = None) -> Run:
+    """The run: model (from ``init``'s weights where given), optimizer, split and validator. Rows from
+    ``primary_rows`` on belong to extra caches: trained on, held out by scenario like the rest, never validated
+    on (the validator loads its scenes from ``cache``)."""
     out, recipe = Path(args.out), _recipe(args)
     settings = {k: getattr(args, k) for k in WEIGHT_SETTINGS}
+    settings |= {k: getattr(config, k) for k in MODEL_SETTINGS}  # with --init, the checkpoint's, not the flags'
+    settings["init"] = str(args.init) if args.init else None
     state = None
     if args.resume:
         state, tensors, groups = read_state(out)
@@ -180,9 +216,13 @@ def _setup(args, config: ModelConfig, data: TrainingSet, cache) -> Run:
         raise DataError(f"{cache.folder}: no training scenes left after holding out --val-fraction {args.val_fraction}")
     torch.manual_seed(args.seed)
     model = WamFlowModel(config)
-    prepare_model(model, recipe)
+    if init is not None:
+        model.load_state_dict(init.state_dict())
+    else:
+        prepare_model(model, recipe)
     optimizer = make_optimizer(model, args.lr)
-    validator = Validator.build(cache, data, np.flatnonzero(held), args.val_scenes, args.val_steps, args.seed)
+    primary = held & (np.arange(len(data)) < (len(data) if primary_rows is None else primary_rows))
+    validator = Validator.build(cache, data, np.flatnonzero(primary), args.val_scenes, args.val_steps, args.seed)
     held_out = sorted(set(data.scenario_ids[held].tolist()))
     run = Run(args, recipe, settings, data, train_rows, held_out, validator, model, optimizer)
     if state is not None:
@@ -301,7 +341,8 @@ def _meta(run: Run, wall_s: float) -> dict:
             "wall_s": round(wall_s, 1),
             "machine": machine(run.args.threads),
             "parameters": num_parameters(run.model),
-            "data": {"cache": str(a.cache), "scenes": len(data), "train_scenes": len(run.train_rows), "val_scenes": held,
+            "init": str(a.init) if a.init else None,
+            "data": {"cache": str(a.cache), "extra_caches": [str(c) for c in a.extra_cache], "scenes": len(data), "train_scenes": len(run.train_rows), "val_scenes": held,
                      "target_values_clipped": int(data.target_clipped.sum()),
                      "scenes_with_clipped_targets": int((data.target_clipped > 0).sum()),
                      "ego_values_clipped": data.input_clipped},

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from simbench.eval.closed_loop import check_scenarios
 from simbench.eval.two_stage import PERTURBATIONS, SECOND_STAGE_DELAY, perturbed_scene
-from simbench.policy import load_policy, make_policy
+from simbench.policy import load_policy, make_policy, parse_policy_options
 from simbench.scene.binary_form import save_scene_binary
 from simbench.scene.cache import CacheEntry, CacheOptions, finished_scenarios, init_cache, read_index, record_scenario
 from simbench.sim.episode import run_episode
@@ -27,10 +27,11 @@ from simbench.util.workers import WorkerPool
 
 
 def build_scenario_scenes(scenario_id: str, folder: str, options: dict, split: str) -> list[dict]:
-    """Worker side: the expert run of one scenario, its scenes with PDM-Closed references, written to ``folder``."""
+    """Worker side: the driver's run of one scenario (the expert's unless ``options`` name another), its scenes with
+    PDM-Closed references, written to ``folder``."""
     opts = CacheOptions(**options)
     spec, spec_dir = load_scenario(scenario_id)
-    log = run_episode(build(spec, spec_dir), make_policy("expert"))
+    log = run_episode(build(spec, spec_dir), make_driver(opts))
     reference = (
         make_policy(opts.reference_policy, preset=opts.reference_preset)
         if opts.reference_policy == "pdm_closed"
@@ -49,6 +50,11 @@ def build_scenario_scenes(scenario_id: str, folder: str, options: dict, split: s
     if opts.two_stage_every > 0:
         entries += _second_stage(log, steps, opts, reference, Path(folder), scenario_id, family, seed, split)
     return entries
+
+
+def make_driver(options: CacheOptions):
+    """The policy that drives the ego in a cache's runs, with its options (a PolicyOptionError names a bad one)."""
+    return make_policy(options.driver, parse_policy_options(load_policy(options.driver), options.driver_options))
 
 
 def _second_stage(log, steps, opts: CacheOptions, reference, folder: Path, scenario_id, family, seed, split) -> list[dict]:
@@ -104,6 +110,7 @@ def build_cache(
     in the options, so that an evaluation refuses references an older planner made.
     """
     options = dataclasses.replace(options, reference_version=load_policy(options.reference_policy).version)
+    parse_policy_options(load_policy(options.driver), options.driver_options)  # a bad driver fails here, not per worker
     check_scenarios(scenario_ids)
     init_cache(folder, options, resume, split, scenario_ids)
     done = finished_scenarios(folder)

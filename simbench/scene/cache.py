@@ -3,7 +3,8 @@
 Layout: ``cache.json`` (format, version, options), ``index.jsonl`` (one line per scene: id,
 scenario, family, seed, split, step, file), ``scenarios.jsonl`` (one line per finished scenario,
 ``ok`` or ``error``: what a resumed build skips) and ``scenes/<scenario>/<step>.bin``. The cache is
-built from expert runs by :mod:`simbench.eval.cache_build`, or from scenes made elsewhere by
+built from expert runs (or a policy's closed-loop runs: ``CacheOptions.driver``) by
+:mod:`simbench.eval.cache_build`, or from scenes made elsewhere by
 :func:`write_scene_cache`.
 """
 
@@ -34,6 +35,19 @@ class CacheOptions:
     reference_preset: str = "navsim-v1.1"  # the preset PDM-Closed selects its proposal with
     reference_version: str = ""  # the reference policy's version that planned the references (set by the build)
     two_stage_every: float = 0.0  # [s] between v2.2 two-stage groups; 0 = no second-stage scenes
+    #: Who drives the ego in the runs the scenes are cut from. "expert" (SUMO's driver) gives the human log; any
+    #: other policy gives on-policy scenes (DAgger's states): their ``human`` is that policy's own future, so a
+    #: learner trains on their ``reference`` (PDM-Closed's plan from the state the policy reached) instead.
+    driver: str = "expert"
+    driver_options: tuple[str, ...] = ()  # the driver's KEY=VALUE policy options
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "driver_options", tuple(str(o) for o in self.driver_options))  # JSON gives a list
+
+    @property
+    def on_policy(self) -> bool:
+        """True when the scenes come from a policy's closed loop, not from the expert's log."""
+        return self.driver != "expert"
 
 
 class CacheError(ValueError):

@@ -30,14 +30,12 @@ def curve_speeds(line: np.ndarray, body: float = PACIFICA.length) -> tuple[np.nd
     and MAX_LATERAL_ACCELERATION (NO_LIMIT where the line is straight)."""
     line = np.asarray(line, dtype=np.float64)
     cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
-    if cum[-1] <= body + SAMPLE:
+    if cum[-1] <= body + SAMPLE:  # past this, ``front`` has at least two samples for np.gradient
         return np.array([0.0]), np.array([NO_LIMIT])
     front = np.arange(body, cum[-1], SAMPLE)
     fx, fy = np.interp(front, cum, line[:, 0]), np.interp(front, cum, line[:, 1])
     bx, by = np.interp(front - body, cum, line[:, 0]), np.interp(front - body, cum, line[:, 1])
     heading = unwrap_angles(np.arctan2(fy - by, fx - bx))
-    if len(heading) < 2:
-        return front - body / 2.0, np.full(len(heading), NO_LIMIT)
     # A bound on yaw acceleration (v^2 times the curvature's rate along the line) was tried: on SUMO's polylines
     # that rate is a second difference of segment headings, spiky at every vertex, and it held the expert to a crawl
     # on the on-ramp (its EP 0.87 -> 0.55) while it helped one real network's comfort.

@@ -12,7 +12,7 @@ from safetensors.numpy import load_file
 
 from policies.wamflow import curves, train
 from policies.wamflow.checkpoint import load_checkpoint
-from policies.wamflow.data import FeatureConfig, load_training_set, validation_mask
+from policies.wamflow.data import DataError, FeatureConfig, load_training_set, validation_mask
 from policies.wamflow.optimization import batch_rows, lr_at
 from policies.wamflow.train import main
 from simbench import SceneMeta, Trajectory, load_scene
@@ -254,3 +254,30 @@ def test_init_starts_from_a_checkpoints_weights_and_config(straight, cache, tmp_
     assert "a 'dfm' checkpoint, not --objective 'ar'" in capsys.readouterr().err
     assert _train(cache, tmp_path / "none", "--init", str(tmp_path / "missing")) == 2
     assert "no such checkpoint folder" in capsys.readouterr().err
+
+
+def test_targets_can_be_every_scenes_reference_plan_under_another_data_hash(cache, on_policy_cache, tmp_path):
+    config = FeatureConfig(24, 4.0)
+    own, human = load_training_set(on_policy_cache, config, tmp_path), load_training_set(on_policy_cache, config, tmp_path, target="human")
+    assert own.data_hash != human.data_hash and not np.array_equal(own.target, human.target)
+    row = int(np.flatnonzero(human.scene_ids == "s0@0000")[0])  # the logged future drives on at 4 m/s
+    assert (human.target[row, 0::2] - 10000) / 100.0 == pytest.approx(4 * TIMES, abs=0.005)
+    expert, reference = load_training_set(cache, config, tmp_path), load_training_set(cache, config, tmp_path, target="reference")
+    assert reference.data_hash != expert.data_hash
+    assert load_training_set(cache, config, tmp_path, target="human").data_hash == expert.data_hash  # the cache's own
+    with pytest.raises(DataError, match="target: expected one of"):
+        load_training_set(cache, config, tmp_path, target="plan")
+
+
+def test_perturbed_copies_train_beside_the_scenes_they_copy(straight, cache, on_policy_cache, tmp_path, capsys):
+    out = tmp_path / "perturbed"
+    assert _train(cache, out, "--perturbed-copies", "2") == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["trained"]["data"]["scenes"] == 18 * 3 and config["trained"]["settings"]["perturbed_copies"] == 2
+    # held out by scenario: the copies of a held-out scene are held out with it
+    assert config["trained"]["data"]["val_scenes"] == 3 * json.loads((straight / "config.json").read_text())["trained"]["data"]["val_scenes"]
+    copies = load_training_set(cache, FeatureConfig(24, 4.0), tmp_path, perturbations=train.Perturbations(copies=2))
+    assert len(copies) == 36 and copies.scene_ids[0] == "s0@0000~p0" and copies.scene_ids[1] == "s0@0000~p1"
+    assert not np.array_equal(copies.raster_bits[0], copies.raster_bits[1])  # drawn from the moved ego
+    with pytest.raises(DataError, match="perturbed copies recover to the human future"):
+        load_training_set(on_policy_cache, FeatureConfig(24, 4.0), tmp_path, perturbations=train.Perturbations())

@@ -28,8 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from policies.wamflow.features import ModelInputs, inputs_from_observations, target_codes
+from policies.wamflow.features import TARGET_SOURCES, ModelInputs, inputs_from_observations, target_codes
 from policies.wamflow.model import ModelConfig
+from policies.wamflow.perturbation import Perturbations, perturbed_copy
 from policies.wamflow.tokenizer import TOKENIZER_VERSION
 from simbench import SceneCache, observation_from_scene
 
@@ -92,8 +93,9 @@ class TrainingSet:
         )
 
 
-def data_hash(folder: Path, config: FeatureConfig) -> str:
-    """sha256 (hex) of the cache's ``cache.json`` and ``index.jsonl`` contents and ``config``."""
+def data_hash(folder: Path, config: FeatureConfig, target: str | None = None) -> str:
+    """sha256 (hex) of the cache's ``cache.json`` and ``index.jsonl`` contents and ``config``, and of ``target``
+    where it is not the cache's own (so that a run on the default targets keeps the hash it always had)."""
     folder = Path(folder)
     h = hashlib.sha256()
     for name in ("cache.json", "index.jsonl"):
@@ -101,6 +103,8 @@ def data_hash(folder: Path, config: FeatureConfig) -> str:
         h.update(f"{name}:{len(content)}:".encode())
         h.update(content)
     h.update(json.dumps(asdict(config), sort_keys=True).encode())
+    if target is not None:
+        h.update(f"target:{target}".encode())
     return h.hexdigest()
 
 
@@ -121,12 +125,26 @@ def load_training_set(
     features_folder: Path | None = None,
     workers: int = 2,
     progress: Callable[[int, int], None] | None = None,
+    target: str | None = None,
+    perturbations: Perturbations | None = None,
 ) -> TrainingSet:
     """The training set of the stage-1 scenes of the cache at ``folder``: read from ``features_folder`` (default
     ``folder/wamflow-features``) when its data hash is there, else computed with ``workers`` processes (<= 1: in
-    this process) and stored there. ``progress(done, total)`` is called as scenes are done."""
+    this process) and stored there. ``progress(done, total)`` is called as scenes are done. ``target``: "human" or
+    "reference" for every scene, in place of the cache's own (:func:`target_source`). ``perturbations``: the set is
+    instead of each scene's ``copies`` perturbed copies, labelled with their recoveries
+    (:mod:`policies.wamflow.perturbation`; an expert cache's scenes only)."""
     cache = open_cache(folder)
-    digest = data_hash(cache.folder, config)
+    if target is not None and target not in TARGET_SOURCES:
+        raise DataError(f"target: expected one of {TARGET_SOURCES}, got {target!r}")
+    source = target_source(cache) if target is None else target
+    if perturbations is not None and source != "human":
+        raise DataError(f"{cache.folder}: perturbed copies recover to the human future; this cache's targets are the "
+                        f"{source} plans (an on-policy cache, or target='reference')")
+    extra = None if source == target_source(cache) else source
+    if perturbations is not None:
+        extra = json.dumps({"perturbations": asdict(perturbations)}, sort_keys=True)
+    digest = data_hash(cache.folder, config, extra)
     store = Path(features_folder or cache.folder / FEATURES_FOLDER) / f"{digest[:24]}.npz"
     if store.exists():
         return _read_store(store, digest)
@@ -134,11 +152,12 @@ def load_training_set(
     if not entries:
         raise DataError(f"{cache.folder}: no stage-1 scenes in the cache ({len(cache.entries)} scenes in all)")
     ids = [e.scene_id for e in entries]
-    parts = _compute(cache.folder, ids, config, target_source(cache), workers, progress)
+    parts = _compute(cache.folder, ids, config, source, workers, progress, perturbations)
+    copies = 1 if perturbations is None else perturbations.copies
     data = TrainingSet(
         data_hash=digest,
-        scene_ids=np.array(ids),
-        scenario_ids=np.array([e.scenario_id for e in entries]),
+        scene_ids=np.array([i if perturbations is None else f"{i}~p{k}" for i in ids for k in range(copies)]),
+        scenario_ids=np.array([e.scenario_id for e in entries for _ in range(copies)]),
         raster_shape=parts[0]["raster_shape"],
         raster_bits=np.concatenate([p["raster_bits"] for p in parts]),
         command=np.concatenate([p["command"] for p in parts]),
@@ -192,11 +211,12 @@ def validation_mask(scenario_ids: np.ndarray, fraction: float) -> np.ndarray:
 # --- computing and storing -------------------------------------------------------------------------------------
 
 
-def _compute(folder: Path, ids: list[str], config: FeatureConfig, source: str, workers: int, progress) -> list[dict]:
+def _compute(folder: Path, ids: list[str], config: FeatureConfig, source: str, workers: int, progress,
+             perturbations: Perturbations | None = None) -> list[dict]:
     chunks = [ids[i : i + CHUNK] for i in range(0, len(ids), CHUNK)]
     parts, done = [], 0
     if workers <= 1 or len(chunks) == 1:
-        results = (_chunk_features(folder, c, config, source) for c in chunks)
+        results = (_chunk_features(folder, c, config, source, perturbations) for c in chunks)
         for part in results:
             parts.append(part)
             done += len(part["command"])
@@ -205,7 +225,8 @@ def _compute(folder: Path, ids: list[str], config: FeatureConfig, source: str, w
         return parts
     # spawn: the parent has torch's thread pools running; a forked child must not inherit them
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        for part in pool.map(_chunk_features, [folder] * len(chunks), chunks, [config] * len(chunks), [source] * len(chunks)):
+        n = len(chunks)
+        for part in pool.map(_chunk_features, [folder] * n, chunks, [config] * n, [source] * n, [perturbations] * n):
             parts.append(part)
             done += len(part["command"])
             if progress:
@@ -213,11 +234,16 @@ def _compute(folder: Path, ids: list[str], config: FeatureConfig, source: str, w
     return parts
 
 
-def _chunk_features(folder: Path, scene_ids: Sequence[str], config: FeatureConfig, source: str = "human") -> dict:
-    """The features of some scenes of one cache (a pool task): packed rasters, command, ego, ``source`` target codes."""
+def _chunk_features(folder: Path, scene_ids: Sequence[str], config: FeatureConfig, source: str = "human",
+                    perturbations: Perturbations | None = None) -> dict:
+    """The features of some scenes of one cache (a pool task): packed rasters, command, ego, ``source`` target codes;
+    with ``perturbations``, of each scene's perturbed copies in its place (scene after scene, copy after copy)."""
     cache = SceneCache(folder)
     model_config = ModelConfig(raster_size=config.raster_size, raster_resolution=config.raster_resolution)
     scenes = [cache.load(s) for s in scene_ids]
+    if perturbations is not None:
+        scenes = [perturbed_copy(s, k, perturbations) for s in scenes for k in range(perturbations.copies)]
+        scene_ids = [s.meta.scene_id for s in scenes]
     inputs, input_clipped = inputs_from_observations([observation_from_scene(s) for s in scenes], model_config)
     targets, clipped = [], []
     for scene_id, scene in zip(scene_ids, scenes):

@@ -60,6 +60,7 @@ from policies.wamflow.data import (
 )
 from policies.wamflow.model import ModelConfig, WamFlowModel, num_parameters
 from policies.wamflow.optimization import Recipe, freeze_table, make_optimizer, prepare_model, train_step
+from policies.wamflow.perturbation import Perturbations
 from policies.wamflow.trainer_state import (
     STATE_FILE,
     ResumeError,
@@ -74,7 +75,7 @@ from policies.wamflow.validation import Validator
 #: The flags that shape the weights: a --resume with any of them different is refused, naming it.
 WEIGHT_SETTINGS = ("objective", "embedding", "stage1_steps", "steps", "batch_size", "lr", "warmup", "num_weight",
                    "seed", "val_fraction", "d_model", "layers", "heads", "embed_dim", "raster_size",
-                   "raster_resolution", "patch", "init")
+                   "raster_resolution", "patch", "init", "targets", "perturbed_copies")
 MODEL_SETTINGS = ("objective", "d_model", "layers", "heads", "embed_dim", "raster_size", "raster_resolution", "patch")
 
 
@@ -85,6 +86,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="another scene cache to train on (repeatable), e.g. an on-policy one built with "
                    "'simbench cache build --driver wamflow', whose scenes train on their reference plans; "
                    "validation stays on --cache")
+    p.add_argument("--targets", choices=("log", "reference"), default="log",
+                   help="'log': the human future of an expert cache's scenes, the reference plan of an on-policy "
+                   "cache's; 'reference': every scene's reference plan (PDM-Closed's), one teacher for all")
+    p.add_argument("--perturbed-copies", type=_count, default=0, metavar="K",
+                   help="also train on K perturbed copies of every --cache scene (the ego shifted, turned and sped "
+                   "up or slowed, labelled with a recovery to the human future; policies/wamflow/perturbation.py)")
     p.add_argument("--init", type=Path, default=None, metavar="CHECKPOINT",
                    help="start from this checkpoint's weights (its model config; the size flags are ignored): "
                    "fine-tuning, e.g. a DAgger round with --stage1-steps 0")
@@ -182,7 +189,14 @@ def _train(args: argparse.Namespace) -> int:
             task = progress.add_task("features", total=None, info=str(c.folder))
             # an extra cache's features live in its own folder unless --features names one for all
             sets.append(load_training_set(c.folder, FeatureConfig.of(config), args.features, args.workers,
-                                          lambda done, total, task=task: progress.update(task, completed=done, total=total)))
+                                          lambda done, total, task=task: progress.update(task, completed=done, total=total),
+                                          target="reference" if args.targets == "reference" else None))
+            progress.remove_task(task)
+        if args.perturbed_copies:
+            task = progress.add_task("perturbed copies", total=None, info=str(cache.folder))
+            sets.append(load_training_set(cache.folder, FeatureConfig.of(config), args.features, args.workers,
+                                          lambda done, total, task=task: progress.update(task, completed=done, total=total),
+                                          perturbations=Perturbations(copies=args.perturbed_copies, seed=args.seed)))
             progress.remove_task(task)
     data = combine(sets)
     run = _setup(args, config, data, cache, primary_rows=len(sets[0]), init=init)
@@ -205,7 +219,10 @@ def _setup(args, config: ModelConfig, data: TrainingSet, cache, primary_rows: in
     out, recipe = Path(args.out), _recipe(args)
     settings = {k: getattr(args, k) for k in WEIGHT_SETTINGS}
     settings |= {k: getattr(config, k) for k in MODEL_SETTINGS}  # with --init, the checkpoint's, not the flags'
+    # None for the defaults, so that a run recorded before these flags existed still resumes
     settings["init"] = str(args.init) if args.init else None
+    settings["targets"] = None if args.targets == "log" else args.targets
+    settings["perturbed_copies"] = args.perturbed_copies or None
     state = None
     if args.resume:
         state, tensors, groups = read_state(out)

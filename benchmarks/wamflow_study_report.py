@@ -124,6 +124,9 @@ def notes(figures: dict) -> list[str]:
         elif row.get("checkpoint"):
             meta = row.get("checkpoint_meta") or {}
             trained = f", {meta['steps']} training steps" if meta.get("steps") is not None else ""
+            init = (meta.get("trained") or {}).get("init")
+            if isinstance(init, dict) and init.get("steps") is not None and meta.get("steps") is not None:  # --init
+                trained = f", {init['steps']} base + {meta['steps']} fine-tuning steps"
             embedding = f", {meta['embedding']} embedding" if meta.get("embedding") else ""
             out.append(f"{row['label']}: checkpoint `{row['checkpoint']}`{trained}{embedding}")
     return out

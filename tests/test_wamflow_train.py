@@ -247,7 +247,11 @@ def test_init_starts_from_a_checkpoints_weights_and_config(straight, cache, tmp_
                   "--d-model", "64") == 0
     model, config = load_checkpoint(out)
     assert model.config == load_checkpoint(straight)[0].config
-    assert config["trained"]["init"] == str(straight) and config["trained"]["settings"]["init"] == str(straight)
+    base = json.loads((straight / "config.json").read_text())
+    assert config["trained"]["init"] == {"path": str(straight), "weights_sha256": base["weights_sha256"], "steps": 6,
+                                         "git_revision": base["git_revision"]}
+    assert config["trained"]["settings"]["init"] == str(straight)
+    assert "--d-model" not in config["trained"]["command"] and f"--init {straight}" in config["trained"]["command"]
     for name, want in _weights(straight).items():
         assert np.allclose(_weights(out)[name], want, atol=1e-6), name
     assert _train(cache, tmp_path / "ar", "--init", str(straight), "--objective", "ar") == 2

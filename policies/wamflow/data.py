@@ -214,14 +214,14 @@ def validation_mask(scenario_ids: np.ndarray, fraction: float) -> np.ndarray:
 def _compute(folder: Path, ids: list[str], config: FeatureConfig, source: str, workers: int, progress,
              perturbations: Perturbations | None = None) -> list[dict]:
     chunks = [ids[i : i + CHUNK] for i in range(0, len(ids), CHUNK)]
-    parts, done = [], 0
+    parts, done, total = [], 0, len(ids) * (1 if perturbations is None else perturbations.copies)
     if workers <= 1 or len(chunks) == 1:
         results = (_chunk_features(folder, c, config, source, perturbations) for c in chunks)
         for part in results:
             parts.append(part)
             done += len(part["command"])
             if progress:
-                progress(done, len(ids))
+                progress(done, total)
         return parts
     # spawn: the parent has torch's thread pools running; a forked child must not inherit them
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
@@ -230,7 +230,7 @@ def _compute(folder: Path, ids: list[str], config: FeatureConfig, source: str, w
             parts.append(part)
             done += len(part["command"])
             if progress:
-                progress(done, len(ids))
+                progress(done, total)
     return parts
 
 

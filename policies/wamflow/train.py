@@ -143,6 +143,7 @@ class Run:
     validator: Validator | None
     model: WamFlowModel
     optimizer: torch.optim.AdamW
+    init_record: dict | None = None  # --init's checkpoint: path, weights sha256, its steps and git revision
     step: int = 0
     wall_s: float = 0.0
     last: dict = field(default_factory=dict)
@@ -176,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _train(args: argparse.Namespace) -> int:
     started = time.monotonic()
-    init = load_checkpoint(args.init)[0] if args.init else None
+    init, init_config = load_checkpoint(args.init) if args.init else (None, None)
     config = init.config if init is not None else _model_config(args)
     if init is not None and config.objective != args.objective:
         raise UsageError(f"--init {args.init}: a {config.objective!r} checkpoint, not --objective {args.objective!r}")
@@ -200,6 +201,9 @@ def _train(args: argparse.Namespace) -> int:
             progress.remove_task(task)
     data = combine(sets)
     run = _setup(args, config, data, cache, primary_rows=len(sets[0]), init=init)
+    if init_config is not None:  # the folder may be overwritten later (a fine-tuned default replaces its base)
+        run.init_record = {"path": str(args.init), "weights_sha256": init_config["weights_sha256"],
+                           "steps": init_config.get("steps"), "git_revision": init_config.get("git_revision")}
     print(_describe(run), file=sys.stderr)
     if run.step >= run.total:
         print(f"{args.out}: already trained {run.step} steps; checkpoint rewritten", file=sys.stderr)
@@ -358,7 +362,7 @@ def _meta(run: Run, wall_s: float) -> dict:
             "wall_s": round(wall_s, 1),
             "machine": machine(run.args.threads),
             "parameters": num_parameters(run.model),
-            "init": str(a.init) if a.init else None,
+            "init": run.init_record,
             "data": {"cache": str(a.cache), "extra_caches": [str(c) for c in a.extra_cache], "scenes": len(data), "train_scenes": len(run.train_rows), "val_scenes": held,
                      "target_values_clipped": int(data.target_clipped.sum()),
                      "scenes_with_clipped_targets": int((data.target_clipped > 0).sum()),
@@ -385,8 +389,16 @@ def machine(threads: int) -> dict:
 
 
 def _flags(args) -> list[str]:
-    skip = {"resume"}
-    return [f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k not in skip and v is not None]
+    """The run's flags as a command line: repeatable ones once per value; with --init, no model-size flags (the
+    checkpoint's config decides them, and the recorded settings hold its values)."""
+    skip = {"resume"} | (set(MODEL_SETTINGS) - {"objective"} if args.init else set())
+    out = []
+    for k, v in vars(args).items():
+        if k in skip or v is None:
+            continue
+        for value in v if isinstance(v, list) else [v]:
+            out.append(f"--{k.replace('_', '-')} {value}")
+    return out
 
 
 def _describe(run: Run) -> str:

@@ -262,7 +262,8 @@ def test_init_starts_from_a_checkpoints_weights_and_config(straight, cache, tmp_
 
 def test_targets_can_be_every_scenes_reference_plan_under_another_data_hash(cache, on_policy_cache, tmp_path):
     config = FeatureConfig(24, 4.0)
-    own, human = load_training_set(on_policy_cache, config, tmp_path), load_training_set(on_policy_cache, config, tmp_path, target="human")
+    own = load_training_set(on_policy_cache, config, tmp_path)
+    human = load_training_set(on_policy_cache, config, tmp_path, target="human")
     assert own.data_hash != human.data_hash and not np.array_equal(own.target, human.target)
     row = int(np.flatnonzero(human.scene_ids == "s0@0000")[0])  # the logged future drives on at 4 m/s
     assert (human.target[row, 0::2] - 10000) / 100.0 == pytest.approx(4 * TIMES, abs=0.005)
@@ -279,7 +280,8 @@ def test_perturbed_copies_train_beside_the_scenes_they_copy(straight, cache, on_
     config = json.loads((out / "config.json").read_text())
     assert config["trained"]["data"]["scenes"] == 18 * 3 and config["trained"]["settings"]["perturbed_copies"] == 2
     # held out by scenario: the copies of a held-out scene are held out with it
-    assert config["trained"]["data"]["val_scenes"] == 3 * json.loads((straight / "config.json").read_text())["trained"]["data"]["val_scenes"]
+    alone = json.loads((straight / "config.json").read_text())["trained"]["data"]
+    assert config["trained"]["data"]["val_scenes"] == 3 * alone["val_scenes"]
     copies = load_training_set(cache, FeatureConfig(24, 4.0), tmp_path, perturbations=train.Perturbations(copies=2))
     assert len(copies) == 36 and copies.scene_ids[0] == "s0@0000~p0" and copies.scene_ids[1] == "s0@0000~p1"
     assert not np.array_equal(copies.raster_bits[0], copies.raster_bits[1])  # drawn from the moved ego

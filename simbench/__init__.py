@@ -33,6 +33,7 @@ from simbench.scene import (
     load_scene,
     load_trajectories,
     observation_from_scene,
+    perturbed_scene,
     save_scene,
     write_scene_cache,
 )
@@ -40,7 +41,7 @@ from simbench.scene.observation_json import observation_to_json, trajectory_from
 from simbench.scoring import PreparedScene, Scores, combine, score_prepared, score_trajectories
 from simbench.states import PACIFICA, STEP, StateIndex, VehicleParameters, rear_axle_to_center
 from simbench.tracking import Tracker, initial_state
-from simbench.trajectory import DEFAULT_INTERVAL, NUM_STATES, Trajectory
+from simbench.trajectory import DEFAULT_INTERVAL, NUM_STATES, Trajectory, resample_plan
 
 __version__ = "0.1.0"
 
@@ -91,11 +92,13 @@ __all__ = [
     "make_policy",
     "observation_from_scene",
     "observation_to_json",
+    "perturbed_scene",
     "plan_batch",
     "polyline_poses",
     "polyline_project",
     "preset",
     "rear_axle_to_center",
+    "resample_plan",
     "save_scene",
     "score_prepared",
     "score_trajectories",

@@ -389,7 +389,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     cache = sub.add_parser("cache", help="build or inspect a scene cache (NAVSIM-style scenes from expert runs)")
     cache_sub = cache.add_subparsers(dest="action", required=True)
-    cbuild = cache_sub.add_parser("build", help="run the expert through a suite and cache a scene every 0.5 s")
+    cbuild = cache_sub.add_parser("build", help="run the expert (or --driver) through a suite and cache a scene every 0.5 s")
     cbuild.add_argument("--suite", required=True, help=SUITE_HELP)
     cbuild.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     cbuild.add_argument("--out", help="cache folder (default: cache/SUITE)")

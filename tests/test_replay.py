@@ -299,7 +299,8 @@ def test_replay_web_serves_the_viewer_on_localhost_and_ctrl_c_stops_it(tmp_path)
         )
         assert "rerun" in body.lower()
         process.send_signal(signal.SIGINT)  # what Ctrl-C sends the foreground process
-        assert process.wait(timeout=20) == 130
+        # a bound on the wait, not a speed check: under CI's two busy workers the viewer once took over 20 s to stop
+        assert process.wait(timeout=90) == 130
         time.sleep(0.5)
         with pytest.raises(OSError):  # the viewer it started is gone too
             urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simbench.eval.two_stage import PERTURBATIONS, SIGMA2, group_score, perturbed_scene, weights
+from simbench import perturbed_scene
+from simbench.eval.two_stage import PERTURBATIONS, SIGMA2, group_score, weights
 from simbench.scene.builder import constant_speed_plan, make_scene, straight_road
 
 STARTS = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 0.3], [-2.0, -0.3]])

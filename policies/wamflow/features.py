@@ -18,8 +18,7 @@ import numpy as np
 import torch
 
 from policies.wamflow.tokenizer import command_token, decode, encode
-from simbench import Observation, Scene, waypoint_headings
-from simbench.trajectory import resample_poses
+from simbench import Observation, Scene, Trajectory, resample_plan, waypoint_headings
 
 if TYPE_CHECKING:
     from policies.wamflow.model import ModelConfig
@@ -123,8 +122,8 @@ def targets_from_scenes(scenes: Sequence[Scene], source: str = "human") -> tuple
             raise ValueError(f"scene {s.meta.scene_id!r}: {source} is None; the WAM-Flow target is the {source} future")
         if source == "reference":
             # PDM-Closed plans at 0.1 s; the answer is 8 poses at 0.5 s (interpolated as the scorer does)
-            rows.append(resample_poses(future.poses[:1], future.interval, np.zeros(3), HORIZON + 1, INTERVAL,
-                                       None if future.start is None else future.start[:1])[0, 1:, :2])
+            first = Trajectory(future.poses[:1], future.interval, None if future.start is None else future.start[:1])
+            rows.append(resample_plan(first, np.zeros(3), HORIZON + 1, INTERVAL)[0, 1:, :2])
             continue
         if future.poses.shape[1] != HORIZON or abs(future.interval - INTERVAL) > 1e-9:
             raise ValueError(f"scene {s.meta.scene_id!r}: human: expected {HORIZON} poses at {INTERVAL} s, "

@@ -7,7 +7,7 @@ current pose of logged examples and fits a smooth trajectory from there back to 
 does the same for a scene:
 
 - the ego is shifted sideways by ``dy`` [m], turned by ``dh`` [rad] and its speed scaled by ``c``
-  (:func:`simbench.eval.two_stage.perturbed_scene`: the past moves rigidly with it and the raster is drawn from the
+  (:func:`simbench.perturbed_scene`: the past moves rigidly with it and the raster is drawn from the
   new pose);
 - the label converges to the human future: the lateral offset decays along a cubic Hermite curve that starts with
   the offset and the sideways speed the heading error gives (``v0 sin dh``) and reaches 0 with zero slope after
@@ -26,9 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simbench import Scene, Trajectory
-from simbench.eval.two_stage import perturbed_scene
-from simbench.geometry import to_local
+from simbench import Scene, Trajectory, perturbed_scene, to_local
 
 HORIZON_INTERVAL = 0.5  # [s] between the human future's poses
 

@@ -24,6 +24,9 @@ On-policy data (DAgger, Ross et al. 2011): ``--extra-cache DIR`` adds a cache bu
 that state (the expert cannot be asked what it would do from a state it never drove into); ``--init CHECKPOINT``
 starts from a trained model's weights, so one round is ``--init`` the shipped model, ``--stage1-steps 0``, a
 fine-tuning run on both caches. Validation stays on ``--cache``'s held-out scenarios (expert states, human labels).
+``--perturbed-copies K`` instead keeps the expert as the one teacher: K copies of every scene with the ego moved off
+its logged state, labelled with a recovery to the human future (:mod:`policies.wamflow.perturbation`); the shipped
+checkpoints are the base runs fine-tuned so (docs/wamflow.md, "Closed-loop fine-tuning").
 
 Writes into ``--out``: ``model.safetensors`` + ``config.json`` (the checkpoint the policy loads, every
 ``--checkpoint-every`` steps and at the end), ``trainer_state.safetensors`` (for ``--resume``), ``curves.csv`` and

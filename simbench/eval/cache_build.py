@@ -13,8 +13,9 @@ from dataclasses import asdict
 from pathlib import Path
 
 from simbench.eval.closed_loop import check_scenarios
-from simbench.eval.two_stage import PERTURBATIONS, SECOND_STAGE_DELAY, perturbed_scene
+from simbench.eval.two_stage import PERTURBATIONS, SECOND_STAGE_DELAY
 from simbench.policy import load_policy, make_policy, parse_policy_options
+from simbench.scene import perturbed_scene
 from simbench.scene.binary_form import save_scene_binary
 from simbench.scene.cache import CacheEntry, CacheOptions, finished_scenarios, init_cache, read_index, record_scenario
 from simbench.sim.episode import run_episode

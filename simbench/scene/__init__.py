@@ -19,6 +19,7 @@ from simbench.scene.files import load_scene, save_scene
 from simbench.scene.index import SceneIndex
 from simbench.scene.json_form import SceneFormatError, load_scene_json, save_scene_json
 from simbench.scene.observation import Observation, observation_from_scene
+from simbench.scene.perturbation import perturbed_scene
 from simbench.scene.polygon_index import PolygonIndex
 from simbench.scene.record import (
     HISTORY_FRAMES,
@@ -66,6 +67,7 @@ __all__ = [
     "load_scene_json",
     "load_trajectories",
     "observation_from_scene",
+    "perturbed_scene",
     "save_scene",
     "save_scene_binary",
     "save_scene_json",

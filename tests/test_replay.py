@@ -284,6 +284,9 @@ def test_replay_web_serves_the_viewer_on_localhost_and_ctrl_c_stops_it(tmp_path)
         start_new_session=True,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
+        # started with SIGINT ignored, as a child of a process that ignores it inherits (CI's pytest workers did,
+        # after a worker pool's start): Ctrl-C must still stop it
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
     )
     try:
         body, deadline = None, time.monotonic() + 60
@@ -299,8 +302,7 @@ def test_replay_web_serves_the_viewer_on_localhost_and_ctrl_c_stops_it(tmp_path)
         )
         assert "rerun" in body.lower()
         process.send_signal(signal.SIGINT)  # what Ctrl-C sends the foreground process
-        # a bound on the wait, not a speed check: under CI's two busy workers the viewer once took over 20 s to stop
-        assert process.wait(timeout=90) == 130
+        assert process.wait(timeout=20) == 130
         time.sleep(0.5)
         with pytest.raises(OSError):  # the viewer it started is gone too
             urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2)

@@ -8,6 +8,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -84,7 +85,11 @@ def has_display() -> bool:
 
 
 def run_viewer(command: ViewerCommand) -> int:
-    """Run the viewer in the foreground; Ctrl-C stops it and everything it started."""
+    """Run the viewer in the foreground; Ctrl-C (SIGINT) stops it and everything it started, also where this process
+    began with SIGINT ignored (started by a parent that ignores it, such as a background job or a pool worker:
+    Python then installs no KeyboardInterrupt handler, and the viewer could not be stopped but by a kill)."""
+    if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     process = subprocess.Popen(command.argv, start_new_session=True)
     try:
         return process.wait()

@@ -309,6 +309,9 @@ def test_replay_web_serves_the_viewer_on_localhost_and_ctrl_c_stops_it(tmp_path)
     finally:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
+        # the viewer runs in a session of its own (run_viewer), out of reach of the kill above: a failed run of this
+        # test once left three viewers serving, and eating CPU, for the rest of the CI run
+        subprocess.run(["pkill", "-KILL", "-f", f"web-viewer-port {port} "], check=False)
 
 
 def test_running_a_red_light_names_the_light_at_the_step_tlc_dropped():

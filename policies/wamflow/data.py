@@ -93,9 +93,10 @@ class TrainingSet:
         )
 
 
-def data_hash(folder: Path, config: FeatureConfig, target: str | None = None) -> str:
-    """sha256 (hex) of the cache's ``cache.json`` and ``index.jsonl`` contents and ``config``, and of ``target``
-    where it is not the cache's own (so that a run on the default targets keeps the hash it always had)."""
+def data_hash(folder: Path, config: FeatureConfig, variant: str | None = None) -> str:
+    """sha256 (hex) of the cache's ``cache.json`` and ``index.jsonl`` contents and ``config``, and of ``variant``
+    (another target than the cache's own, or perturbed copies) where there is one, so that a set of the cache's own
+    scenes and targets keeps the hash it always had."""
     folder = Path(folder)
     h = hashlib.sha256()
     for name in ("cache.json", "index.jsonl"):
@@ -103,8 +104,8 @@ def data_hash(folder: Path, config: FeatureConfig, target: str | None = None) ->
         h.update(f"{name}:{len(content)}:".encode())
         h.update(content)
     h.update(json.dumps(asdict(config), sort_keys=True).encode())
-    if target is not None:
-        h.update(f"target:{target}".encode())
+    if variant is not None:
+        h.update(f"target:{variant}".encode())  # "target:" as the first variant wrote it: stored features keep their names
     return h.hexdigest()
 
 
@@ -141,10 +142,10 @@ def load_training_set(
     if perturbations is not None and source != "human":
         raise DataError(f"{cache.folder}: perturbed copies recover to the human future; this cache's targets are the "
                         f"{source} plans (an on-policy cache, or target='reference')")
-    extra = None if source == target_source(cache) else source
+    variant = None if source == target_source(cache) else source
     if perturbations is not None:
-        extra = json.dumps({"perturbations": asdict(perturbations)}, sort_keys=True)
-    digest = data_hash(cache.folder, config, extra)
+        variant = json.dumps({"perturbations": asdict(perturbations)}, sort_keys=True)
+    digest = data_hash(cache.folder, config, variant)
     store = Path(features_folder or cache.folder / FEATURES_FOLDER) / f"{digest[:24]}.npz"
     if store.exists():
         return _read_store(store, digest)

@@ -102,7 +102,8 @@ def _smoothstep_integral(t: np.ndarray, duration: float) -> np.ndarray:
 
 def _along(path: np.ndarray, arc: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Points at arc lengths ``s`` along ``path`` (P, 2) with cumulative ``arc``; past its end, straight on along its
-    last moving direction (+x for a path that never moves)."""
+    last moving direction (+x for a path that never moves). Not ``simbench.polyline_poses``: that clips at the end,
+    and a stopped future's repeated points give its last segments no direction."""
     out = np.column_stack([np.interp(s, arc, path[:, 0]), np.interp(s, arc, path[:, 1])])
     moving = np.flatnonzero(np.diff(arc) > 1e-6)
     if len(moving):

@@ -54,8 +54,13 @@ def build_scenario_scenes(scenario_id: str, folder: str, options: dict, split: s
 
 
 def make_driver(options: CacheOptions):
-    """The policy that drives the ego in a cache's runs, with its options (a PolicyOptionError names a bad one)."""
-    return make_policy(options.driver, parse_policy_options(load_policy(options.driver), options.driver_options))
+    """The policy that drives the ego in a cache's runs, with its options."""
+    return make_policy(options.driver, driver_options(options))
+
+
+def driver_options(options: CacheOptions):
+    """The driver's parsed options (an unknown driver is a ValueError, a bad option a PolicyOptionError naming it)."""
+    return parse_policy_options(load_policy(options.driver), options.driver_options)
 
 
 def _second_stage(log, steps, opts: CacheOptions, reference, folder: Path, scenario_id, family, seed, split) -> list[dict]:
@@ -111,7 +116,7 @@ def build_cache(
     in the options, so that an evaluation refuses references an older planner made.
     """
     options = dataclasses.replace(options, reference_version=load_policy(options.reference_policy).version)
-    parse_policy_options(load_policy(options.driver), options.driver_options)  # a bad driver fails here, not per worker
+    driver_options(options)  # a bad driver fails here, once, not in every worker
     check_scenarios(scenario_ids)
     init_cache(folder, options, resume, split, scenario_ids)
     done = finished_scenarios(folder)

@@ -88,9 +88,22 @@ class RewardScorer:
         if not ids:
             empty = np.zeros(plans.shape[:2])
             return RewardBatch(empty, empty.copy(), {}, {})
-        scores = score_prepared([self.prepared(i, spec.preset) for i in ids], plans, spec.preset, POSE_INTERVAL)
+        scores = score_prepared(self.prepared_many(ids, spec.preset), plans, spec.preset, POSE_INTERVAL)
         return RewardBatch(scores.score, group_advantages(scores.score, advantage), scores.filtered,
                            _first_violation_s(scores))
+
+    def prepared_many(self, scene_ids: Sequence[str], preset: Preset) -> list[PreparedScene]:
+        """:meth:`prepared` for each of ``scene_ids``: the LRU's hits taken under one lock, the misses built after."""
+        base = _without_weights(preset)
+        out: list[PreparedScene | None] = []
+        with self._lock:
+            for i in scene_ids:
+                entry = self._prepared.get((i, base))
+                if entry is not None:
+                    self._prepared.move_to_end((i, base))
+                    self.hits += 1
+                out.append(entry)
+        return [self.prepared(i, preset) if e is None else e for i, e in zip(scene_ids, out)]
 
     def prepared(self, scene_id: str, preset: Preset) -> PreparedScene:
         """The scene ``scene_id`` made ready to score under ``preset`` (from the LRU, or built and added). Presets

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 
 from simbench.metrics import METRICS, PAIRWISE_METRICS
 
@@ -28,6 +28,9 @@ class Preset:
     filterable: tuple[str, ...] = ()
     progress_threshold: float = 5.0  # [m] below it every proposal gets EP = 1 (v1.1: unless a multiplier is 0)
     score_name: str = "score"  # what the combined score is called: "pdms" (v1.1), "epdms" (v2.2)
+    #: derived once (a scorer reads them, and hashes the preset, for every scene it scores)
+    _metric_names: tuple[str, ...] = field(init=False, repr=False, compare=False)
+    _hash: int = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         known = set(METRICS) | set(PAIRWISE_METRICS)
@@ -41,11 +44,19 @@ class Preset:
                 raise ValueError(f"Preset {self.name!r}.{field_name}: unknown metrics {unknown}; known: {sorted(known)}")
         if any(w < 0 for _, w in self.weights):
             raise ValueError(f"Preset {self.name!r}.weights: expected non-negative weights, got {self.weights}")
+        object.__setattr__(self, "_metric_names", self.multipliers + tuple(n for n, _ in self.weights))
+        object.__setattr__(self, "_hash", hash(tuple(getattr(self, f.name) for f in fields(self) if f.compare)))
+
+    def __hash__(self) -> int:  # the generated one hashes every field on every call
+        return self._hash
+
+    def __reduce__(self):  # rebuilt through __init__: a string's hash differs from one process to the next
+        return type(self), tuple(getattr(self, f.name) for f in fields(self) if f.init)
 
     @property
     def metric_names(self) -> tuple[str, ...]:
         """Multipliers then weighted metrics, in the preset's order."""
-        return self.multipliers + tuple(n for n, _ in self.weights)
+        return self._metric_names
 
 
 NAVSIM_V1_1 = Preset(

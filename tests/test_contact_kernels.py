@@ -109,3 +109,22 @@ def test_area_tests_run_once_a_confirmed_side_contact_needs_them(monkeypatch):
     no_at_fault_collision(still, index)
     time_to_collision(still, index, 0)
     assert calls[-1] == []
+
+
+def test_posed_agents_are_made_once_and_posed_as_the_log_says():
+    import fcl
+
+    _, index = _rollout(0)
+    agents = index.scene.agents
+    n, f = 3, 7
+    obj = index.posed_agent(n, f)
+    assert index.posed_agent(n, f) is obj and index.posed_agent(n, f + 1) is not obj
+    assert np.allclose(obj.getTranslation()[:2], agents.center[f, n])
+    c, s = np.cos(agents.heading[f, n]), np.sin(agents.heading[f, n])
+    assert np.allclose(obj.getRotation()[:2, :2], [[c, -s], [s, c]])
+    # The box is the agent's: a probe just inside its front edge touches, one just outside does not.
+    probe = fcl.CollisionObject(fcl.Box(0.01, 0.01, 2.0), fcl.Transform())
+    ahead = agents.center[f, n] + np.array([c, s]) * (agents.length[n] / 2.0)
+    for offset, touches in ((-0.01, True), (0.02, False)):
+        probe.setTranslation(np.array([*(ahead + np.array([c, s]) * offset), 0.0]))
+        assert (fcl.collide(obj, probe, fcl.CollisionRequest(), fcl.CollisionResult()) > 0) == touches

@@ -220,9 +220,13 @@ def test_the_lru_holds_max_scenes_and_an_evicted_scene_scores_the_same(cache, pd
     plans = np.stack([_group(), _group()])
     for _ in range(2):
         assert np.array_equal(small.score_batch(["busy", "open"], plans).rewards, pdms.rewards)
-    assert (small.hits, small.misses) == (0, 4)
+    # A call looks all its scenes up first: the second finds "open" (held since the first call) before building
+    # "busy", which then evicts it.
+    assert (small.hits, small.misses) == (1, 3)
     small.score_batch(["open"], plans[1:])
     assert (small.hits, small.misses) == (1, 4)
+    small.score_batch(["open"], plans[1:])
+    assert (small.hits, small.misses) == (2, 4)
 
 
 def test_rewards_differing_only_in_weights_share_a_prepared_scene(cache):

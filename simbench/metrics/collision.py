@@ -95,7 +95,7 @@ def _classify(g, t, n, speed, states, center, c_ego, s_ego, corners, non_drivabl
 
 def agent_mask(index: SceneIndex, drop_initial_overlaps: bool) -> np.ndarray | None:
     """Agents the observation keeps: all, or (v2.2 log replay) those not overlapping the ego at t0."""
-    return ~index.initial_overlap if drop_initial_overlaps else None
+    return index.agents_kept_at_t0 if drop_initial_overlaps else None
 
 
 def classify_contacts(

@@ -5,8 +5,9 @@ agent on that proposal's ignore list; an infraction lowers the proposal's value.
 candidates in that order lets the exact FCL test be skipped for everything that can no longer
 change the result: candidates of a proposal already at its lowest value, of ignored agents, and of
 agents already hit (their later contacts carry the same penalty, after the first infraction step).
-The boxes are posed only for the pairs FCL tests (a few per call), not for every candidate, and the
-map-area tests that decide some infractions run only once a contact FCL confirms needs them.
+The ego box is posed only for the pairs FCL tests (a few per call), not for every candidate; an agent's box
+in a frame is posed once per scene (:meth:`SceneIndex.posed_agent`); the map-area tests that decide some
+infractions run only once a contact FCL confirms needs them.
 """
 
 from __future__ import annotations
@@ -46,47 +47,49 @@ def sweep_contacts(
     """
     value = [1.0] * num_proposals
     first = [NO_VIOLATION] * num_proposals
-    if len(g) == 0:
+    count = len(g)
+    if count == 0:
         return np.array(value), np.array(first, dtype=np.int64)
-    objects, which, ego, request, (rotation, translation) = index.fcl_boxes
-    agent_xy, agent_cos, agent_sin = index.scene.agents.center, index.agent_cos, index.agent_sin
+    ego, request, (rotation, translation) = index.fcl_ego
+    posed_agent = index.posed_agent
     g_list, agent_list, step_list, frame_list = g.tolist(), agent.tolist(), step.tolist(), frame.tolist()
     infraction_list, penalty_list = infraction.tolist(), penalty.tolist()
     decided = None  # decide's answers, asked once for all undecided candidates when a confirmed contact needs one
     floor = min(penalty_list)
-    ignored: set[int] = set()
+    ends = (np.flatnonzero(g[1:] != g[:-1]) + 1).tolist() + [count]  # each run: one proposal's candidates
     done = -1  # a proposal whose result nothing later can change
-    for k, gk in enumerate(g_list):
+    begin = 0
+    for end in ends:
+        run, begin = range(begin, end), end
+        gk = g_list[run.start]
         if gk == done:
             continue
-        if k == 0 or gk != g_list[k - 1]:
-            ignored.clear()  # each proposal's candidates are one run
-        nk = agent_list[k]
-        if nk in ignored:
-            continue
-        _pose(ego, rotation, translation, ego_cos[k], ego_sin[k], ego_xy[k, 0], ego_xy[k, 1])
-        fk = frame_list[k]
-        ob = objects[which[nk]]
-        _pose(ob, rotation, translation, agent_cos[fk, nk], agent_sin[fk, nk], agent_xy[fk, nk, 0], agent_xy[fk, nk, 1])
-        if fcl.collide(ego, ob, request, fcl.CollisionResult()) == 0:
-            continue
-        # Either way this agent is done for this proposal: a contact that is no infraction puts it on the ignore
-        # list, and after an infraction its later ones cannot change the result (a penalty is the agent's own,
-        # the first step is set).
-        ignored.add(nk)
-        if not infraction_list[k]:
-            if undecided is None or not undecided[k]:
+        ignored: set[int] = set()
+        for k in run:
+            nk = agent_list[k]
+            if nk in ignored:
                 continue
-            if decided is None:  # one batched area test, not one per contact (each call costs ~10 us)
-                asked = np.flatnonzero(undecided)
-                decided = dict(zip(asked.tolist(), decide(asked).tolist()))
-            if not decided[k]:
+            _pose(ego, rotation, translation, ego_cos[k], ego_sin[k], ego_xy[k, 0], ego_xy[k, 1])
+            if fcl.collide(ego, posed_agent(nk, frame_list[k]), request, fcl.CollisionResult()) == 0:
                 continue
-        value[gk] = min(value[gk], penalty_list[k])
-        if first[gk] == NO_VIOLATION:
-            first[gk] = step_list[k]
-        if value[gk] <= floor:
-            done = gk
+            # Either way this agent is done for this proposal: a contact that is no infraction puts it on the ignore
+            # list, and after an infraction its later ones cannot change the result (a penalty is the agent's own,
+            # the first step is set).
+            ignored.add(nk)
+            if not infraction_list[k]:
+                if undecided is None or not undecided[k]:
+                    continue
+                if decided is None:  # one batched area test, not one per contact (each call costs ~10 us)
+                    asked = np.flatnonzero(undecided)
+                    decided = dict(zip(asked.tolist(), decide(asked).tolist()))
+                if not decided[k]:
+                    continue
+            value[gk] = min(value[gk], penalty_list[k])
+            if first[gk] == NO_VIOLATION:
+                first[gk] = step_list[k]
+            if value[gk] <= floor:
+                done = gk
+                break
     return np.array(value), np.array(first, dtype=np.int64)
 
 

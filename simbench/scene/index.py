@@ -4,10 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import fcl
 import numpy as np
 from numba import njit
 
 from simbench.collision import BoxCollider, PolygonCollider, candidate_pairs
+from simbench.collision.narrowphase import BOX_HEIGHT
 from simbench.collision.broadphase import agent_boxes
 from simbench.geometry import PolylineIndex
 from simbench.scene.polygon_index import PolygonIndex
@@ -76,14 +78,42 @@ class SceneIndex:
         return index
 
     @property
-    def fcl_boxes(self) -> tuple:
-        """What the contact sweep poses: the agents' FCL boxes and each agent's box index (``agent_objects``), the
-        ego's box, the collision request and the pose buffers, gathered once per index."""
-        hit = self._frames_memo.get("fcl_boxes")
+    def fcl_ego(self) -> tuple:
+        """What the contact sweep poses the ego through: the ego's FCL box, the collision request and the pose buffers,
+        gathered once per index."""
+        hit = self._frames_memo.get("fcl_ego")
         if hit is None:
             length, width = self.ego_size
-            hit = self._frames_memo["fcl_boxes"] = (*self.agent_objects, self.boxes._object(0, float(length), float(width)),
-                                                    self.boxes._request, self.boxes.pose_buffers)
+            hit = self._frames_memo["fcl_ego"] = (self.boxes._object(0, float(length), float(width)), self.boxes._request,
+                                                  self.boxes.pose_buffers)
+        return hit
+
+    def posed_agent(self, agent: int, frame: int) -> fcl.CollisionObject:
+        """FCL's box of ``agent`` posed in ``frame`` (made on first use and kept: agent poses are the scene's, and the
+        contact sweep meets the same ones call after call)."""
+        posed = self._frames_memo.get("posed")
+        if posed is None:
+            posed = self._frames_memo["posed"] = {}
+        obj = posed.get((agent, frame))
+        if obj is None:
+            agents = self.scene.agents
+            obj = fcl.CollisionObject(fcl.Box(float(agents.length[agent]), float(agents.width[agent]), BOX_HEIGHT), fcl.Transform())
+            rotation, translation = np.eye(3), np.zeros(3)
+            c, s = self.agent_cos[frame, agent], self.agent_sin[frame, agent]
+            rotation[0, 0], rotation[0, 1], rotation[1, 0], rotation[1, 1] = c, -s, s, c
+            translation[:2] = agents.center[frame, agent]
+            obj.setRotation(rotation)
+            obj.setTranslation(translation)
+            posed[(agent, frame)] = obj
+        return obj
+
+    @property
+    def agents_kept_at_t0(self) -> np.ndarray:
+        """(N,) bool, read-only: the agents not overlapping the ego at t0 (v2.2's log replay drops the others)."""
+        hit = self._frames_memo.get("kept_at_t0")
+        if hit is None:
+            hit = self._frames_memo["kept_at_t0"] = ~self.initial_overlap
+            hit.setflags(write=False)
         return hit
 
     @property

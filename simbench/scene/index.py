@@ -9,8 +9,8 @@ import numpy as np
 from numba import njit
 
 from simbench.collision import BoxCollider, PolygonCollider, candidate_pairs
-from simbench.collision.narrowphase import BOX_HEIGHT
 from simbench.collision.broadphase import agent_boxes
+from simbench.collision.narrowphase import BOX_HEIGHT
 from simbench.geometry import PolylineIndex
 from simbench.scene.polygon_index import PolygonIndex
 from simbench.scene.record import AgentType, AreaKind, Ragged, Scene
@@ -97,7 +97,8 @@ class SceneIndex:
         obj = posed.get((agent, frame))
         if obj is None:
             agents = self.scene.agents
-            obj = fcl.CollisionObject(fcl.Box(float(agents.length[agent]), float(agents.width[agent]), BOX_HEIGHT), fcl.Transform())
+            box = fcl.Box(float(agents.length[agent]), float(agents.width[agent]), BOX_HEIGHT)
+            obj = fcl.CollisionObject(box, fcl.Transform())
             rotation, translation = np.eye(3), np.zeros(3)
             c, s = self.agent_cos[frame, agent], self.agent_sin[frame, agent]
             rotation[0, 0], rotation[0, 1], rotation[1, 0], rotation[1, 1] = c, -s, s, c

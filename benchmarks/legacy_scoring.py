@@ -193,7 +193,7 @@ def no_at_fault_collision(rollout, index, drop_initial_overlaps=False):
     agents = index.scene.agents
     at_fault, penalty = classify_contacts(rollout, index, g, t, n)
     value, first = sweep_contacts(index.boxes, g_count, g, t, n, center[g, t], heading[g, t], index.ego_size,
-                                  agents.center[t, n], agents.heading[t, n], index.agent_objects, at_fault, penalty)
+                                  agents.center[t, n], agents.heading[t, n], _agent_objects(index), at_fault, penalty)
     return MetricResult(value, first)
 
 
@@ -219,7 +219,7 @@ def time_to_collision(rollout, index, truncate=0, drop_initial_overlaps=False):
     infraction = ahead | (risky_area & ~behind)
     value, first = sweep_contacts(
         index.boxes, g_count, g, t, n, center[g, s], heading[g, s], index.ego_size,
-        agents.center[frame, n], agents.heading[frame, n], index.agent_objects, infraction, np.zeros(len(g)),
+        agents.center[frame, n], agents.heading[frame, n], _agent_objects(index), infraction, np.zeros(len(g)),
     )
     return MetricResult(value, first)
 
@@ -250,3 +250,9 @@ def legacy_path():
     finally:
         for owner, name, value in saved:
             setattr(owner, name, value)
+
+
+def _agent_objects(index):
+    """FCL boxes per distinct agent size and each agent's box index (what the SceneIndex held before it posed agents once)."""
+    agents = index.scene.agents
+    return index.boxes.objects_for_sizes(1, np.column_stack([agents.length, agents.width]))

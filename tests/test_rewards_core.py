@@ -288,3 +288,35 @@ def test_bad_reward_or_advantage_in_a_batch_name_the_field(scorer):
         scorer.score_batch(["busy"], plans, advantage="median")
     with pytest.raises(ValueError):  # both errors are ValueErrors: a caller can catch client mistakes at once
         scorer.score_batch(["nowhere"], plans)
+
+
+def test_threads_scoring_the_same_scenes_at_once_get_what_each_gets_alone(cache):
+    # FCL objects are re-posed for every test: each thread poses its own (a shared ego box, posed by one thread while
+    # another tested it, gave wrong NC and TTC values). Switching threads every microsecond puts the switches inside the
+    # contact sweeps.
+    import sys
+    import threading
+
+    scorer = RewardScorer(cache)
+    plans = np.stack([np.concatenate([_group()] * 4), np.concatenate([_group()] * 4)])
+    want = {r: scorer.score_batch(["busy", "open"], plans, r) for r in ("pdms", "epdms")}
+    assert (want["pdms"].sub_scores["nc"] < 1).any()  # contacts, so the sweep poses boxes
+    wrong: list[str] = []
+
+    def score(reward: str) -> None:
+        for _ in range(20):
+            got = scorer.score_batch(["busy", "open"], plans, reward)
+            if not all(np.array_equal(got.sub_scores[k], v) for k, v in want[reward].sub_scores.items()):
+                wrong.append(reward)
+
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    try:
+        threads = [threading.Thread(target=score, args=(r,)) for r in ("pdms", "epdms") * 2]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    finally:
+        sys.setswitchinterval(interval)
+    assert wrong == []

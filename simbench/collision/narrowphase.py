@@ -1,12 +1,15 @@
 """FCL's exact narrow phase for oriented boxes and for polygons (as flat triangle meshes).
 
 FCL objects are built once per box size and re-posed for each pair, never rebuilt. FCL objects
-cannot be pickled, so a :class:`BoxCollider` lives in the process that uses it.
+cannot be pickled, so a :class:`BoxCollider` lives in the process that uses it; the objects it re-poses, and
+the buffers it poses them through, are each thread's own, so that threads scoring one scene at once never
+test a pose another thread set.
 """
 
 from __future__ import annotations
 
 import math
+import threading
 
 import fcl
 import numpy as np
@@ -26,20 +29,31 @@ def rotations(heading: np.ndarray) -> np.ndarray:
 
 
 class BoxCollider:
-    """Exact overlap tests between pairs of oriented boxes, reusing one FCL object per (role, size)."""
+    """Exact overlap tests between pairs of oriented boxes, reusing one FCL object per (role, size) and thread."""
 
     def __init__(self) -> None:
-        self._objects: dict[tuple[int, float, float], fcl.CollisionObject] = {}
-        self._request = fcl.CollisionRequest()
-        #: a rotation (3, 3) and a translation (3,) to pose this collider's objects through (FCL copies them in)
-        self.pose_buffers = (np.eye(3), np.zeros(3))
+        self._request = fcl.CollisionRequest()  # read only: shared
+        self._local = threading.local()
+
+    @property
+    def pose_buffers(self) -> tuple[np.ndarray, np.ndarray]:
+        """This thread's rotation (3, 3) and translation (3,) to pose the collider's objects through (FCL copies them in)."""
+        try:
+            return self._local.buffers
+        except AttributeError:
+            self._local.buffers = (np.eye(3), np.zeros(3))
+            return self._local.buffers
 
     def _object(self, role: int, length: float, width: float) -> fcl.CollisionObject:
+        """This thread's FCL box of ``role`` (0 or 1: the two sides of a pair) and size, made on first use."""
+        try:
+            objects = self._local.objects
+        except AttributeError:
+            objects = self._local.objects = {}
         key = (role, length, width)
-        obj = self._objects.get(key)
+        obj = objects.get(key)
         if obj is None:
-            obj = fcl.CollisionObject(fcl.Box(length, width, BOX_HEIGHT), fcl.Transform())
-            self._objects[key] = obj
+            obj = objects[key] = fcl.CollisionObject(fcl.Box(length, width, BOX_HEIGHT), fcl.Transform())
         return obj
 
     def overlaps(

@@ -29,7 +29,6 @@ class SceneIndex:
     red_lights: PolygonCollider
     boxes: BoxCollider
     agent_half: np.ndarray  # (N, 2) half length, half width [m]
-    agent_objects: tuple[list, np.ndarray]  # FCL box per distinct agent size, and each agent's box index
     agent_first_speed: np.ndarray  # (N,) [m/s] at the agent's first valid frame (NAVSIM's unique_objects)
     agent_static: np.ndarray  # (N,) bool: a static object
     agent_cos: np.ndarray  # (T, N) cos and sin of every agent heading (np.cos, np.sin: what FCL's poses use)
@@ -67,7 +66,6 @@ class SceneIndex:
             red_lights=PolygonCollider(red.triangles, red.polygon, len(scene.red_lights.ids)),
             boxes=boxes,
             agent_half=np.column_stack([agents.length, agents.width]) / 2.0,
-            agent_objects=boxes.objects_for_sizes(1, np.column_stack([agents.length, agents.width])),
             agent_first_speed=speed,
             agent_static=agents.kind == AgentType.STATIC,
             agent_cos=np.cos(agents.heading),
@@ -79,18 +77,14 @@ class SceneIndex:
 
     @property
     def fcl_ego(self) -> tuple:
-        """What the contact sweep poses the ego through: the ego's FCL box, the collision request and the pose buffers,
-        gathered once per index."""
-        hit = self._frames_memo.get("fcl_ego")
-        if hit is None:
-            length, width = self.ego_size
-            hit = self._frames_memo["fcl_ego"] = (self.boxes._object(0, float(length), float(width)), self.boxes._request,
-                                                  self.boxes.pose_buffers)
-        return hit
+        """What the contact sweep poses the ego through: this thread's FCL box of the ego's size, the collision request
+        and this thread's pose buffers (:class:`~simbench.collision.BoxCollider`)."""
+        length, width = self.ego_size
+        return self.boxes._object(0, float(length), float(width)), self.boxes._request, self.boxes.pose_buffers
 
     def posed_agent(self, agent: int, frame: int) -> fcl.CollisionObject:
         """FCL's box of ``agent`` posed in ``frame`` (made on first use and kept: agent poses are the scene's, and the
-        contact sweep meets the same ones call after call)."""
+        contact sweep meets the same ones call after call). Never re-posed, so threads may share it."""
         posed = self._frames_memo.get("posed")
         if posed is None:
             posed = self._frames_memo["posed"] = {}

@@ -84,7 +84,8 @@ class SceneIndex:
 
     def posed_agent(self, agent: int, frame: int) -> fcl.CollisionObject:
         """FCL's box of ``agent`` posed in ``frame`` (made on first use and kept: agent poses are the scene's, and the
-        contact sweep meets the same ones call after call). Never re-posed, so threads may share it."""
+        contact sweep meets the same ones call after call). Never re-posed, so threads may share it. Only the pairs a
+        sweep tests are made: at most agents x frames per scene, about 0.5 KB each."""
         posed = self._frames_memo.get("posed")
         if posed is None:
             posed = self._frames_memo["posed"] = {}

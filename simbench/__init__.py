@@ -42,6 +42,7 @@ from simbench.scoring import PreparedScene, Scores, combine, score_prepared, sco
 from simbench.states import PACIFICA, STEP, StateIndex, VehicleParameters, rear_axle_to_center
 from simbench.tracking import Tracker, initial_state
 from simbench.trajectory import DEFAULT_INTERVAL, NUM_STATES, Trajectory, resample_plan
+from simbench.util.workers import exit_with_parent
 
 __version__ = "0.1.0"
 
@@ -85,6 +86,7 @@ __all__ = [
     "box_corners",
     "combine",
     "drives_in_sumo",
+    "exit_with_parent",
     "initial_state",
     "load_policy",
     "load_scene",

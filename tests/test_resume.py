@@ -322,3 +322,34 @@ def test_workers_of_a_killed_run_exit_quietly_and_resume_says_what_is_left(fixtu
     assert sorted(json.loads(line)["scenario_id"] for line in (out / "results.jsonl").read_text().splitlines()) == sorted(
         FIXTURE_IDS
     )
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="finds the workers in /proc")
+def test_pool_workers_with_exit_with_parent_end_when_their_parent_is_killed(tmp_path):
+    # What `simbench train`'s feature workers do: a ProcessPoolExecutor with the initializer. Without it, a killed
+    # parent's idle workers waited for good (each holds a write end of its task queue, so it never reads EOF).
+    script = tmp_path / "parent.py"
+    script.write_text(
+        "import time\n"
+        "from concurrent.futures import ProcessPoolExecutor\n"
+        "from multiprocessing import get_context\n"
+        "import simbench\n"
+        "if __name__ == '__main__':\n"
+        "    pool = ProcessPoolExecutor(2, mp_context=get_context('spawn'), initializer=simbench.exit_with_parent)\n"
+        "    list(pool.map(abs, [1, 2, 3, 4]))\n"
+        "    print('ready', flush=True)\n"
+        "    time.sleep(600)\n"
+    )
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True, start_new_session=True)
+    workers: list[int] = []
+    try:
+        assert parent.stdout.readline().strip() == "ready"
+        _wait_for(lambda: len(_children(parent.pid)) >= 2, 60, "the pool's workers")
+        workers = _children(parent.pid)  # the two workers (and the resource tracker)
+        os.kill(parent.pid, signal.SIGKILL)
+        parent.wait(timeout=30)
+        _wait_for(lambda: not any(_alive(w) for w in workers), 60, "the workers to exit after their parent was killed")
+    finally:
+        for pid in [parent.pid, *workers]:
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)

@@ -32,7 +32,7 @@ from policies.wamflow.features import TARGET_SOURCES, ModelInputs, inputs_from_o
 from policies.wamflow.model import ModelConfig
 from policies.wamflow.perturbation import Perturbations, perturbed_copy
 from policies.wamflow.tokenizer import TOKENIZER_VERSION
-from simbench import SceneCache, observation_from_scene
+from simbench import SceneCache, exit_with_parent, observation_from_scene
 
 FEATURES_VERSION = "1"  # bump when what is stored per scene changes
 CHUNK = 32  # scenes per pool task
@@ -224,8 +224,9 @@ def _compute(folder: Path, ids: list[str], config: FeatureConfig, source: str, w
             if progress:
                 progress(done, total)
         return parts
-    # spawn: the parent has torch's thread pools running; a forked child must not inherit them
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    # spawn: the parent has torch's thread pools running; a forked child must not inherit them. exit_with_parent: a
+    # training killed mid-features would otherwise leave its workers behind, idle, for good.
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=exit_with_parent) as pool:
         n = len(chunks)
         for part in pool.map(_chunk_features, [folder] * n, chunks, [config] * n, [source] * n, [perturbations] * n):
             parts.append(part)

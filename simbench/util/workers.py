@@ -22,7 +22,7 @@ from typing import Callable, Iterator
 
 def _serve(fn: Callable, conn) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's (see _sigint_ignored)
-    threading.Thread(target=_exit_with_parent, daemon=True).start()
+    exit_with_parent()
     while True:
         try:
             task = conn.recv()
@@ -41,13 +41,19 @@ def _serve(fn: Callable, conn) -> None:
             return
 
 
-def _exit_with_parent() -> None:
-    """End this worker, quietly, as soon as its parent process is gone: a parent killed with ``kill -9`` cannot
-    tell its workers, and one of them may be in a scenario that runs for minutes."""
+def exit_with_parent() -> None:
+    """Make this process, a ``multiprocessing`` child, end quietly as soon as its parent is gone (a no-op in a process
+    that is no such child). For a worker pool's initializer (``ProcessPoolExecutor(initializer=exit_with_parent)``):
+    a parent killed with ``kill -9`` or SIGTERM cannot tell its workers, a worker may be in a task that runs for
+    minutes, and an idle one waits forever (it holds a write end of its own task queue, so it never reads EOF)."""
     parent = mp.parent_process()
     if parent is not None:
-        parent.join()  # returns when the parent's end of the spawn pipe closes, i.e. when the parent exits
-        os._exit(0)
+        threading.Thread(target=_exit_when_gone, args=(parent,), daemon=True, name="exit-with-parent").start()
+
+
+def _exit_when_gone(parent) -> None:
+    parent.join()  # returns when the parent's end of the spawn pipe closes, i.e. when the parent exits
+    os._exit(0)
 
 
 @contextmanager

@@ -288,6 +288,20 @@ def _wait_for(condition, seconds: float, what: str) -> None:
         time.sleep(0.2)
 
 
+def _kill_and_wait_for_workers(parent: subprocess.Popen, workers: list[int], seconds: float) -> None:
+    """``kill -9`` the parent; its ``workers`` must then exit within ``seconds``."""
+    os.kill(parent.pid, signal.SIGKILL)
+    parent.wait(timeout=30)
+    _wait_for(lambda: not any(_alive(w) for w in workers), seconds, "the workers to exit after their parent was killed")
+
+
+def _kill_all(pids: list[int]) -> None:
+    """What a failed test leaves running, killed."""
+    for pid in pids:
+        if _alive(pid):
+            os.kill(pid, signal.SIGKILL)
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="finds the workers in /proc")
 def test_workers_of_a_killed_run_exit_quietly_and_resume_says_what_is_left(fixture_scenarios, tmp_path, capsys):
     out = tmp_path / "run"
@@ -302,13 +316,9 @@ def test_workers_of_a_killed_run_exit_quietly_and_resume_says_what_is_left(fixtu
         workers = _children(parent.pid)
         results = out / "results.jsonl"
         _wait_for(lambda: results.exists() and results.read_text().count("\n") >= 1, 300, "the first result")
-        os.kill(parent.pid, signal.SIGKILL)
-        parent.wait(timeout=30)
-        _wait_for(lambda: not any(_alive(w) for w in workers), 120, "the workers to exit after their parent was killed")
+        _kill_and_wait_for_workers(parent, workers, 120)
     finally:
-        for pid in [parent.pid, *workers]:
-            if _alive(pid):
-                os.kill(pid, signal.SIGKILL)
+        _kill_all([parent.pid, *workers])
     text = stderr.read_text()
     assert "Traceback" not in text and "BrokenPipeError" not in text and "EOFError" not in text, text
 
@@ -346,10 +356,6 @@ def test_pool_workers_with_exit_with_parent_end_when_their_parent_is_killed(tmp_
         assert parent.stdout.readline().strip() == "ready"
         _wait_for(lambda: len(_children(parent.pid)) >= 2, 60, "the pool's workers")
         workers = _children(parent.pid)  # the two workers (and the resource tracker)
-        os.kill(parent.pid, signal.SIGKILL)
-        parent.wait(timeout=30)
-        _wait_for(lambda: not any(_alive(w) for w in workers), 60, "the workers to exit after their parent was killed")
+        _kill_and_wait_for_workers(parent, workers, 60)
     finally:
-        for pid in [parent.pid, *workers]:
-            if _alive(pid):
-                os.kill(pid, signal.SIGKILL)
+        _kill_all([parent.pid, *workers])

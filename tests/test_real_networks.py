@@ -103,3 +103,17 @@ def test_an_episode_on_a_real_network_scores_without_numpy_warnings(tmp_path):
         metrics = episode_metrics(log)
         result = score_episode(log, None, metrics)
     assert log.plans and 0.0 <= result["scores"]["epdms"] <= 1.0
+
+
+def test_an_ego_leaving_a_junction_lane_does_not_crash_sumo(tmp_path):
+    # real_braunschweig-1004's PDM-Closed reference run: moved by moveToXY(keepRoute=2) from the internal lane ':6_0_4'
+    # to no lane at t = 26.9 s, the ego made SUMO 1.28 segfault on the next step. A segfault kills the process, so the
+    # run is a subprocess; the world now keeps the ego on its route while it is on an internal lane.
+    import subprocess
+    import sys
+
+    code = ("import sys; from pathlib import Path; from simbench.eval.closed_loop import reference_progress; "
+            "print(reference_progress('real_braunschweig-1004', Path(sys.argv[1])))")
+    done = subprocess.run([sys.executable, "-c", code, str(tmp_path / "cache")], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert float(done.stdout.strip().splitlines()[-1]) > 100.0  # it drove on past the junction

@@ -8,7 +8,7 @@ from +x. Per step the world records every other road user into an :class:`Episod
 The ego is inserted by the routes file on a route through the whole scenario (so junction foes
 yield to it), then SUMO's control of it is switched off and it is moved every step with
 ``moveToXY(keepRoute=2)`` to the tracker's state (keepRoute=1 while SUMO has it on a junction's internal lane:
-:meth:`SumoWorld._ego_keep_route`), with ``setPreviousSpeed`` after the step.
+:meth:`SumoWorld._move_ego`), with ``setPreviousSpeed`` after the step.
 
 SUMO registers a vehicle moved by ``moveToXY`` on one lane only (its own lane changes, continuous
 with ``--lanechange.duration``, do occupy both lanes; SUMO issue #7496), so an ego straddling two
@@ -195,7 +195,7 @@ class SumoWorld:
         else:
             x, y, heading = ego_next[S.X], ego_next[S.Y], ego_next[S.HEADING]
             fx, fy = x + PACIFICA.front * math.cos(heading), y + PACIFICA.front * math.sin(heading)
-            self.sumo.vehicle.moveToXY(EGO_ID, "", -1, fx, fy, heading_to_sumo(heading), keepRoute=self._ego_keep_route())
+            self._move_ego(fx, fy, heading_to_sumo(heading))
             if self.shadow:
                 self._place_shadow(ego_next)
             self._jaywalkers.move(self.time + STEP)
@@ -208,12 +208,20 @@ class SumoWorld:
         self._fire_events()
         self._record()
 
-    def _ego_keep_route(self) -> int:
-        """moveToXY's keepRoute for the ego's next move: 2 (anywhere, x and y win) but while SUMO has the ego on a junction's
-        internal lane, where it is 1 (on its route). Moved off the network from an internal lane, SUMO 1.28 crashes on the
+    def _move_ego(self, front_x: float, front_y: float, angle: float) -> None:
+        """moveToXY the ego's front to (front_x, front_y): keepRoute=2 (anywhere, x and y win), but while SUMO has the ego
+        on a junction's internal lane keepRoute=1 (on its route), unless its route is out of moveToXY's reach there (an
+        ego leaving the road), where it is 2 again. Moved off the network from an internal lane, SUMO 1.28 crashed on the
         next step (real_braunschweig-1004's reference run segfaulted at t = 27 s: the ego left ``:6_0_4`` for no lane),
-        and re-mapping it then comes too late."""
-        return 1 if self.sumo.vehicle.getLaneID(EGO_ID).startswith(":") else 2
+        and re-mapping it after that came too late."""
+        v = self.sumo.vehicle
+        if v.getLaneID(EGO_ID).startswith(":"):
+            try:
+                v.moveToXY(EGO_ID, "", -1, front_x, front_y, angle, keepRoute=1)
+                return
+            except libsumo.TraCIException:  # "Could not map vehicle 'ego'": no edge of its route within reach
+                pass
+        v.moveToXY(EGO_ID, "", -1, front_x, front_y, angle, keepRoute=2)
 
     def _read_ego(self) -> np.ndarray:
         """The ego's rear-axle pose, speed and acceleration as SUMO has it (the expert's, or the inserted ego's at t = 0).

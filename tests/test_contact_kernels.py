@@ -128,3 +128,45 @@ def test_posed_agents_are_made_once_and_posed_as_the_log_says():
     for offset, touches in ((-0.01, True), (0.02, False)):
         probe.setTranslation(np.array([*(ahead + np.array([c, s]) * offset), 0.0]))
         assert (fcl.collide(obj, probe, fcl.CollisionRequest(), fcl.CollisionResult()) > 0) == touches
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_speculative_sweep_matches_the_walk_with_fcl_at_each_step(seed, monkeypatch):
+    # The compiled walk assumes FCL confirms every candidate it reaches and falls back to the walk with FCL deciding
+    # each step when it does not. Candidates here are ego boxes placed on agents' boxes (touching) or just beside
+    # them (not), in random order within each proposal, with random infractions, penalties and area tests.
+    from simbench.metrics import contacts
+
+    _, index = _rollout(seed)
+    agents = index.scene.agents
+    rng = np.random.default_rng(seed)
+    frame_count = min(agents.num_frames, 41)
+    fallbacks = []
+    walk = contacts._walk
+    monkeypatch.setattr(contacts, "_walk", lambda *a: fallbacks.append(1) or walk(*a))
+    outcomes = set()
+    for trial in range(60):
+        g_count = int(rng.integers(1, 5))
+        k_count = int(rng.integers(1, 40))
+        g = np.sort(rng.integers(0, g_count, k_count))
+        n = rng.integers(0, agents.num_agents, k_count)
+        frame = rng.integers(0, frame_count, k_count)
+        step = frame.copy()
+        touching = rng.random(k_count) < (0.97 if trial % 2 else 0.6)
+        heading = agents.heading[frame, n]
+        along = np.stack([np.cos(heading), np.sin(heading)], axis=1)
+        # Beside the agent: its box edge plus the ego's half width plus 0.5 m, to the agent's left.
+        left = np.stack([-along[:, 1], along[:, 0]], axis=1)
+        shift = np.where(touching, 0.0, agents.width[n] / 2 + index.ego_size[1] / 2 + 0.5)
+        ego_xy = np.ascontiguousarray(agents.center[frame, n] + left * shift[:, None])
+        infraction = rng.random(k_count) < 0.3
+        penalty = np.where(rng.random(agents.num_agents) < 0.3, 0.5, 0.0)[n]  # an agent's own, as NC's
+        undecided = ~infraction & (rng.random(k_count) < 0.5)
+        answers = rng.random(k_count) < 0.5
+        args = (index, g_count, g, step, n, frame, ego_xy, np.cos(heading), np.sin(heading), infraction, penalty, undecided,
+                lambda k: answers[k])
+        got, want = contacts.sweep_contacts(*args), walk(*args)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        outcomes.update(got[0].tolist())
+    assert fallbacks and len(fallbacks) < 60  # both paths taken
+    assert {0.0, 0.5, 1.0} <= outcomes

@@ -19,6 +19,7 @@ import math
 import numpy as np
 from numba import njit
 
+from simbench.collision.broadphase import SEPARATION_MARGIN, _candidate_pairs
 from simbench.metrics.base import NO_VIOLATION, MetricResult
 from simbench.metrics.contacts import sweep_contacts
 from simbench.metrics.rollout import EgoRollout
@@ -93,6 +94,22 @@ def _classify(g, t, n, speed, states, center, c_ego, s_ego, corners, non_drivabl
     return at_fault, lateral, penalty, ego_xy, ego_cos, ego_sin
 
 
+@njit(cache=True)
+def _contacts(center, c_ego, s_ego, ego_hl, ego_hw, agents, agent_half, margin, speed, states, corners, non_drivable, static,
+              first_speed, agent_center, c_agent, s_agent, length, width, stopped_speed, behind_angle):
+    """The broad-phase candidates of the ego boxes (state t reads agent frame t; ``agents``: what
+    :meth:`SceneIndex.agents_at` gives for those frames) and :func:`_classify`'s classification, in one compiled call
+    (as separate calls, each one's wrapper cost more than its work for small groups): ``(g, t, n)``, then
+    :func:`_classify`'s outputs."""
+    at_center, _, valid, box, agent_cos, agent_sin = agents
+    g, t, n = _candidate_pairs(center, c_ego, s_ego, ego_hl, ego_hw, at_center, agent_cos, agent_sin, agent_half, valid, box,
+                               margin)
+    at_fault, lateral, penalty, ego_xy, ego_cos, ego_sin = _classify(
+        g, t, n, speed, states, center, c_ego, s_ego, corners, non_drivable, static, first_speed, agent_center, c_agent,
+        s_agent, length, width, stopped_speed, behind_angle)
+    return g, t, n, at_fault, lateral, penalty, ego_xy, ego_cos, ego_sin
+
+
 def agent_mask(index: SceneIndex, drop_initial_overlaps: bool) -> np.ndarray | None:
     """Agents the observation keeps: all, or (v2.2 log replay) those not overlapping the ego at t0."""
     return index.agents_kept_at_t0 if drop_initial_overlaps else None
@@ -125,12 +142,20 @@ def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_o
     """NC per proposal, over all states of ``rollout`` (state t reads agent frame t). The lane test runs only
     for the lateral contacts FCL confirms and the sweep reaches."""
     g_count, t_count = rollout.states.shape[:2]
-    center = rollout.center
-    g, t, n = index.candidates(center[..., :2], center[..., 2], _all_frames(t_count), agent_mask(index, drop_initial_overlaps),
-                               (rollout.cos_heading, rollout.sin_heading))
+    frames = _all_frames(t_count)
+    agents = index.agents_at(frames, agent_mask(index, drop_initial_overlaps))
+    if g_count * t_count * len(index.agent_half) == 0:
+        return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
+    length, width = index.ego_size
+    scene_agents = index.scene.agents
+    g, t, n, at_fault, lateral, penalty, ego_xy, ego_cos, ego_sin = _contacts(
+        rollout.center, rollout.cos_heading, rollout.sin_heading, length / 2.0, width / 2.0, agents, index.agent_half,
+        SEPARATION_MARGIN, rollout.speed, rollout.states, rollout.corners, rollout.non_drivable, index.agent_static,
+        index.agent_first_speed, scene_agents.center, index.agent_cos, index.agent_sin, scene_agents.length,
+        scene_agents.width, STOPPED_SPEED, BEHIND_ANGLE,
+    )
     if len(g) == 0:
         return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
-    at_fault, lateral, penalty, (ego_xy, ego_cos, ego_sin) = _classified(rollout, index, g, t, n)
     value, first = sweep_contacts(index, g_count, g, t, n, t, ego_xy, ego_cos, ego_sin, at_fault, penalty, lateral,
                                   lambda k: rollout.multiple_lanes_at(g[k], t[k]))
     return MetricResult(value, first)

@@ -16,6 +16,7 @@ from collections.abc import Callable
 
 import fcl
 import numpy as np
+from numba import njit
 
 from simbench.metrics.base import NO_VIOLATION
 from simbench.scene.index import SceneIndex
@@ -44,12 +45,96 @@ def sweep_contacts(
     in agent frame ``frame``, and the ego box (centre ``ego_xy`` ``(K, 2)``, cos and sin of its heading).
     ``undecided`` ``(K,)``: candidates whose infraction is ``infraction | decide(indices)`` (the map-area tests),
     asked (for all of them in one call) only once FCL confirms one that the walk reaches.
+
+    The walk is compiled and speculative: it assumes that FCL confirms every candidate it reaches (the broad phase
+    passes only pairs no separating axis parts by more than 1e-5 m, so it almost always does), and returns the
+    candidates it reached. FCL then tests exactly those; if it confirms them all, the walk went as it would have with
+    FCL's answers at each step, so its result is exact. Otherwise the walk is redone here with FCL deciding each step.
     """
+    count = len(g)
+    if count == 0:
+        return np.ones(num_proposals), np.full(num_proposals, NO_VIOLATION, dtype=np.int64)
+    maybe = _NO_FLAGS if undecided is None else undecided
+    decided = _NO_FLAGS
+    confirmed: dict[int, bool] = {}
+    fcl_ego = None
+    while True:
+        value, first, reached, needs_decide = _speculative_walk(num_proposals, g, agent, step, infraction, penalty, maybe,
+                                                                decided)
+        for k in reached.tolist():
+            hit = confirmed.get(k)
+            if hit is None:
+                fcl_ego = fcl_ego or index.fcl_ego
+                hit = confirmed[k] = _touches(index, fcl_ego, k, agent, frame, ego_xy, ego_cos, ego_sin)
+            if not hit:
+                return _walk(index, num_proposals, g, step, agent, frame, ego_xy, ego_cos, ego_sin, infraction, penalty,
+                             undecided, decide)
+        if not needs_decide:
+            return value, first
+        # one batched area test, not one per contact (each call costs ~10 us)
+        decided = np.zeros(count, np.bool_)
+        asked = np.flatnonzero(undecided)
+        decided[asked] = decide(asked)
+
+
+_NO_FLAGS = np.zeros(0, np.bool_)
+
+
+@njit(cache=True)
+def _speculative_walk(num_proposals, g, agent, step, infraction, penalty, undecided, decided):
+    """:func:`_walk` with every candidate it reaches taken as a confirmed contact: the value ``(G,)``, the first
+    step ``(G,)``, the candidates reached in order, and whether it stopped at one whose infraction needs the area tests
+    (``decided`` empty: not asked yet; that candidate is the last reached)."""
+    count = len(g)
+    value = np.ones(num_proposals)
+    first = np.full(num_proposals, -1, np.int64)
+    reached = np.empty(count, np.int64)
+    num_reached = 0
+    floor = penalty.min()
+    num_agents = agent.max() + 1
+    ignored_in = np.full(num_agents, -1, np.int64)  # the proposal whose ignore list holds the agent
+    begin = 0
+    while begin < count:
+        gk = g[begin]
+        end = begin
+        while end < count and g[end] == gk:
+            end += 1
+        for k in range(begin, end):
+            nk = agent[k]
+            if ignored_in[nk] == gk:
+                continue
+            reached[num_reached] = k
+            num_reached += 1
+            ignored_in[nk] = gk  # a contact: ignored if no infraction, done for this proposal after one
+            hit = infraction[k]
+            if not hit and len(undecided) > 0 and undecided[k]:
+                if len(decided) == 0:
+                    return value, first, reached[:num_reached], True
+                hit = decided[k]
+            if not hit:
+                continue
+            value[gk] = min(value[gk], penalty[k])
+            if first[gk] == -1:
+                first[gk] = step[k]
+            if value[gk] <= floor:
+                break
+        begin = end
+    return value, first, reached[:num_reached], False
+
+
+def _touches(index: SceneIndex, fcl_ego: tuple, k: int, agent, frame, ego_xy, ego_cos, ego_sin) -> bool:
+    """FCL's answer for candidate ``k``: the ego box (``SceneIndex.fcl_ego``) posed as given touches the agent in its
+    frame."""
+    ego, request, (rotation, translation) = fcl_ego
+    _pose(ego, rotation, translation, ego_cos[k], ego_sin[k], ego_xy[k, 0], ego_xy[k, 1])
+    return fcl.collide(ego, index.posed_agent(int(agent[k]), int(frame[k])), request, fcl.CollisionResult()) > 0
+
+
+def _walk(index, num_proposals, g, step, agent, frame, ego_xy, ego_cos, ego_sin, infraction, penalty, undecided, decide):
+    """The walk with FCL deciding each contact as it is reached (:func:`sweep_contacts`' arguments)."""
     value = [1.0] * num_proposals
     first = [NO_VIOLATION] * num_proposals
     count = len(g)
-    if count == 0:
-        return np.array(value), np.array(first, dtype=np.int64)
     ego, request, (rotation, translation) = index.fcl_ego
     posed_agent = index.posed_agent
     g_list, agent_list, step_list, frame_list = g.tolist(), agent.tolist(), step.tolist(), frame.tolist()
@@ -57,13 +142,10 @@ def sweep_contacts(
     decided = None  # decide's answers, asked once for all undecided candidates when a confirmed contact needs one
     floor = min(penalty_list)
     ends = (np.flatnonzero(g[1:] != g[:-1]) + 1).tolist() + [count]  # each run: one proposal's candidates
-    done = -1  # a proposal whose result nothing later can change
     begin = 0
     for end in ends:
         run, begin = range(begin, end), end
         gk = g_list[run.start]
-        if gk == done:
-            continue
         ignored: set[int] = set()
         for k in run:
             nk = agent_list[k]
@@ -79,7 +161,7 @@ def sweep_contacts(
             if not infraction_list[k]:
                 if undecided is None or not undecided[k]:
                     continue
-                if decided is None:  # one batched area test, not one per contact (each call costs ~10 us)
+                if decided is None:
                     asked = np.flatnonzero(undecided)
                     decided = dict(zip(asked.tolist(), decide(asked).tolist()))
                 if not decided[k]:
@@ -88,7 +170,6 @@ def sweep_contacts(
             if first[gk] == NO_VIOLATION:
                 first[gk] = step_list[k]
             if value[gk] <= floor:
-                done = gk
                 break
     return np.array(value), np.array(first, dtype=np.int64)
 

@@ -15,6 +15,7 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
+from simbench.collision.broadphase import SEPARATION_MARGIN, _candidate_pairs
 from simbench.metrics.base import NO_VIOLATION, MetricResult
 from simbench.metrics.collision import AHEAD_ANGLE, BEHIND_ANGLE, _relative_angle, agent_mask
 from simbench.metrics.contacts import sweep_contacts
@@ -32,12 +33,14 @@ def time_to_collision(
     """TTC per proposal over states ``0 .. T-1-truncate`` (v1.1: 0; v2.2: 9, its observation ending at 4 s)."""
     g_count, t_count = rollout.states.shape[:2]
     times, offsets, frames = _slots(max(t_count - truncate, 0))
-    center, heading, speed, cos, sin = _shifted_boxes(rollout.center, rollout.speed, rollout.cos_heading, rollout.sin_heading,
-                                                      times, offsets, STEP)
-    g, s, n = index.candidates(center, heading, frames, agent_mask(index, drop_initial_overlaps), (cos, sin))
-    g, t, n, frame, ego_xy, ego_cos, ego_sin, infraction, side = _classify(
-        g, s, n, speed, times, frames, center, cos, sin, rollout.states, rollout.non_drivable, index.scene.agents.center,
-        STOPPED_SPEED, AHEAD_ANGLE, BEHIND_ANGLE,
+    agents = index.agents_at(frames, agent_mask(index, drop_initial_overlaps))
+    if g_count * len(times) * len(index.agent_half) == 0:
+        return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
+    length, width = index.ego_size
+    g, t, n, frame, ego_xy, ego_cos, ego_sin, infraction, side = _contacts(
+        rollout.center, rollout.speed, rollout.cos_heading, rollout.sin_heading, rollout.states, rollout.non_drivable, times,
+        offsets, frames, STEP, length / 2.0, width / 2.0, agents, index.agent_half, index.scene.agents.center,
+        SEPARATION_MARGIN, STOPPED_SPEED, AHEAD_ANGLE, BEHIND_ANGLE,
     )
     if len(g) == 0:
         return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
@@ -48,6 +51,20 @@ def time_to_collision(
     value, first = sweep_contacts(index, g_count, g, t, n, frame, ego_xy, ego_cos, ego_sin, infraction, np.zeros(len(g)), side,
                                   area_tests)
     return MetricResult(value, first)
+
+
+@njit(cache=True)
+def _contacts(center, speed, c, s, states, non_drivable, times, offsets, frames, step, ego_hl, ego_hw, agents, agent_half,
+              agent_center, margin, stopped_speed, ahead_angle, behind_angle):
+    """The shifted ego boxes, their broad-phase candidates and :func:`_classify`'s classification in one compiled call
+    (as separate calls, each one's wrapper cost more than its work for small groups). ``agents``: what
+    :meth:`SceneIndex.agents_at` gives for the slots' frames."""
+    shifted, _, shifted_speed, cos, sin = _shifted_boxes(center, speed, c, s, times, offsets, step)
+    at_center, _, valid, box, agent_cos, agent_sin = agents
+    g, slot, n = _candidate_pairs(shifted, cos, sin, ego_hl, ego_hw, at_center, agent_cos, agent_sin, agent_half, valid, box,
+                                  margin)
+    return _classify(g, slot, n, shifted_speed, times, frames, shifted, cos, sin, states, non_drivable, agent_center,
+                     stopped_speed, ahead_angle, behind_angle)
 
 
 @njit(cache=True, error_model="numpy")

@@ -132,11 +132,11 @@ class SceneIndex:
         frame see no agents. ``agent_mask`` (N,) drops agents.
         """
         length, width = self.ego_size
-        center, heading, valid, box, cos, sin = self._agents_at(frames, agent_mask)
+        center, heading, valid, box, cos, sin = self.agents_at(frames, agent_mask)
         return candidate_pairs(ego_center, ego_heading, (length / 2, width / 2), center, heading, self.agent_half, valid, box,
                                ego_trig, (cos, sin))
 
-    def _agents_at(self, frames: np.ndarray, agent_mask: np.ndarray | None) -> tuple[np.ndarray, ...]:
+    def agents_at(self, frames: np.ndarray, agent_mask: np.ndarray | None) -> tuple[np.ndarray, ...]:
         """Agent centres ``(S, N, 2)``, headings ``(S, N)`` and validity ``(S, N)`` in the frame each slot reads,
         each agent's box around its valid centres ``(N, 4)``, and the cos and sin of the headings (read-only,
         contiguous), computed once per (frames, agent_mask) and kept."""

@@ -386,6 +386,9 @@ def test_red_light_hits_first_only_keeps_each_rows_first_hit(active_frames, seve
     assert full.any() == (active_frames is not None) and not full[2].any()  # the standing ego never reaches the light
     if several:
         assert full.sum() > first.sum()  # rows touch the light over several slots: the later ones are skipped
+    # TLC's own path, one compiled candidate filter then FCL: each row's first slot of the full answer, -1 without.
+    slots = index.first_red_light_slots(r.center)
+    assert np.array_equal(slots, np.where(full.any(axis=1), full.argmax(axis=1), -1))
 
 
 def test_tlc_no_exemption_when_inside_at_t0():

@@ -148,7 +148,20 @@ class PolygonCollider:
         near = _box_may_touch_polygon(
             center, heading, float(size[0]) / 2, float(size[1]) / 2, polygon, self._triangles, self._start, SEPARATION_MARGIN
         )
-        survivors = np.flatnonzero(near)
+        return self.touches(center, heading, size, polygon, np.flatnonzero(near), row)
+
+    @property
+    def triangle_lists(self) -> tuple[np.ndarray, np.ndarray]:
+        """The triangles ``(F, 3, 2)`` sorted by polygon, and each polygon's start in them ``(P + 1,)``."""
+        return self._triangles, self._start
+
+    def touches(
+        self, center: np.ndarray, heading: np.ndarray, size: tuple[float, float], polygon: np.ndarray,
+        survivors: np.ndarray, row: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """FCL's part of :meth:`overlaps`: of the pairs ``survivors`` (indices into the ``(K,)`` arguments), which
+        touch; the rest are left False."""
+        result = np.zeros(len(polygon), dtype=bool)
         if len(survivors) == 0:
             return result
         cos, sin = np.cos(heading[survivors]).tolist(), np.sin(heading[survivors]).tolist()  # as rotations() has them

@@ -67,5 +67,5 @@ def _driving_direction(center, oncoming, in_intersection, skip_intersections, ho
 
 def traffic_light_compliance(rollout: EgoRollout, index: SceneIndex) -> MetricResult:
     """TLC: 0 if at any state the ego box touches a polygon that is red in that frame (no t = 0 exemption)."""
-    t = np.arange(rollout.states.shape[1])
-    return MetricResult.from_flags(index.red_light_hits(rollout.center[..., :2], rollout.center[..., 2], t, first_only=True))
+    first = index.first_red_light_slots(rollout.center)
+    return MetricResult(np.where(first < 0, 1.0, 0.0), first)

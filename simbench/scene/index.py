@@ -9,8 +9,8 @@ import numpy as np
 from numba import njit
 
 from simbench.collision import BoxCollider, PolygonCollider, candidate_pairs
-from simbench.collision.broadphase import agent_boxes
-from simbench.collision.narrowphase import BOX_HEIGHT
+from simbench.collision.broadphase import SEPARATION_MARGIN, agent_boxes
+from simbench.collision.narrowphase import BOX_HEIGHT, _box_may_touch_polygon
 from simbench.geometry import PolylineIndex
 from simbench.scene.polygon_index import PolygonIndex
 from simbench.scene.record import AgentType, AreaKind, Ragged, Scene
@@ -193,6 +193,28 @@ class SceneIndex:
         out[g[hit], s[hit]] = True
         return out
 
+    def first_red_light_slots(self, ego_center: np.ndarray) -> np.ndarray:
+        """Per row of ego boxes ``ego_center`` ``(G, S, 3)`` (box-centre poses; slot s reads frame s), the first slot
+        whose box touches a polygon red in that frame, or -1: ``(G,)`` int64, what :meth:`red_light_hits` with
+        ``first_only`` sets. The candidates and their separating-axis filter are one compiled call; FCL decides the
+        survivors in order, one confirmed hit ending a row."""
+        lights = self.scene.red_lights
+        first = np.full(ego_center.shape[0], -1, np.int64)
+        if len(lights.ids) == 0 or ego_center.shape[1] == 0:
+            return first
+        active, reach2 = self._red_light_inputs()
+        frames = np.minimum(np.arange(ego_center.shape[1]), active.shape[0] - 1)
+        length, width = self.ego_size
+        g, s, r = _red_light_survivors(np.ascontiguousarray(ego_center, dtype=np.float64), frames, active,
+                                       self.red_lights.center, reach2, length / 2.0, width / 2.0, *self.red_lights.triangle_lists,
+                                       SEPARATION_MARGIN)
+        if len(g) == 0:
+            return first
+        boxes = ego_center[g, s]
+        hit = self.red_lights.touches(boxes[:, :2], boxes[:, 2], self.ego_size, r, np.arange(len(g)), g)
+        first[g[hit]] = s[hit]  # at most one hit per row
+        return first
+
     def _red_light_inputs(self) -> tuple[np.ndarray, np.ndarray]:
         """The red lights' activity ``(T, R)`` (contiguous) and each light's squared reach from an ego box centre
         ``(R,)``: scene-only inputs of :meth:`red_light_hits`, made once and kept."""
@@ -213,6 +235,20 @@ class SceneIndex:
 
 def _subset(rings: Ragged, keep: np.ndarray) -> Ragged:
     return Ragged.from_rows([rings[i] for i in np.flatnonzero(keep)])
+
+
+@njit(cache=True)
+def _red_light_survivors(center, frames, active, light_center, reach2, half_length, half_width, triangles, start, margin):
+    """:func:`_near_red_lights`' candidates ``(g, s, r)`` that the separating-axis test does not rule out (the
+    boxes are the poses ``center`` ``(G, S, 3)``), in the same order."""
+    g, s, r = _near_red_lights(center, frames, active, light_center, reach2)
+    count = len(g)
+    xy = np.empty((count, 2))
+    heading = np.empty(count)
+    for k in range(count):
+        xy[k, 0], xy[k, 1], heading[k] = center[g[k], s[k], 0], center[g[k], s[k], 1], center[g[k], s[k], 2]
+    keep = _box_may_touch_polygon(xy, heading, half_length, half_width, r, triangles, start, margin)
+    return g[keep], s[keep], r[keep]
 
 
 @njit(cache=True)

@@ -8,7 +8,7 @@ Run: ``python benchmarks/bench_rewards.py [--cache DIR] [--quick]``. For B = 8 s
 - 8 representative scenes of ``benchmarks/scenes.py`` (``curved_scene``: a centreline of ~720 points, polygons
   of hundreds to thousands of vertices, 50 agents; one seed each), written to a temporary cache.
 
-Three figures per row, each the best of a few warm runs taken in turns (``interleaved_best``):
+Three figures per row, each the best of a few warm turns, each turn the mean of several calls (``interleaved_best``):
 
 - ``scorer``: ``RewardScorer.score_batch`` with its LRU warm (the scene prepared, the reference and human
   rows scored, once);
@@ -52,15 +52,23 @@ def smooth_plans(scene: simbench.Scene, g: int, seed: int) -> simbench.Trajector
     return random_plans(g, seed=seed, speed=max(float(scene.ego.velocity[0]), 2.0))
 
 
-def interleaved_best(fns: dict, repeat: int) -> dict[str, float]:
-    """Best wall time [s] of one call of each of ``fns``, run in turns, so that the drifting load of a shared
-    machine falls on all of them alike and their ratios hold."""
+def interleaved_best(fns: dict, repeat: int, turn: float = 0.02) -> dict[str, float]:
+    """Seconds per call of each of ``fns``: the best over ``repeat`` turns of the mean of one turn's calls. In each
+    turn every function runs for about ``turn`` seconds (its number of calls set from one timed call), so that the
+    drifting load of a shared machine falls on all of them alike and their ratios hold, and a call of a few
+    milliseconds is timed over several calls, not one."""
+    calls = {}
+    for name, fn in fns.items():
+        t0 = time.perf_counter()
+        fn()
+        calls[name] = max(1, round(turn / max(time.perf_counter() - t0, 1e-9)))
     best = dict.fromkeys(fns, float("inf"))
     for _ in range(repeat):
         for name, fn in fns.items():
             t0 = time.perf_counter()
-            fn()
-            best[name] = min(best[name], time.perf_counter() - t0)
+            for _ in range(calls[name]):
+                fn()
+            best[name] = min(best[name], (time.perf_counter() - t0) / calls[name])
     return best
 
 
@@ -131,7 +139,7 @@ def main() -> None:
     parser.add_argument("--cache", default="/tmp/cache-smoke", help="a built scene cache (default: %(default)s)")
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run of the benchmark)")
     args = parser.parse_args()
-    repeat = 1 if args.quick else 3
+    repeat = 1 if args.quick else 5
     print(f"B = {B} scenes per call; PreparedScene in simbench: {hasattr(simbench, 'PreparedScene')}")
     if Path(args.cache, "cache.json").exists():
         real = RewardScorer(args.cache)

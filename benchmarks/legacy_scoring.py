@@ -17,6 +17,7 @@ import numpy as np
 from projection_brute_force import polyline_project_brute_force
 
 import simbench.metrics as metrics
+import simbench.metrics.rollout as rollout_module
 import simbench.scene.index as scene_index
 import simbench.scene.polygon_index as polygon_index
 from simbench.collision import rotations
@@ -224,6 +225,19 @@ def time_to_collision(rollout, index, truncate=0, drop_initial_overlaps=False):
     return MetricResult(value, first)
 
 
+def ego_areas(index, corners, center, intersections: bool, projection: bool) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`simbench.metrics.rollout.ego_areas` as one query call each (which the legacy path makes numpy's)."""
+    g, t = center.shape[:2]
+    centers = center[..., :2].reshape(-1, 2)
+    flags = np.zeros((3, g, t), bool)
+    flags[0] = ~index.drivable.contains_any(corners.reshape(-1, 2)).reshape(g * t, 4).all(axis=1).reshape(g, t)
+    flags[1] = ~index.lanes.contains_any(centers, index.scene.map.lanes.on_route).reshape(g, t)
+    if intersections:
+        flags[2] = index.intersections.contains_any(centers).reshape(g, t)
+    arc_distance = np.stack(index.centerline.project(center[..., :2])) if projection else np.empty((2, 0, 0))
+    return flags, arc_distance
+
+
 @contextlib.contextmanager
 def legacy_path():
     """Within the block, indexes are built and queried as before the compiled indexes."""
@@ -235,6 +249,7 @@ def legacy_path():
         (PolylineIndex, "project", PolylineIndex.project),
         (scene_index, "candidate_pairs", scene_index.candidate_pairs),
         (EgoRollout, "multiple_lanes_at", EgoRollout.multiple_lanes_at),
+        (rollout_module, "ego_areas", rollout_module.ego_areas),
         (metrics, "no_at_fault_collision", metrics.no_at_fault_collision),
         (metrics, "time_to_collision", metrics.time_to_collision),
     ]
@@ -244,6 +259,7 @@ def legacy_path():
     PolylineIndex.project = project
     scene_index.candidate_pairs = candidate_pairs
     EgoRollout.multiple_lanes_at = multiple_lanes_at
+    rollout_module.ego_areas = ego_areas
     metrics.no_at_fault_collision, metrics.time_to_collision = no_at_fault_collision, time_to_collision
     try:
         yield

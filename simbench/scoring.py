@@ -334,7 +334,9 @@ def _score_rows(
 ) -> _Rows:
     """Step 2 for every row of ``states``: the registered metrics among ``names`` (those in ``given`` as computed
     there), raw progress and the multiplier. ``geometry``: the rollout's box geometry, where the caller has it."""
-    rollout = EgoRollout.build(states, index, geometry)
+    lk = "lk" in names
+    rollout = EgoRollout.build(states, index, geometry, intersections=lk or (p.ddc_skip_intersections and "ddc" in names),
+                               projection=lk)
     given = given or {}
     results = {n: given[n] if n in given else METRICS[n](rollout, index, p) for n in names if n in METRICS}
     raw = {n: r.value for n, r in results.items()}

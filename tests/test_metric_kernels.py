@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 from test_api import _busy_scene, _plans
 
@@ -83,3 +85,43 @@ def test_lane_keeping_and_ddc_match_numpy():
         assert np.array_equal(ddc.value, value)
         assert np.array_equal(ddc.first_step, np.where(value < 1.0, np.argmax(window >= DDC_COMPLIANT, axis=1), -1))
         assert 0 < ddc.value.mean() < 1
+
+
+def test_ego_areas_in_one_call_match_one_query_each():
+    # EgoRollout.build's map tests, the intersection test and the centreline projection in one compiled call, against
+    # each as its own query (the indexes' public methods), on a busy scene, the representative scenes (dense
+    # centrelines, detailed polygons) and a scene whose indexes are empty.
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import legacy_scoring
+    from scenes import curved_scene, road_plans
+
+    from simbench.metrics import rollout as rollout_module
+    from simbench.scene.polygon_index import PolygonIndex
+    from simbench.scene.record import Ragged
+
+    cases = [(_busy_scene(), Trajectory(_plans()))]
+    for seed in (0, 1):
+        scene = curved_scene(num_agents=10, seed=seed)
+        cases.append((scene, road_plans(scene, 24, seed=seed)))
+    indexes = [SceneIndex.build(scene) for scene, _ in cases]
+    nothing = PolygonIndex.build(Ragged.from_rows([]))
+    indexes.append(dataclasses.replace(indexes[0], drivable=nothing, lanes=nothing, intersections=nothing))
+    cases.append(cases[0])
+    seen = np.zeros(3, bool)
+    for (_, plans), index in zip(cases, indexes):
+        r = EgoRollout.build(_simulate(index, [plans]), index)
+        for intersections in (False, True):
+            for projection in (False, True):
+                for _ in range(5):  # past the polygon indexes' raster build (their 4th query)
+                    got = rollout_module.ego_areas(index, r.corners, r.center, intersections, projection)
+                    want = legacy_scoring.ego_areas(index, r.corners, r.center, intersections, projection)
+                    assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        seen |= got[0].reshape(3, -1).any(axis=1) & ~got[0].reshape(3, -1).all(axis=1)
+        fused = EgoRollout.build(r.states, index, intersections=True, projection=True)
+        assert np.array_equal(fused.non_drivable, r.non_drivable) and np.array_equal(fused.oncoming, r.oncoming)
+        assert np.array_equal(fused.center_in_intersection, r.center_in_intersection)
+        assert np.array_equal(np.stack(fused.centerline_projection), np.stack(r.centerline_projection))
+    assert seen.all()  # every flag both set and clear somewhere

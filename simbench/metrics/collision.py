@@ -21,7 +21,7 @@ from numba import njit
 
 from simbench.collision.broadphase import SEPARATION_MARGIN, _candidate_pairs
 from simbench.metrics.base import NO_VIOLATION, MetricResult
-from simbench.metrics.contacts import sweep_contacts
+from simbench.metrics.contacts import all_touch, speculative_probes, sweep_contacts
 from simbench.metrics.rollout import EgoRollout
 from simbench.scene.index import SceneIndex
 
@@ -148,17 +148,24 @@ def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_o
         return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
     length, width = index.ego_size
     scene_agents = index.scene.agents
-    g, t, n, at_fault, lateral, penalty, ego_xy, ego_cos, ego_sin = _contacts(
-        rollout.center, rollout.cos_heading, rollout.sin_heading, length / 2.0, width / 2.0, agents, index.agent_half,
-        SEPARATION_MARGIN, rollout.speed, rollout.states, rollout.corners, rollout.non_drivable, index.agent_static,
-        index.agent_first_speed, scene_agents.center, index.agent_cos, index.agent_sin, scene_agents.length,
-        scene_agents.width, STOPPED_SPEED, BEHIND_ANGLE,
-    )
-    if len(g) == 0:
-        return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
+    args = (rollout.center, rollout.cos_heading, rollout.sin_heading, length / 2.0, width / 2.0, agents, index.agent_half,
+            SEPARATION_MARGIN, rollout.speed, rollout.states, rollout.corners, rollout.non_drivable, index.agent_static,
+            index.agent_first_speed, scene_agents.center, index.agent_cos, index.agent_sin, scene_agents.length,
+            scene_agents.width, STOPPED_SPEED, BEHIND_ANGLE)
+    value, first, probes, needs_lane_test = _speculative(g_count, *args)
+    if not needs_lane_test and all_touch(index, probes):
+        return MetricResult(value, first)
+    g, t, n, at_fault, lateral, penalty, ego_xy, ego_cos, ego_sin = _contacts(*args)
     value, first = sweep_contacts(index, g_count, g, t, n, t, ego_xy, ego_cos, ego_sin, at_fault, penalty, lateral,
                                   lambda k: rollout.multiple_lanes_at(g[k], t[k]))
     return MetricResult(value, first)
+
+
+@njit(cache=True)
+def _speculative(num_proposals, *args):
+    """:func:`_contacts` and the sweep's speculative walk in one compiled call (:func:`speculative_probes`)."""
+    g, t, n, at_fault, lateral, penalty, ego_xy, ego_cos, ego_sin = _contacts(*args)
+    return speculative_probes(num_proposals, g, n, t, t, ego_xy, ego_cos, ego_sin, at_fault, penalty, lateral)
 
 
 @functools.lru_cache(maxsize=8)

@@ -81,6 +81,39 @@ _NO_FLAGS = np.zeros(0, np.bool_)
 
 
 @njit(cache=True)
+def speculative_probes(num_proposals, g, agent, step, frame, ego_xy, ego_cos, ego_sin, infraction, penalty, undecided):
+    """:func:`sweep_contacts`' speculative walk, for a compiled caller, with the area tests not asked yet: the value
+    ``(G,)``, the first step ``(G,)``, the FCL tests it reached ``(R, 6)`` (ego x, y, cos, sin, agent, agent frame:
+    what :func:`all_touch` poses) and whether it stopped at a candidate whose infraction needs the area tests. The
+    result is exact when that is False and FCL confirms every probe; otherwise :func:`sweep_contacts` decides.
+    (Few outputs on purpose: boxing each array a compiled call returns costs about 1 us.)"""
+    value = np.ones(num_proposals)
+    first = np.full(num_proposals, -1, np.int64)
+    if len(g) == 0:
+        return value, first, np.empty((0, 6)), False
+    value, first, reached, needs_decide = _speculative_walk(num_proposals, g, agent, step, infraction, penalty, undecided,
+                                                            np.zeros(0, np.bool_))
+    probes = np.empty((len(reached), 6))
+    for i in range(len(reached)):
+        k = reached[i]
+        probes[i, 0], probes[i, 1], probes[i, 2], probes[i, 3] = ego_xy[k, 0], ego_xy[k, 1], ego_cos[k], ego_sin[k]
+        probes[i, 4], probes[i, 5] = agent[k], frame[k]
+    return value, first, probes, needs_decide
+
+
+def all_touch(index: SceneIndex, probes: np.ndarray) -> bool:
+    """Whether FCL confirms every probe of :func:`speculative_probes` (stopping at the first it rejects)."""
+    if len(probes) == 0:
+        return True
+    ego, request, (rotation, translation) = index.fcl_ego
+    for x, y, c, s, agent, frame in probes.tolist():
+        _pose(ego, rotation, translation, c, s, x, y)
+        if fcl.collide(ego, index.posed_agent(int(agent), int(frame)), request, fcl.CollisionResult()) == 0:
+            return False
+    return True
+
+
+@njit(cache=True)
 def _speculative_walk(num_proposals, g, agent, step, infraction, penalty, undecided, decided):
     """:func:`_walk` with every candidate it reaches taken as a confirmed contact: the value ``(G,)``, the first
     step ``(G,)``, the candidates reached in order, and whether it stopped at one whose infraction needs the area tests

@@ -14,7 +14,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from simbench.geometry import _project
 from simbench.scene.index import SceneIndex
+from simbench.scene.polygon_index import NO_RASTER, PolygonIndex, _contains_any
 from simbench.states import StateIndex, VehicleParameters
 
 
@@ -68,27 +70,95 @@ class EgoRollout:
         return self.multiple_lanes_at(g, t).reshape(self.states.shape[:2])
 
     @staticmethod
-    def build(states: np.ndarray, index: SceneIndex, geometry: tuple[np.ndarray, ...] | None = None) -> "EgoRollout":
+    def build(
+        states: np.ndarray, index: SceneIndex, geometry: tuple[np.ndarray, ...] | None = None, intersections: bool = False,
+        projection: bool = False,
+    ) -> "EgoRollout":
         """The rollout of ``states`` ``(G, T, 11)`` in ``index``'s scene; ``geometry``: its :func:`box_geometry`, where
-        the caller has it (computed for many scenes at once)."""
+        the caller has it (computed for many scenes at once). ``intersections`` and ``projection``: compute
+        :attr:`center_in_intersection` and :attr:`centerline_projection` now, in the same compiled call as the map
+        tests every rollout needs (what a preset's metrics will read; otherwise each is computed on first use)."""
         states = np.ascontiguousarray(states, dtype=np.float64)
         if geometry is None:
             geometry = box_geometry(states, index.scene.ego.vehicle)
         center, corners, speed, c, s = geometry
-        g, t = states.shape[:2]
-        drivable = index.drivable.contains_any(corners.reshape(-1, 2)).reshape(g * t, 4)
-        centers = center[..., :2].reshape(-1, 2)
+        projection = projection and len(index.centerline.polyline) >= 2  # else the property's own special case
+        flags, arc_distance = ego_areas(index, corners, center, intersections, projection)
+        lazy = {}
+        if intersections:
+            lazy["center_in_intersection"] = flags[2]
+        if projection:
+            lazy["centerline_projection"] = (arc_distance[0], arc_distance[1])
         return EgoRollout(
             states=states,
             index=index,
             center=center,
             corners=corners,
-            non_drivable=~drivable.all(axis=1).reshape(g, t),
-            oncoming=~index.lanes.contains_any(centers, index.scene.map.lanes.on_route).reshape(g, t),
+            non_drivable=flags[0],
+            oncoming=flags[1],
             speed=speed,
             cos_heading=c,
             sin_heading=s,
+            _lazy=lazy,
         )
+
+
+def ego_areas(index: SceneIndex, corners: np.ndarray, center: np.ndarray, intersections: bool, projection: bool
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Per state ``(G, T)``: flags ``(3, G, T)`` (a corner off the drivable area; the centre in no on-route lane; the
+    centre in an intersection, where ``intersections``, else False) and, where ``projection``, the centres' arc
+    length and distance on the centreline ``(2, G, T)`` (else empty). One compiled call: as one call per query, the
+    wrappers and the boxing of each returned array cost more than the queries for small groups."""
+    line = index.centerline
+    nx, ny = line.shape
+    return _ego_areas(
+        np.ascontiguousarray(corners), np.ascontiguousarray(center), _query_inputs(index.drivable),
+        _query_inputs(index.lanes, index.scene.map.lanes.on_route), intersections,
+        _query_inputs(index.intersections) if intersections else _query_inputs(index.drivable), projection,
+        (line.polyline, line.cum, line.origin, line.cell, nx, ny, line.cell_start, line.cell_segments),
+    )
+
+
+def _query_inputs(polygons: PolygonIndex, mask: np.ndarray | None = None) -> tuple:
+    """What :func:`_ego_areas` queries ``polygons`` with: its mask (all polygons, or ``mask``), its raster (counted as
+    one query, as :meth:`PolygonIndex.contains_any` counts it; never built for an empty index) and its grid."""
+    mask = polygons._all_polygons() if mask is None else np.ascontiguousarray(mask, dtype=bool)
+    raster = NO_RASTER if len(polygons.cell_triangles) == 0 else polygons._raster()
+    return (mask, raster) + polygons._grid()
+
+
+@njit(cache=True)
+def _ego_areas(corners, center, drivable, lanes, in_intersections, intersections, projection, line):
+    g_count, t_count = center.shape[0], center.shape[1]
+    flags = np.zeros((3, g_count, t_count), np.bool_)
+    centres = np.empty((g_count * t_count, 2))
+    for g in range(g_count):
+        for t in range(t_count):
+            centres[g * t_count + t, 0], centres[g * t_count + t, 1] = center[g, t, 0], center[g, t, 1]
+    if len(drivable[7]) > 0:  # cell_triangles: an empty index holds no point
+        inside = _contains_any(corners.reshape((g_count * t_count * 4, 2)), *drivable)
+        for g in range(g_count):
+            for t in range(t_count):
+                k = 4 * (g * t_count + t)
+                flags[0, g, t] = not (inside[k] and inside[k + 1] and inside[k + 2] and inside[k + 3])
+    else:
+        flags[0] = True
+    on_route = _contains_any(centres, *lanes) if len(lanes[7]) > 0 else np.zeros(len(centres), np.bool_)
+    for g in range(g_count):
+        for t in range(t_count):
+            flags[1, g, t] = not on_route[g * t_count + t]
+    if in_intersections and len(intersections[7]) > 0:
+        held = _contains_any(centres, *intersections)
+        for g in range(g_count):
+            for t in range(t_count):
+                flags[2, g, t] = held[g * t_count + t]
+    arc_distance = np.empty((2, g_count, t_count) if projection else (2, 0, 0))
+    if projection:
+        arc, distance = _project(centres, *line)
+        for g in range(g_count):
+            for t in range(t_count):
+                arc_distance[0, g, t], arc_distance[1, g, t] = arc[g * t_count + t], distance[g * t_count + t]
+    return flags, arc_distance
 
 
 def box_geometry(states: np.ndarray, vehicle: VehicleParameters) -> tuple[np.ndarray, ...]:

@@ -18,7 +18,7 @@ from numba import njit
 from simbench.collision.broadphase import SEPARATION_MARGIN, _candidate_pairs
 from simbench.metrics.base import NO_VIOLATION, MetricResult
 from simbench.metrics.collision import AHEAD_ANGLE, BEHIND_ANGLE, _relative_angle, agent_mask
-from simbench.metrics.contacts import sweep_contacts
+from simbench.metrics.contacts import all_touch, speculative_probes, sweep_contacts
 from simbench.metrics.rollout import EgoRollout
 from simbench.scene.index import SceneIndex
 from simbench.states import STEP
@@ -37,13 +37,13 @@ def time_to_collision(
     if g_count * len(times) * len(index.agent_half) == 0:
         return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
     length, width = index.ego_size
-    g, t, n, frame, ego_xy, ego_cos, ego_sin, infraction, side = _contacts(
-        rollout.center, rollout.speed, rollout.cos_heading, rollout.sin_heading, rollout.states, rollout.non_drivable, times,
-        offsets, frames, STEP, length / 2.0, width / 2.0, agents, index.agent_half, index.scene.agents.center,
-        SEPARATION_MARGIN, STOPPED_SPEED, AHEAD_ANGLE, BEHIND_ANGLE,
-    )
-    if len(g) == 0:
-        return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
+    args = (rollout.center, rollout.speed, rollout.cos_heading, rollout.sin_heading, rollout.states, rollout.non_drivable,
+            times, offsets, frames, STEP, length / 2.0, width / 2.0, agents, index.agent_half, index.scene.agents.center,
+            SEPARATION_MARGIN, STOPPED_SPEED, AHEAD_ANGLE, BEHIND_ANGLE)
+    value, first, probes, needs_area_tests = _speculative(g_count, *args)
+    if not needs_area_tests and all_touch(index, probes):
+        return MetricResult(value, first)
+    g, t, n, frame, ego_xy, ego_cos, ego_sin, infraction, side = _contacts(*args)
 
     def area_tests(k: np.ndarray) -> np.ndarray:  # asked only for the side contacts FCL confirms
         return rollout.multiple_lanes_at(g[k], t[k]) | rollout.rear_axle_in_intersection_at(g[k], t[k])
@@ -51,6 +51,13 @@ def time_to_collision(
     value, first = sweep_contacts(index, g_count, g, t, n, frame, ego_xy, ego_cos, ego_sin, infraction, np.zeros(len(g)), side,
                                   area_tests)
     return MetricResult(value, first)
+
+
+@njit(cache=True)
+def _speculative(num_proposals, *args):
+    """:func:`_contacts` and the sweep's speculative walk in one compiled call (:func:`speculative_probes`)."""
+    g, t, n, frame, ego_xy, ego_cos, ego_sin, infraction, side = _contacts(*args)
+    return speculative_probes(num_proposals, g, n, t, frame, ego_xy, ego_cos, ego_sin, infraction, np.zeros(len(g)), side)
 
 
 @njit(cache=True)

@@ -89,26 +89,29 @@ def _straddles_numpy(lanes, quads: np.ndarray) -> np.ndarray:
     return out
 
 
-def test_area_tests_run_once_a_confirmed_side_contact_needs_them(monkeypatch):
-    # NC's lateral and TTC's side contacts are infractions only by the map-area tests; the sweep asks them once per
-    # call, for all such candidates together, and only when a contact FCL confirms needs the answer. The results stay
-    # the numpy code's (test_nc_and_ttc_match_numpy).
+def test_area_tests_run_in_the_compiled_call_and_decide_side_contacts(monkeypatch):
+    # NC's lateral and TTC's side contacts are infractions only by the map-area tests. The compiled call asks them itself
+    # (once, for all such candidates, when its walk first needs one): no call back into Python. They decide results:
+    # with empty lane and intersection indexes some plans score otherwise. The results stay the numpy code's
+    # (test_nc_and_ttc_match_numpy).
+    import dataclasses
+
+    from simbench.scene.polygon_index import PolygonIndex
+    from simbench.scene.record import Ragged
+
     calls = []
     lanes = EgoRollout.multiple_lanes_at
-    monkeypatch.setattr(EgoRollout, "multiple_lanes_at", lambda self, g, t: calls[-1].append(len(g)) or lanes(self, g, t))
+    monkeypatch.setattr(EgoRollout, "multiple_lanes_at", lambda self, g, t: calls.append(len(g)) or lanes(self, g, t))
+    nothing = PolygonIndex.build(Ragged.from_rows([]))
+    differ = 0
     for seed in SEEDS:
         rollout, index = _rollout(seed)
-        for metric in (lambda: no_at_fault_collision(rollout, index), lambda: time_to_collision(rollout, index, 0)):
-            calls.append([])
-            metric()
-    assert all(len(c) <= 1 for c in calls) and any(calls)  # at most one batched call per metric call, and some
-    # A plan that touches nothing to its side never pays for the test: one plan alone, standing still, asks nothing.
-    rollout, index = _rollout(0)
-    still = EgoRollout.build(np.repeat(rollout.states[:1, :1], rollout.states.shape[1], axis=1), index)
-    calls.append([])
-    no_at_fault_collision(still, index)
-    time_to_collision(still, index, 0)
-    assert calls[-1] == []
+        blind = dataclasses.replace(index, lanes=nothing, intersections=nothing)
+        for metric in (no_at_fault_collision, lambda r, i: time_to_collision(r, i, 0)):
+            got, without = metric(rollout, index), metric(rollout, blind)
+            differ += not (np.array_equal(got.value, without.value) and np.array_equal(got.first_step, without.first_step))
+    assert calls == []
+    assert differ
 
 
 def test_posed_agents_are_made_once_and_posed_as_the_log_says():

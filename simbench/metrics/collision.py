@@ -21,7 +21,7 @@ from numba import njit
 
 from simbench.collision.broadphase import SEPARATION_MARGIN, _candidate_pairs
 from simbench.metrics.base import NO_VIOLATION, MetricResult
-from simbench.metrics.contacts import all_touch, speculative_probes, sweep_contacts
+from simbench.metrics.contacts import all_touch, area_tests, speculative_probes, sweep_contacts
 from simbench.metrics.rollout import EgoRollout
 from simbench.scene.index import SceneIndex
 
@@ -152,8 +152,9 @@ def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_o
             SEPARATION_MARGIN, rollout.speed, rollout.states, rollout.corners, rollout.non_drivable, index.agent_static,
             index.agent_first_speed, scene_agents.center, index.agent_cos, index.agent_sin, scene_agents.length,
             scene_agents.width, STOPPED_SPEED, BEHIND_ANGLE)
-    value, first, probes, needs_lane_test = _speculative(g_count, *args)
-    if not needs_lane_test and all_touch(index, probes):
+    lanes = index.lanes.query_inputs()
+    value, first, probes = _speculative(g_count, lanes, *args)
+    if all_touch(index, probes):
         return MetricResult(value, first)
     g, t, n, at_fault, lateral, penalty, ego_xy, ego_cos, ego_sin = _contacts(*args)
     value, first = sweep_contacts(index, g_count, g, t, n, t, ego_xy, ego_cos, ego_sin, at_fault, penalty, lateral,
@@ -162,10 +163,17 @@ def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_o
 
 
 @njit(cache=True)
-def _speculative(num_proposals, *args):
-    """:func:`_contacts` and the sweep's speculative walk in one compiled call (:func:`speculative_probes`)."""
+def _speculative(num_proposals, lanes, *args):
+    """:func:`_contacts` and the sweep's speculative walk in one compiled call (:func:`speculative_probes`), the lane
+    test of the lateral contacts asked in the same call once the walk needs it: the value, first step and FCL probes."""
     g, t, n, at_fault, lateral, penalty, ego_xy, ego_cos, ego_sin = _contacts(*args)
-    return speculative_probes(num_proposals, g, n, t, t, ego_xy, ego_cos, ego_sin, at_fault, penalty, lateral)
+    value, first, probes, needs_lane_test = speculative_probes(num_proposals, g, n, t, t, ego_xy, ego_cos, ego_sin, at_fault,
+                                                               penalty, lateral, np.zeros(0, np.bool_))
+    if needs_lane_test:
+        decided = area_tests(g, t, lateral, args[10], args[9], lanes, lanes, False)  # the corners and the states
+        value, first, probes, _ = speculative_probes(num_proposals, g, n, t, t, ego_xy, ego_cos, ego_sin, at_fault, penalty,
+                                                     lateral, decided)
+    return value, first, probes
 
 
 @functools.lru_cache(maxsize=8)

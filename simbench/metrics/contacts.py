@@ -20,6 +20,7 @@ from numba import njit
 
 from simbench.metrics.base import NO_VIOLATION
 from simbench.scene.index import SceneIndex
+from simbench.scene.polygon_index import contains_any_compiled, straddles_compiled
 
 
 def sweep_contacts(
@@ -81,24 +82,45 @@ _NO_FLAGS = np.zeros(0, np.bool_)
 
 
 @njit(cache=True)
-def speculative_probes(num_proposals, g, agent, step, frame, ego_xy, ego_cos, ego_sin, infraction, penalty, undecided):
-    """:func:`sweep_contacts`' speculative walk, for a compiled caller, with the area tests not asked yet: the value
-    ``(G,)``, the first step ``(G,)``, the FCL tests it reached ``(R, 6)`` (ego x, y, cos, sin, agent, agent frame:
-    what :func:`all_touch` poses) and whether it stopped at a candidate whose infraction needs the area tests. The
-    result is exact when that is False and FCL confirms every probe; otherwise :func:`sweep_contacts` decides.
+def speculative_probes(num_proposals, g, agent, step, frame, ego_xy, ego_cos, ego_sin, infraction, penalty, undecided,
+                       decided):
+    """:func:`sweep_contacts`' speculative walk, for a compiled caller: the value ``(G,)``, the first step ``(G,)``, the
+    FCL tests it reached ``(R, 6)`` (ego x, y, cos, sin, agent, agent frame: what :func:`all_touch` poses) and whether
+    it stopped at a candidate whose infraction needs the area tests, ``decided`` being empty (not asked yet; else
+    their answer per candidate). The result is exact when that is False and FCL confirms every probe.
     (Few outputs on purpose: boxing each array a compiled call returns costs about 1 us.)"""
     value = np.ones(num_proposals)
     first = np.full(num_proposals, -1, np.int64)
     if len(g) == 0:
         return value, first, np.empty((0, 6)), False
     value, first, reached, needs_decide = _speculative_walk(num_proposals, g, agent, step, infraction, penalty, undecided,
-                                                            np.zeros(0, np.bool_))
+                                                            decided)
     probes = np.empty((len(reached), 6))
     for i in range(len(reached)):
         k = reached[i]
         probes[i, 0], probes[i, 1], probes[i, 2], probes[i, 3] = ego_xy[k, 0], ego_xy[k, 1], ego_cos[k], ego_sin[k]
         probes[i, 4], probes[i, 5] = agent[k], frame[k]
     return value, first, probes, needs_decide
+
+
+@njit(cache=True)
+def area_tests(g, t, undecided, corners, rear_axle, lanes, intersections, with_intersections):
+    """The map-area tests of the ``undecided`` candidates ``(K,)`` at states (g, t), all at once, for a compiled caller:
+    the box corners ``corners`` ``(G, T, 4, 2)`` in more than one lane (``lanes``: :meth:`PolygonIndex.query_inputs`),
+    or, ``with_intersections``, the rear axle ``rear_axle`` ``(G, T, >=2)`` in an intersection. False elsewhere."""
+    asked = np.flatnonzero(undecided)
+    quads = np.empty((len(asked), 4, 2))
+    points = np.empty((len(asked), 2))
+    for i in range(len(asked)):
+        gk, tk = g[asked[i]], t[asked[i]]
+        quads[i] = corners[gk, tk]
+        points[i, 0], points[i, 1] = rear_axle[gk, tk, 0], rear_axle[gk, tk, 1]
+    held = straddles_compiled(quads, lanes)
+    if with_intersections:
+        held = held | contains_any_compiled(points, intersections)
+    decided = np.zeros(len(g), np.bool_)
+    decided[asked] = held
+    return decided
 
 
 def all_touch(index: SceneIndex, probes: np.ndarray) -> bool:

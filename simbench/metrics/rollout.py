@@ -16,7 +16,7 @@ from numba import njit
 
 from simbench.geometry import _project
 from simbench.scene.index import SceneIndex
-from simbench.scene.polygon_index import NO_RASTER, PolygonIndex, _contains_any
+from simbench.scene.polygon_index import contains_any_compiled
 from simbench.states import StateIndex, VehicleParameters
 
 
@@ -112,19 +112,11 @@ def ego_areas(index: SceneIndex, corners: np.ndarray, center: np.ndarray, inters
     line = index.centerline
     nx, ny = line.shape
     return _ego_areas(
-        np.ascontiguousarray(corners), np.ascontiguousarray(center), _query_inputs(index.drivable),
-        _query_inputs(index.lanes, index.scene.map.lanes.on_route), intersections,
-        _query_inputs(index.intersections) if intersections else _query_inputs(index.drivable), projection,
+        np.ascontiguousarray(corners), np.ascontiguousarray(center), index.drivable.query_inputs(),
+        index.lanes.query_inputs(index.scene.map.lanes.on_route), intersections,
+        index.intersections.query_inputs() if intersections else index.drivable.query_inputs(), projection,
         (line.polyline, line.cum, line.origin, line.cell, nx, ny, line.cell_start, line.cell_segments),
     )
-
-
-def _query_inputs(polygons: PolygonIndex, mask: np.ndarray | None = None) -> tuple:
-    """What :func:`_ego_areas` queries ``polygons`` with: its mask (all polygons, or ``mask``), its raster (counted as
-    one query, as :meth:`PolygonIndex.contains_any` counts it; never built for an empty index) and its grid."""
-    mask = polygons._all_polygons() if mask is None else np.ascontiguousarray(mask, dtype=bool)
-    raster = NO_RASTER if len(polygons.cell_triangles) == 0 else polygons._raster()
-    return (mask, raster) + polygons._grid()
 
 
 @njit(cache=True)
@@ -135,20 +127,17 @@ def _ego_areas(corners, center, drivable, lanes, in_intersections, intersections
     for g in range(g_count):
         for t in range(t_count):
             centres[g * t_count + t, 0], centres[g * t_count + t, 1] = center[g, t, 0], center[g, t, 1]
-    if len(drivable[7]) > 0:  # cell_triangles: an empty index holds no point
-        inside = _contains_any(corners.reshape((g_count * t_count * 4, 2)), *drivable)
-        for g in range(g_count):
-            for t in range(t_count):
-                k = 4 * (g * t_count + t)
-                flags[0, g, t] = not (inside[k] and inside[k + 1] and inside[k + 2] and inside[k + 3])
-    else:
-        flags[0] = True
-    on_route = _contains_any(centres, *lanes) if len(lanes[7]) > 0 else np.zeros(len(centres), np.bool_)
+    inside = contains_any_compiled(corners.reshape((g_count * t_count * 4, 2)), drivable)
+    for g in range(g_count):
+        for t in range(t_count):
+            k = 4 * (g * t_count + t)
+            flags[0, g, t] = not (inside[k] and inside[k + 1] and inside[k + 2] and inside[k + 3])
+    on_route = contains_any_compiled(centres, lanes)
     for g in range(g_count):
         for t in range(t_count):
             flags[1, g, t] = not on_route[g * t_count + t]
-    if in_intersections and len(intersections[7]) > 0:
-        held = _contains_any(centres, *intersections)
+    if in_intersections:
+        held = contains_any_compiled(centres, intersections)
         for g in range(g_count):
             for t in range(t_count):
                 flags[2, g, t] = held[g * t_count + t]

@@ -18,7 +18,7 @@ from numba import njit
 from simbench.collision.broadphase import SEPARATION_MARGIN, _candidate_pairs
 from simbench.metrics.base import NO_VIOLATION, MetricResult
 from simbench.metrics.collision import AHEAD_ANGLE, BEHIND_ANGLE, _relative_angle, agent_mask
-from simbench.metrics.contacts import all_touch, speculative_probes, sweep_contacts
+from simbench.metrics.contacts import all_touch, area_tests, speculative_probes, sweep_contacts
 from simbench.metrics.rollout import EgoRollout
 from simbench.scene.index import SceneIndex
 from simbench.states import STEP
@@ -40,24 +40,33 @@ def time_to_collision(
     args = (rollout.center, rollout.speed, rollout.cos_heading, rollout.sin_heading, rollout.states, rollout.non_drivable,
             times, offsets, frames, STEP, length / 2.0, width / 2.0, agents, index.agent_half, index.scene.agents.center,
             SEPARATION_MARGIN, STOPPED_SPEED, AHEAD_ANGLE, BEHIND_ANGLE)
-    value, first, probes, needs_area_tests = _speculative(g_count, *args)
-    if not needs_area_tests and all_touch(index, probes):
+    value, first, probes = _speculative(g_count, rollout.corners, index.lanes.query_inputs(),
+                                       index.intersections.query_inputs(), *args)
+    if all_touch(index, probes):
         return MetricResult(value, first)
     g, t, n, frame, ego_xy, ego_cos, ego_sin, infraction, side = _contacts(*args)
 
-    def area_tests(k: np.ndarray) -> np.ndarray:  # asked only for the side contacts FCL confirms
+    def side_area_tests(k: np.ndarray) -> np.ndarray:  # asked only for the side contacts FCL confirms
         return rollout.multiple_lanes_at(g[k], t[k]) | rollout.rear_axle_in_intersection_at(g[k], t[k])
 
     value, first = sweep_contacts(index, g_count, g, t, n, frame, ego_xy, ego_cos, ego_sin, infraction, np.zeros(len(g)), side,
-                                  area_tests)
+                                  side_area_tests)
     return MetricResult(value, first)
 
 
 @njit(cache=True)
-def _speculative(num_proposals, *args):
-    """:func:`_contacts` and the sweep's speculative walk in one compiled call (:func:`speculative_probes`)."""
+def _speculative(num_proposals, corners, lanes, intersections, *args):
+    """:func:`_contacts` and the sweep's speculative walk in one compiled call (:func:`speculative_probes`), the area
+    tests of the side contacts asked in the same call once the walk needs them: the value, first step and FCL probes."""
     g, t, n, frame, ego_xy, ego_cos, ego_sin, infraction, side = _contacts(*args)
-    return speculative_probes(num_proposals, g, n, t, frame, ego_xy, ego_cos, ego_sin, infraction, np.zeros(len(g)), side)
+    zeros = np.zeros(len(g))
+    value, first, probes, needs_area_tests = speculative_probes(num_proposals, g, n, t, frame, ego_xy, ego_cos, ego_sin,
+                                                                infraction, zeros, side, np.zeros(0, np.bool_))
+    if needs_area_tests:
+        decided = area_tests(g, t, side, corners, args[4], lanes, intersections, True)  # args[4]: the states
+        value, first, probes, _ = speculative_probes(num_proposals, g, n, t, frame, ego_xy, ego_cos, ego_sin, infraction,
+                                                     zeros, side, decided)
+    return value, first, probes
 
 
 @njit(cache=True)

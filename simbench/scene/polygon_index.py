@@ -94,6 +94,14 @@ class PolygonIndex:
             return np.zeros(len(quads), dtype=bool)
         return _straddles(quads, self._raster(), *self._grid())
 
+    def query_inputs(self, mask: np.ndarray | None = None) -> tuple:
+        """What a compiled caller passes to this index's kernels (:func:`contains_any_compiled`,
+        :func:`straddles_compiled`): the polygon mask (all polygons, or ``mask``), the raster (counted as one query, as
+        :meth:`contains_any` counts it; never built for an empty index) and the grid."""
+        mask = self._all_polygons() if mask is None else np.ascontiguousarray(mask, dtype=bool)
+        raster = NO_RASTER if len(self.cell_triangles) == 0 else self._raster()
+        return (mask, raster) + self._grid()
+
     def _raster(self) -> np.ndarray:
         """The raster of cells wholly inside one polygon, built on this index's ``RASTER_AFTER``-th query (before:
         ``NO_RASTER``, which the queries read as "test the triangles"): an index queried a few times (a scene scored
@@ -175,6 +183,22 @@ def _contains_any(points, mask, cell_inside, origin, cell, nx, ny, cell_start, c
                 out[p] = True
                 break
     return out
+
+
+@njit(cache=True)
+def contains_any_compiled(points, inputs):
+    """:meth:`PolygonIndex.contains_any` for a compiled caller: ``inputs`` is :meth:`PolygonIndex.query_inputs`."""
+    if len(inputs[7]) == 0 or len(points) == 0:  # no triangles
+        return np.zeros(len(points), np.bool_)
+    return _contains_any(points, *inputs)
+
+
+@njit(cache=True)
+def straddles_compiled(quads, inputs):
+    """:meth:`PolygonIndex.straddles` for a compiled caller (``inputs``: :meth:`PolygonIndex.query_inputs`)."""
+    if len(inputs[7]) == 0 or len(quads) == 0:
+        return np.zeros(len(quads), np.bool_)
+    return _straddles(quads, *inputs[1:])
 
 
 @njit(cache=True)

@@ -38,7 +38,7 @@ def group_advantages(rewards: np.ndarray, kind: str = "mean", eps: float = 1e-6)
     g = r.shape[1]
     if g <= 1:
         return np.zeros_like(r)
-    centred = r - r.mean(axis=1, keepdims=True)
+    centred = r - np.add.reduce(r, axis=1, keepdims=True) / g  # np.mean's own sum and division, without its wrapper
     if kind == "mean":
         return centred
     if kind == "std":

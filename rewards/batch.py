@@ -159,13 +159,19 @@ def _check_trajectories(trajectories: object, b: int) -> np.ndarray:
 
 def _first_violation_s(scores: Scores) -> dict[str, np.ndarray]:
     """Seconds from t0 of each metric's first violation ``(B, G)`` (NaN: none), after the human filter
-    (:meth:`Scores.filtered_first_step`'s rule: no violation where the filter made the sub-score 1)."""
+    (:meth:`Scores.filtered_first_step`'s rule: no violation where the filter made the sub-score 1), in one block for
+    every metric (one where per metric is most of a small batch's bookkeeping)."""
     per_second = round(1.0 / STEP)  # divide by the integer 10 so that step 33 is 3.3 s exactly, not 33 * 0.1
-    steps = scores.filtered_first_step()
-    if not steps:
+    names = list(scores.first_step)
+    if not names:
         return {}
-    block = np.array(list(steps.values()))  # one where for every metric, not one each
-    return dict(zip(steps, np.where(block < 0, np.nan, block / per_second)))
+    steps = np.array([scores.first_step[k] for k in names])
+    filtered = [k in scores.filtered for k in names]
+    if all(filtered):
+        steps = np.where(np.array([scores.filtered[k] for k in names]) >= 1.0, -1, steps)
+    else:  # a name without a filtered sub-score keeps its raw first step (as filtered_first_step does)
+        steps = np.array(list(scores.filtered_first_step().values()))
+    return dict(zip(names, np.where(steps < 0, np.nan, steps / per_second)))
 
 
 @functools.lru_cache(maxsize=64)

@@ -113,6 +113,7 @@ class PreparedScene:
     preset: Preset
     reference_progress: float | None
     human: dict[str, float] | None
+    _human_rows: dict = dataclasses.field(default_factory=dict, init=False, repr=False, compare=False)
 
     @staticmethod
     def build(scene: Scene | SceneIndex, preset: Preset | str = "navsim-v1.1") -> "PreparedScene":
@@ -134,6 +135,15 @@ class PreparedScene:
             raw["ep"] = _normalised_progress(rows.progress[-1:], rows.multiplier[-1:], None, p)
             human = {n: float(v[-1]) for n, v in raw.items()}
         return PreparedScene(index, p, reference, human)
+
+    def human_row(self, names: tuple[str, ...]) -> np.ndarray:
+        """The human row's raw sub-scores ``names`` ``(F,)`` (NaN without a human row), made once per ``names``."""
+        row = self._human_rows.get(names)
+        if row is None:
+            row = np.array([np.nan if self.human is None else self.human[n] for n in names])
+            row.setflags(write=False)
+            self._human_rows[names] = row
+        return row
 
     def _check_preset(self, preset: Preset) -> None:
         """Raise ValueError unless ``preset`` scores rows as this scene's preset does (weights and names may differ)."""
@@ -234,9 +244,9 @@ def score_prepared(
     reference = np.array([[-np.inf if s.reference_progress is None else s.reference_progress] for s in scenes])
     raw["ep"] = _normalised_progress(progress, multiplier, reference, p)
     filtered = dict(raw)
-    names = [n for n in p.filterable if n in raw]
+    names = tuple(n for n in p.filterable if n in raw)
     if names and any(s.human is not None for s in scenes):  # NaN (no human row) is never 0: nothing filtered
-        human = np.array([[[np.nan] if s.human is None else [s.human[n]] for s in scenes] for n in names])  # (F, B, 1)
+        human = np.array([s.human_row(names) for s in scenes]).T[:, :, None]  # (F, B, 1)
         filtered.update(zip(names, np.where(human == 0.0, 1.0, np.array([raw[n] for n in names]))))  # _human_filter's rule
     return Scores(p.name, raw, filtered, first, combine(filtered, p), progress, np.array([r.states for r in rows]))
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import fcl
@@ -198,21 +199,20 @@ class SceneIndex:
         whose box touches a polygon red in that frame, or -1: ``(G,)`` int64, what :meth:`red_light_hits` with
         ``first_only`` sets. The candidates and their separating-axis filter are one compiled call; FCL decides the
         survivors in order, one confirmed hit ending a row."""
-        lights = self.scene.red_lights
         first = np.full(ego_center.shape[0], -1, np.int64)
-        if len(lights.ids) == 0 or ego_center.shape[1] == 0:
+        if len(self.scene.red_lights.ids) == 0 or ego_center.shape[1] == 0:
             return first
         active, reach2 = self._red_light_inputs()
-        frames = np.minimum(np.arange(ego_center.shape[1]), active.shape[0] - 1)
+        frames = _clipped_frames(ego_center.shape[1], active.shape[0])
         length, width = self.ego_size
-        g, s, r = _red_light_survivors(np.ascontiguousarray(ego_center, dtype=np.float64), frames, active,
-                                       self.red_lights.center, reach2, length / 2.0, width / 2.0, *self.red_lights.triangle_lists,
-                                       SEPARATION_MARGIN)
-        if len(g) == 0:
+        survivors = _red_light_survivors(np.ascontiguousarray(ego_center, dtype=np.float64), frames, active,
+                                         self.red_lights.center, reach2, length / 2.0, width / 2.0,
+                                         *self.red_lights.triangle_lists, SEPARATION_MARGIN)
+        if len(survivors) == 0:
             return first
-        boxes = ego_center[g, s]
-        hit = self.red_lights.touches(boxes[:, :2], boxes[:, 2], self.ego_size, r, np.arange(len(g)), g)
-        first[g[hit]] = s[hit]  # at most one hit per row
+        rows, slots, lights = survivors[:, :3].astype(np.int64).T
+        hit = self.red_lights.touches(survivors[:, 3:5], survivors[:, 5], self.ego_size, lights, np.arange(len(rows)), rows)
+        first[rows[hit]] = slots[hit]  # at most one hit per row
         return first
 
     def _red_light_inputs(self) -> tuple[np.ndarray, np.ndarray]:
@@ -237,18 +237,32 @@ def _subset(rings: Ragged, keep: np.ndarray) -> Ragged:
     return Ragged.from_rows([rings[i] for i in np.flatnonzero(keep)])
 
 
+@functools.lru_cache(maxsize=16)
+def _clipped_frames(num_slots: int, num_frames: int) -> np.ndarray:
+    """Slot s reads frame ``min(s, num_frames - 1)`` (read-only, shared)."""
+    frames = np.minimum(np.arange(num_slots), num_frames - 1)
+    frames.setflags(write=False)
+    return frames
+
+
 @njit(cache=True)
 def _red_light_survivors(center, frames, active, light_center, reach2, half_length, half_width, triangles, start, margin):
-    """:func:`_near_red_lights`' candidates ``(g, s, r)`` that the separating-axis test does not rule out (the
-    boxes are the poses ``center`` ``(G, S, 3)``), in the same order."""
+    """:func:`_near_red_lights`' candidates that the separating-axis test does not rule out (the boxes are the poses
+    ``center`` ``(G, S, 3)``), in the same order, as rows (g, s, r, box x, box y, box heading) ``(K, 6)``: one returned
+    array, not six."""
     g, s, r = _near_red_lights(center, frames, active, light_center, reach2)
     count = len(g)
     xy = np.empty((count, 2))
     heading = np.empty(count)
     for k in range(count):
         xy[k, 0], xy[k, 1], heading[k] = center[g[k], s[k], 0], center[g[k], s[k], 1], center[g[k], s[k], 2]
-    keep = _box_may_touch_polygon(xy, heading, half_length, half_width, r, triangles, start, margin)
-    return g[keep], s[keep], r[keep]
+    keep = np.flatnonzero(_box_may_touch_polygon(xy, heading, half_length, half_width, r, triangles, start, margin))
+    out = np.empty((len(keep), 6))
+    for i in range(len(keep)):
+        k = keep[i]
+        out[i, 0], out[i, 1], out[i, 2] = g[k], s[k], r[k]
+        out[i, 3], out[i, 4], out[i, 5] = xy[k, 0], xy[k, 1], heading[k]
+    return out
 
 
 @njit(cache=True)

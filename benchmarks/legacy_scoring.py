@@ -234,7 +234,7 @@ def ego_areas(index, corners, center, intersections: bool, projection: bool) -> 
     flags[1] = ~index.lanes.contains_any(centers, index.scene.map.lanes.on_route).reshape(g, t)
     if intersections:
         flags[2] = index.intersections.contains_any(centers).reshape(g, t)
-    arc_distance = np.stack(index.centerline.project(center[..., :2])) if projection else np.empty((2, 0, 0))
+    arc_distance = np.stack(index.centerline.project(center[..., :2] if projection else center[:, [0, -1], :2]))
     return flags, arc_distance
 
 

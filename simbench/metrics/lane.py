@@ -17,6 +17,8 @@ def raw_progress(rollout: EgoRollout, index: SceneIndex) -> np.ndarray:
     """Progress [m] along the centreline from the first to the last state (box centre), clipped at 0: (G,)."""
     if "centerline_projection" in rollout._lazy:  # LK projected every state already; a point's projection is its own
         arc = rollout.centerline_projection[0]
+    elif "centerline_ends" in rollout._lazy:  # the rollout's build projected the first and last states
+        arc = rollout._lazy["centerline_ends"]
     else:
         arc, _ = index.centerline.project(rollout.center[:, [0, -1], :2])
     return np.maximum(arc[:, -1] - arc[:, 0], 0.0)

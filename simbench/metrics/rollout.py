@@ -82,13 +82,15 @@ class EgoRollout:
         if geometry is None:
             geometry = box_geometry(states, index.scene.ego.vehicle)
         center, corners, speed, c, s = geometry
-        projection = projection and len(index.centerline.polyline) >= 2  # else the property's own special case
-        flags, arc_distance = ego_areas(index, corners, center, intersections, projection)
+        line_ok = len(index.centerline.polyline) >= 2  # else the property's and raw_progress' own special case
+        flags, arc_distance = ego_areas(index, corners, center, intersections, projection and line_ok)
         lazy = {}
         if intersections:
             lazy["center_in_intersection"] = flags[2]
-        if projection:
+        if projection and line_ok:
             lazy["centerline_projection"] = (arc_distance[0], arc_distance[1])
+        elif line_ok:
+            lazy["centerline_ends"] = arc_distance[0]  # (G, 2): arc length at the first and the last state
         return EgoRollout(
             states=states,
             index=index,
@@ -106,8 +108,9 @@ class EgoRollout:
 def ego_areas(index: SceneIndex, corners: np.ndarray, center: np.ndarray, intersections: bool, projection: bool
               ) -> tuple[np.ndarray, np.ndarray]:
     """Per state ``(G, T)``: flags ``(3, G, T)`` (a corner off the drivable area; the centre in no on-route lane; the
-    centre in an intersection, where ``intersections``, else False) and, where ``projection``, the centres' arc
-    length and distance on the centreline ``(2, G, T)`` (else empty). One compiled call: as one call per query, the
+    centre in an intersection, where ``intersections``, else False) and the centres' arc length and distance on the
+    centreline ``(2, G, T)``, or, without ``projection``, those of each row's first and last state ``(2, G, 2)`` (EP's
+    raw progress). One compiled call: as one call per query, the
     wrappers and the boxing of each returned array cost more than the queries for small groups."""
     line = index.centerline
     nx, ny = line.shape
@@ -141,12 +144,18 @@ def _ego_areas(corners, center, drivable, lanes, in_intersections, intersections
         for g in range(g_count):
             for t in range(t_count):
                 flags[2, g, t] = held[g * t_count + t]
-    arc_distance = np.empty((2, g_count, t_count) if projection else (2, 0, 0))
     if projection:
-        arc, distance = _project(centres, *line)
+        points = centres
+    else:
+        points = np.empty((2 * g_count, 2))
         for g in range(g_count):
-            for t in range(t_count):
-                arc_distance[0, g, t], arc_distance[1, g, t] = arc[g * t_count + t], distance[g * t_count + t]
+            for end in range(2):
+                t = end * (t_count - 1)
+                points[2 * g + end, 0], points[2 * g + end, 1] = center[g, t, 0], center[g, t, 1]
+    arc, distance = _project(points, *line)
+    arc_distance = np.empty((2, g_count, len(points) // g_count if g_count else 0))
+    arc_distance[0] = arc.reshape(arc_distance.shape[1:])
+    arc_distance[1] = distance.reshape(arc_distance.shape[1:])
     return flags, arc_distance
 
 

@@ -166,20 +166,25 @@ def _inside(x, y, triangles, edges, boundary, t):
 def _contains_any(points, mask, cell_inside, origin, cell, nx, ny, cell_start, cell_triangles, triangles, edges, boundary,
                   owner):
     out = np.zeros(len(points), np.bool_)
+    rastered = len(cell_inside) > 1
     for p in range(len(points)):
-        c = _cell_of(points[p, 0], points[p, 1], origin, cell, nx, ny)
+        x, y = points[p, 0], points[p, 1]
+        if rastered:  # the raster's half-size cells cover the grid exactly: off the one is off the other
+            half = _cell_of(x, y, origin, cell / 2.0, 2 * nx, 2 * ny)
+            if half < 0:
+                continue
+            holder = cell_inside[half]
+            if holder >= 0:  # inside that polygon only
+                out[p] = mask[holder]
+                continue
+            if holder == HELD_BY_NONE:
+                continue
+        c = _cell_of(x, y, origin, cell, nx, ny)
         if c < 0:
-            continue
-        holder = UNKNOWN if len(cell_inside) == 1 else cell_inside[_cell_of(points[p, 0], points[p, 1], origin, cell / 2.0,
-                                                                             2 * nx, 2 * ny)]
-        if holder >= 0 and mask[holder]:
-            out[p] = True
-            continue
-        if holder == HELD_BY_NONE:
             continue
         for k in range(cell_start[c], cell_start[c + 1]):
             t = cell_triangles[k]
-            if mask[owner[t]] and _inside(points[p, 0], points[p, 1], triangles, edges, boundary, t):
+            if mask[owner[t]] and _inside(x, y, triangles, edges, boundary, t):
                 out[p] = True
                 break
     return out

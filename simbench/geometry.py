@@ -133,7 +133,7 @@ def polyline_project(points: np.ndarray, polyline: np.ndarray) -> tuple[np.ndarr
 BRUTE_FORCE_PAIRS = 20_000  # below this many point-segment pairs, polyline_project needs no index
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _project_all(points, line, cum):
     """:func:`_project` examining every segment: the first of the nearest (numpy's argmin over the pairs)."""
     arc = np.empty(len(points))
@@ -212,7 +212,7 @@ class PolylineIndex:
         return arc.reshape(points.shape[:-1]), dist.reshape(points.shape[:-1])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _bucket_segments(line, origin, cell, nx, ny):
     """CSR lists of the segments whose bounding box touches each cell (cell id = ix * ny + iy)."""
     s_count = len(line) - 1
@@ -252,7 +252,7 @@ def _pair(px, py, line, i):
     return ex * ex + ey * ey, u
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _scan_cell(px, py, line, cell_start, cell_segments, c, best, best_d2, best_u):
     for k in range(cell_start[c], cell_start[c + 1]):
         i = cell_segments[k]
@@ -262,7 +262,7 @@ def _scan_cell(px, py, line, cell_start, cell_segments, c, best, best_d2, best_u
     return best, best_d2, best_u
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _project(points, line, cum, origin, cell, nx, ny, cell_start, cell_segments):
     n = len(points)
     arc = np.empty(n)

@@ -123,7 +123,7 @@ def _wrap(angle):
     return wrapped - 2.0 * math.pi if wrapped >= math.pi else wrapped
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _resample(local, first, origin, c, s, lower, frac):
     """The loop form of: knots = [first, to_world(local)], headings unwrapped along each row, then interpolated
     at (lower, frac) and wrapped; each element is computed with the same operations, in the same order, as the

@@ -76,7 +76,7 @@ def _as(a, dtype, shape: tuple[int, ...]) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=dtype).reshape(shape)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def agent_boxes(agent_center, agent_valid):
     """Per agent, (min x, min y, max x, max y) of its centres ``(S, N, 2)`` over the slots where it is valid
     ``(S, N)``: ``(N, 4)``, (inf, inf, -inf, -inf) for an agent valid in none."""
@@ -92,7 +92,7 @@ def agent_boxes(agent_center, agent_valid):
     return box
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _candidate_pairs(ego_center, ego_cos, ego_sin, ego_hl, ego_hw, agent_center, agent_cos, agent_sin, agent_half, agent_valid,
                      agent_box, margin):
     g_count, s_count = ego_cos.shape

@@ -183,7 +183,7 @@ class PolygonCollider:
         return result
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _box_may_touch_polygon(center, heading, half_length, half_width, polygon, triangles, start, margin):
     """Per box k, False when each triangle of ``polygon[k]`` is separated from it by more than ``margin`` along
     one of the five axes (the box's two, the triangle's three edge normals); True otherwise."""

@@ -38,7 +38,7 @@ class MetricResult:
         return MetricResult(*_first_flags(np.ascontiguousarray(violated, dtype=np.bool_), float(fail_value)))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _first_flags(violated, fail_value):
     """One pass instead of numpy's any, argmax and two wheres (the per-call cost of a small group's metrics)."""
     value = np.ones(violated.shape[0])

@@ -94,7 +94,7 @@ def _classify(g, t, n, speed, states, center, c_ego, s_ego, corners, non_drivabl
     return at_fault, lateral, penalty, ego_xy, ego_cos, ego_sin
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _contacts(center, c_ego, s_ego, ego_hl, ego_hw, agents, agent_half, margin, speed, states, corners, non_drivable, static,
               first_speed, agent_center, c_agent, s_agent, length, width, stopped_speed, behind_angle):
     """The broad-phase candidates of the ego boxes (state t reads agent frame t; ``agents``: what
@@ -162,7 +162,7 @@ def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_o
     return MetricResult(value, first)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _speculative(num_proposals, lanes, *args):
     """:func:`_contacts` and the sweep's speculative walk in one compiled call (:func:`speculative_probes`), the lane
     test of the lateral contacts asked in the same call once the walk needs it: the value, first step and FCL probes."""

@@ -113,7 +113,7 @@ def _filter(x, ops, first, last, f, j):
     return np.rint(acc * 1e8) / 1e8  # np.round(., 8): scale by 10**8, round half to even, unscale
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _comfort_bounds(states, center, rear_to_center, ops, first, last):
     g_count, n = states.shape[0], states.shape[1]
     out = np.empty((g_count, 6, n), np.bool_)
@@ -192,7 +192,7 @@ def comfort(states: np.ndarray, rear_to_center: float, windows: ComfortWindows =
     return MetricResult(*_first_out_of_bounds(comfort_bounds(states, windows, rear_to_center), 0))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _first_out_of_bounds(within, offset):
     """Per row of ``within`` ``(G, 6, T)``: 1 if every signal is within its bound at every state, else 0, and the
     first state where one is not, counted from state ``offset`` and clipped at 0 (-1: none). One pass instead of

@@ -81,7 +81,7 @@ def sweep_contacts(
 _NO_FLAGS = np.zeros(0, np.bool_)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def speculative_probes(num_proposals, g, agent, step, frame, ego_xy, ego_cos, ego_sin, infraction, penalty, undecided,
                        decided):
     """:func:`sweep_contacts`' speculative walk, for a compiled caller: the value ``(G,)``, the first step ``(G,)``, the
@@ -103,7 +103,7 @@ def speculative_probes(num_proposals, g, agent, step, frame, ego_xy, ego_cos, eg
     return value, first, probes, needs_decide
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def area_tests(g, t, undecided, corners, rear_axle, lanes, intersections, with_intersections):
     """The map-area tests of the ``undecided`` candidates ``(K,)`` at states (g, t), all at once, for a compiled caller:
     the box corners ``corners`` ``(G, T, 4, 2)`` in more than one lane (``lanes``: :meth:`PolygonIndex.query_inputs`),
@@ -135,7 +135,7 @@ def all_touch(index: SceneIndex, probes: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _speculative_walk(num_proposals, g, agent, step, infraction, penalty, undecided, decided):
     """:func:`_walk` with every candidate it reaches taken as a confirmed contact: the value ``(G,)``, the first
     step ``(G,)``, the candidates reached in order, and whether it stopped at one whose infraction needs the area tests

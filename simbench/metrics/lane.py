@@ -34,7 +34,7 @@ def lane_keeping(rollout: EgoRollout, index: SceneIndex) -> MetricResult:
     return MetricResult(value, first)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lane_keeping(distance, skipped, limit, steps):
     """Per row: the run of off-centre steps since the last on-centre one (skipped steps neither count nor reset);
     the value is 0 from the first step where the run reaches ``steps``, with that step as the first violation."""

@@ -33,7 +33,7 @@ def driving_direction_compliance(rollout: EgoRollout, skip_intersections: bool) 
     return MetricResult(value, first)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _driving_direction(center, oncoming, in_intersection, skip_intersections, horizon, compliant, violation):
     """Per row: the largest sum of counted step lengths over a window of ``horizon + 1`` states (prefix sums
     over the row, as numpy's cumsum adds them), its value, and the first window reaching ``compliant``."""

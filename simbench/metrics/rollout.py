@@ -122,7 +122,7 @@ def ego_areas(index: SceneIndex, corners: np.ndarray, center: np.ndarray, inters
     )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _ego_areas(corners, center, drivable, lanes, in_intersections, intersections, projection, line):
     g_count, t_count = center.shape[0], center.shape[1]
     flags = np.zeros((3, g_count, t_count), np.bool_)
@@ -170,7 +170,7 @@ def box_geometry(states: np.ndarray, vehicle: VehicleParameters) -> tuple[np.nda
     return center.reshape(shape + (3,)), corners.reshape(shape + (4, 2)), speed.reshape(shape), c.reshape(shape), s.reshape(shape)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _box_geometry(states, c, s, rear_to_center, half_length, half_width):
     """Box-centre poses ``(G, T, 3)``, corners ``(G, T, 4, 2)`` (FL, RL, RR, FR) and speeds ``(G, T)``, with the
     operations of ``rear_axle_to_center``, ``box_corners`` and ``np.hypot`` in the same order (bit-identical)."""

@@ -54,7 +54,7 @@ def time_to_collision(
     return MetricResult(value, first)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _speculative(num_proposals, corners, lanes, intersections, *args):
     """:func:`_contacts` and the sweep's speculative walk in one compiled call (:func:`speculative_probes`), the area
     tests of the side contacts asked in the same call once the walk needs them: the value, first step and FCL probes."""
@@ -69,7 +69,7 @@ def _speculative(num_proposals, corners, lanes, intersections, *args):
     return value, first, probes
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _contacts(center, speed, c, s, states, non_drivable, times, offsets, frames, step, ego_hl, ego_hw, agents, agent_half,
               agent_center, margin, stopped_speed, ahead_angle, behind_angle):
     """The shifted ego boxes, their broad-phase candidates and :func:`_classify`'s classification in one compiled call
@@ -128,7 +128,7 @@ def _slots(evaluated: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _shifted_boxes(center, speed, c, s, times, offsets, step):
     """Per slot, the box centre moved ``speed * offset * step`` along the heading ``(G, S, 2)``, its heading
     ``(G, S)``, the speed ``(G, S)`` and the heading's cos and sin ``(G, S)``: the numpy formulation's

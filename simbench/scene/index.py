@@ -245,7 +245,7 @@ def _clipped_frames(num_slots: int, num_frames: int) -> np.ndarray:
     return frames
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _red_light_survivors(center, frames, active, light_center, reach2, half_length, half_width, triangles, start, margin):
     """:func:`_near_red_lights`' candidates that the separating-axis test does not rule out (the boxes are the poses
     ``center`` ``(G, S, 3)``), in the same order, as rows (g, s, r, box x, box y, box heading) ``(K, 6)``: one returned
@@ -265,7 +265,7 @@ def _red_light_survivors(center, frames, active, light_center, reach2, half_leng
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _near_red_lights(center, frames, active, light_center, reach2):
     """``(g, s, r)`` where light r is red in frame ``frames[s]`` and ego box (g, s)'s centre ``center`` (G, S, 2)
     is within ``sqrt(reach2[r])`` of the light's centre: the candidates of the exact test."""

@@ -162,7 +162,7 @@ def _inside(x, y, triangles, edges, boundary, t):
     return on_lines < 2
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _contains_any(points, mask, cell_inside, origin, cell, nx, ny, cell_start, cell_triangles, triangles, edges, boundary,
                   owner):
     out = np.zeros(len(points), np.bool_)
@@ -190,7 +190,7 @@ def _contains_any(points, mask, cell_inside, origin, cell, nx, ny, cell_start, c
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def contains_any_compiled(points, inputs):
     """:meth:`PolygonIndex.contains_any` for a compiled caller: ``inputs`` is :meth:`PolygonIndex.query_inputs`."""
     if len(inputs[7]) == 0 or len(points) == 0:  # no triangles
@@ -198,7 +198,7 @@ def contains_any_compiled(points, inputs):
     return _contains_any(points, *inputs)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def straddles_compiled(quads, inputs):
     """:meth:`PolygonIndex.straddles` for a compiled caller (``inputs``: :meth:`PolygonIndex.query_inputs`)."""
     if len(inputs[7]) == 0 or len(quads) == 0:
@@ -206,7 +206,7 @@ def straddles_compiled(quads, inputs):
     return _straddles(quads, *inputs[1:])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _contains_pairs(points, origin, cell, nx, ny, cell_start, cell_triangles, triangles, edges, boundary, owner):
     point_out = []
     polygon_out = []
@@ -233,7 +233,7 @@ def _contains_pairs(points, origin, cell, nx, ny, cell_start, cell_triangles, tr
     return np.array(point_out, np.int64), np.array(polygon_out, np.int64)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _straddles(quads, cell_inside, origin, cell, nx, ny, cell_start, cell_triangles, triangles, edges, boundary, owner):
     out = np.zeros(len(quads), np.bool_)
     holders = np.empty(64, np.int64)  # (polygon, corner) pairs of one quad, a polygon once per corner
@@ -307,7 +307,7 @@ def _inside_cells(index: PolygonIndex) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _mark_outlines(codes, triangles, boundary, origin, cell, ny, margin):
     """Mark UNKNOWN every ``cell``-metre cell (``ny`` per column) that an outline edge touches or comes within
     ``margin`` of. Any other cell is wholly inside or wholly outside each polygon, so the polygons strictly
@@ -326,7 +326,7 @@ def _mark_outlines(codes, triangles, boundary, origin, cell, ny, margin):
                     codes[ix * ny + iy] = UNKNOWN
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _holders(points, origin, cell, nx, ny, cell_start, cell_triangles, triangles, edges, boundary, owner):
     """Per point, the one polygon strictly holding it, or HELD_BY_NONE, or HELD_BY_SEVERAL."""
     out = np.full(len(points), HELD_BY_NONE, np.int64)
@@ -406,7 +406,7 @@ def _orient(ax, ay, bx, by, cx, cy):
     return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def delaunay_flips(points, faces):
     """Lawson's edge flips of a triangulation ``faces`` ``(F, 3)`` (counter-clockwise) of ``points`` ``(n, 2)``
     towards the constrained Delaunay one: an internal edge is flipped when the opposite vertex lies inside

@@ -26,7 +26,7 @@ def _wrap(angle: float) -> float:
     return wrapped - 2.0 * math.pi if wrapped >= math.pi else wrapped
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def simulate(reference, cos_heading, sin_heading, operator, start, p):
     """States ``(G, T, 11)`` tracking ``reference`` ``(G, T, 3)`` from ``start`` ``(G, 11)``, in one call: the
     displacements projected on the headings (``cos_heading``, ``sin_heading``: ``(G, T-1)``, as
@@ -43,7 +43,7 @@ def simulate(reference, cos_heading, sin_heading, operator, start, p):
     return track(reference, speeds, fit_curvatures(reference, speeds, p), start, p)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def filter_rows(x: np.ndarray, operator: np.ndarray) -> np.ndarray:
     """``x @ operator.T`` for ``x`` (G, M), summed in a fixed order so each row's result is the same
     whatever the batch size (a BLAS matmul changes its summation order with the shape)."""
@@ -58,7 +58,7 @@ def filter_rows(x: np.ndarray, operator: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def fit_curvatures(reference: np.ndarray, speeds: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Curvatures ``(G, M)`` minimising nuPlan's curvature-rate penalised fit, by a tridiagonal solve."""
     g_count, m = speeds.shape
@@ -87,7 +87,7 @@ def fit_curvatures(reference: np.ndarray, speeds: np.ndarray, p: np.ndarray) -> 
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def track(reference: np.ndarray, speeds: np.ndarray, curvatures: np.ndarray, start: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Simulated states ``(G, T, 11)`` tracking ``reference`` ``(G, T, 3)`` from ``start`` ``(G, 11)``."""
     g_count, t_count = reference.shape[0], reference.shape[1]

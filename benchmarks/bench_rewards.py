@@ -8,7 +8,7 @@ Run: ``python benchmarks/bench_rewards.py [--cache DIR] [--quick]``. For B = 8 s
 - 8 representative scenes of ``benchmarks/scenes.py`` (``curved_scene``: a centreline of ~720 points, polygons
   of hundreds to thousands of vertices, 50 agents; one seed each), written to a temporary cache.
 
-Three figures per row, each the best of a few warm turns, each turn the mean of several calls (``interleaved_best``):
+Three figures per row, each the best of 10 warm turns, each turn the mean of about 20 ms of calls (``interleaved_best``):
 
 - ``scorer``: ``RewardScorer.score_batch`` with its LRU warm (the scene prepared, the reference and human
   rows scored, once);
@@ -139,7 +139,7 @@ def main() -> None:
     parser.add_argument("--cache", default="/tmp/cache-smoke", help="a built scene cache (default: %(default)s)")
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run of the benchmark)")
     args = parser.parse_args()
-    repeat = 1 if args.quick else 5
+    repeat = 1 if args.quick else 10
     print(f"B = {B} scenes per call; PreparedScene in simbench: {hasattr(simbench, 'PreparedScene')}")
     if Path(args.cache, "cache.json").exists():
         real = RewardScorer(args.cache)

@@ -209,6 +209,12 @@ def _first_out_of_bounds(within, offset):
     return value, first
 
 
+@njit(cache=True, error_model="numpy")
+def _first_out_of_bounds_of(states, center, rear_to_center, ops, first, last, offset):
+    """:func:`_first_out_of_bounds` of :func:`_comfort_bounds`, in one compiled call (the bounds array stays inside)."""
+    return _first_out_of_bounds(_comfort_bounds(states, center, rear_to_center, ops, first, last), offset)
+
+
 def history_states(history: EgoHistory) -> np.ndarray:
     """The ego's past ``(H, 11)`` as NAVSIM pads HC: 0.1 s samples from -1.5 s up to -0.2 s (-0.1 s is skipped).
 
@@ -268,8 +274,9 @@ def _of_scenes(states: np.ndarray, pasts: list[np.ndarray], rear_to_center: list
         padded[:, :, length:] = states[members]
         for i, b in enumerate(members):
             padded[i, :, :length] = pasts[b]
-        within = comfort_bounds(padded.reshape((-1,) + padded.shape[2:]), windows, offset)
-        v, f = _first_out_of_bounds(within, length)
+        flat = padded.reshape((-1,) + padded.shape[2:])
+        ops, first_tap, last_tap = _banded_operators(flat.shape[1], windows)
+        v, f = _first_out_of_bounds_of(flat, bool(windows.center_acceleration), float(offset), ops, first_tap, last_tap, length)
         value[members], first[members] = v.reshape(len(members), g_count), f.reshape(len(members), g_count)
     return MetricResult(value, first)
 

@@ -12,6 +12,7 @@ overhead for small groups.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -62,10 +63,19 @@ def candidate_pairs(
         _as(agent_trig[0], np.float64, (s_count, n_count)),
         _as(agent_trig[1], np.float64, (s_count, n_count)),
         _as(agent_half, np.float64, (n_count, 2)),
+        _identity_frames(s_count),
         agent_valid,
         agent_boxes(agent_center, agent_valid) if agent_box is None else agent_box,
         SEPARATION_MARGIN,
     )
+
+
+@functools.lru_cache(maxsize=16)
+def _identity_frames(count: int) -> np.ndarray:
+    """Slot s reads row s of the per-slot agent arrays (read-only, shared)."""
+    frames = np.arange(count)
+    frames.setflags(write=False)
+    return frames
 
 
 def _as(a, dtype, shape: tuple[int, ...]) -> np.ndarray:
@@ -93,8 +103,11 @@ def agent_boxes(agent_center, agent_valid):
 
 
 @njit(cache=True, error_model="numpy")
-def _candidate_pairs(ego_center, ego_cos, ego_sin, ego_hl, ego_hw, agent_center, agent_cos, agent_sin, agent_half, agent_valid,
-                     agent_box, margin):
+def _candidate_pairs(ego_center, ego_cos, ego_sin, ego_hl, ego_hw, agent_center, agent_cos, agent_sin, agent_half, slot_frame,
+                     agent_valid, agent_box, margin):
+    """The kernel of :func:`candidate_pairs`. Slot s reads the agents' row ``slot_frame[s]`` of ``agent_center``
+    ``(F, N, 2)``, ``agent_cos`` and ``agent_sin`` ``(F, N)`` (a scene's own per-frame arrays, so that NC's and TTC's
+    slots read the same few kilobytes, not a copy per slot), and ``agent_valid`` ``(S, N)`` per slot."""
     g_count, s_count = ego_cos.shape
     n_count = agent_half.shape[0]
     ego_radius = math.sqrt(ego_hl * ego_hl + ego_hw * ego_hw)
@@ -130,7 +143,8 @@ def _candidate_pairs(ego_center, ego_cos, ego_sin, ego_hl, ego_hw, agent_center,
             n = active[i]
             if not agent_valid[s, n]:
                 continue
-            ax, ay = agent_center[s, n, 0], agent_center[s, n, 1]
+            f = slot_frame[s]
+            ax, ay = agent_center[f, n, 0], agent_center[f, n, 1]
             gx = max(lo_x - ax, 0.0) + max(ax - hi_x, 0.0)
             gy = max(lo_y - ay, 0.0) + max(ay - hi_y, 0.0)
             if gx * gx + gy * gy <= reach[n] * reach[n]:
@@ -143,15 +157,16 @@ def _candidate_pairs(ego_center, ego_cos, ego_sin, ego_hl, ego_hw, agent_center,
             if near_start[s] == near_start[s + 1]:
                 continue
             ex, ey = ego_center[g, s, 0], ego_center[g, s, 1]
+            f = slot_frame[s]
             c, sn = ego_cos[g, s], ego_sin[g, s]
             for k in range(near_start[s], near_start[s + 1]):
                 n = near[k]
-                dx, dy = agent_center[s, n, 0] - ex, agent_center[s, n, 1] - ey
+                dx, dy = agent_center[f, n, 0] - ex, agent_center[f, n, 1] - ey
                 # (2) bounding circles.
                 if dx * dx + dy * dy > reach[n] * reach[n]:
                     continue
                 # (3) separating axes: the ego's two, then the agent's two.
-                ca, sa = agent_cos[s, n], agent_sin[s, n]
+                ca, sa = agent_cos[f, n], agent_sin[f, n]
                 a_hl, a_hw = agent_half[n, 0], agent_half[n, 1]
                 cr, sr = abs(c * ca + sn * sa), abs(sn * ca - c * sa)  # |cos|, |sin| of the relative heading
                 if abs(dx * c + dy * sn) > ego_hl + a_hl * cr + a_hw * sr + margin:

@@ -98,12 +98,12 @@ def _classify(g, t, n, speed, states, center, c_ego, s_ego, corners, non_drivabl
 def _contacts(center, c_ego, s_ego, ego_hl, ego_hw, agents, agent_half, margin, speed, states, corners, non_drivable, static,
               first_speed, agent_center, c_agent, s_agent, length, width, stopped_speed, behind_angle):
     """The broad-phase candidates of the ego boxes (state t reads agent frame t; ``agents``: what
-    :meth:`SceneIndex.agents_at` gives for those frames) and :func:`_classify`'s classification, in one compiled call
+    :meth:`SceneIndex.agent_slots` gives for those frames) and :func:`_classify`'s classification, in one compiled call
     (as separate calls, each one's wrapper cost more than its work for small groups): ``(g, t, n)``, then
     :func:`_classify`'s outputs."""
-    at_center, _, valid, box, agent_cos, agent_sin = agents
-    g, t, n = _candidate_pairs(center, c_ego, s_ego, ego_hl, ego_hw, at_center, agent_cos, agent_sin, agent_half, valid, box,
-                               margin)
+    slot_frame, valid, box = agents
+    g, t, n = _candidate_pairs(center, c_ego, s_ego, ego_hl, ego_hw, agent_center, c_agent, s_agent, agent_half, slot_frame,
+                               valid, box, margin)
     at_fault, lateral, penalty, ego_xy, ego_cos, ego_sin = _classify(
         g, t, n, speed, states, center, c_ego, s_ego, corners, non_drivable, static, first_speed, agent_center, c_agent,
         s_agent, length, width, stopped_speed, behind_angle)
@@ -143,7 +143,7 @@ def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_o
     for the lateral contacts FCL confirms and the sweep reaches."""
     g_count, t_count = rollout.states.shape[:2]
     frames = _all_frames(t_count)
-    agents = index.agents_at(frames, agent_mask(index, drop_initial_overlaps))
+    agents = index.agent_slots(frames, agent_mask(index, drop_initial_overlaps))
     if g_count * t_count * len(index.agent_half) == 0:
         return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
     length, width = index.ego_size

@@ -33,13 +33,13 @@ def time_to_collision(
     """TTC per proposal over states ``0 .. T-1-truncate`` (v1.1: 0; v2.2: 9, its observation ending at 4 s)."""
     g_count, t_count = rollout.states.shape[:2]
     times, offsets, frames = _slots(max(t_count - truncate, 0))
-    agents = index.agents_at(frames, agent_mask(index, drop_initial_overlaps))
+    agents = index.agent_slots(frames, agent_mask(index, drop_initial_overlaps))
     if g_count * len(times) * len(index.agent_half) == 0:
         return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
     length, width = index.ego_size
     args = (rollout.center, rollout.speed, rollout.cos_heading, rollout.sin_heading, rollout.states, rollout.non_drivable,
             times, offsets, frames, STEP, length / 2.0, width / 2.0, agents, index.agent_half, index.scene.agents.center,
-            SEPARATION_MARGIN, STOPPED_SPEED, AHEAD_ANGLE, BEHIND_ANGLE)
+            index.agent_cos, index.agent_sin, SEPARATION_MARGIN, STOPPED_SPEED, AHEAD_ANGLE, BEHIND_ANGLE)
     value, first, probes = _speculative(g_count, rollout.corners, index.lanes.query_inputs(),
                                        index.intersections.query_inputs(), *args)
     if all_touch(index, probes):
@@ -71,14 +71,15 @@ def _speculative(num_proposals, corners, lanes, intersections, *args):
 
 @njit(cache=True, error_model="numpy")
 def _contacts(center, speed, c, s, states, non_drivable, times, offsets, frames, step, ego_hl, ego_hw, agents, agent_half,
-              agent_center, margin, stopped_speed, ahead_angle, behind_angle):
+              agent_center, agent_cos, agent_sin, margin, stopped_speed, ahead_angle, behind_angle):
     """The shifted ego boxes, their broad-phase candidates and :func:`_classify`'s classification in one compiled call
     (as separate calls, each one's wrapper cost more than its work for small groups). ``agents``: what
-    :meth:`SceneIndex.agents_at` gives for the slots' frames."""
+    :meth:`SceneIndex.agent_slots` gives for the slots' frames; ``agent_center`` ``(F, N, 2)``, ``agent_cos`` and
+    ``agent_sin`` ``(F, N)``: the scene's agents per frame."""
     shifted, _, shifted_speed, cos, sin = _shifted_boxes(center, speed, c, s, times, offsets, step)
-    at_center, _, valid, box, agent_cos, agent_sin = agents
-    g, slot, n = _candidate_pairs(shifted, cos, sin, ego_hl, ego_hw, at_center, agent_cos, agent_sin, agent_half, valid, box,
-                                  margin)
+    slot_frame, valid, box = agents
+    g, slot, n = _candidate_pairs(shifted, cos, sin, ego_hl, ego_hw, agent_center, agent_cos, agent_sin, agent_half, slot_frame,
+                                  valid, box, margin)
     return _classify(g, slot, n, shifted_speed, times, frames, shifted, cos, sin, states, non_drivable, agent_center,
                      stopped_speed, ahead_angle, behind_angle)
 

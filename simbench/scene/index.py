@@ -137,6 +137,24 @@ class SceneIndex:
         return candidate_pairs(ego_center, ego_heading, (length / 2, width / 2), center, heading, self.agent_half, valid, box,
                                ego_trig, (cos, sin))
 
+    def agent_slots(self, frames: np.ndarray, agent_mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For slots reading agent frames ``frames`` ``(S,)``: the frame row each reads (clipped to the last frame;
+        ``(S,)`` int64), the agents valid in it ``(S, N)`` (none past the last frame; those of ``agent_mask``) and each
+        agent's box around its valid centres ``(N, 4)``: :meth:`agents_at` without the per-slot copies of the agents'
+        poses (the compiled broad phase reads the scene's own per frame), made once per (frames, agent_mask) and kept."""
+        frames = np.asarray(frames, dtype=np.int64)
+        key = ("slots", frames.tobytes(), None if agent_mask is None else np.asarray(agent_mask, dtype=bool).tobytes())
+        hit = self._frames_memo.get(key)
+        if hit is not None:
+            return hit
+        center, _, valid, box, _, _ = self.agents_at(frames, agent_mask)
+        f = np.ascontiguousarray(np.minimum(frames, self.scene.agents.num_frames - 1))
+        f.setflags(write=False)
+        hit = (f, valid, box)
+        if len(self._frames_memo) < 32:
+            self._frames_memo[key] = hit
+        return hit
+
     def agents_at(self, frames: np.ndarray, agent_mask: np.ndarray | None) -> tuple[np.ndarray, ...]:
         """Agent centres ``(S, N, 2)``, headings ``(S, N)`` and validity ``(S, N)`` in the frame each slot reads,
         each agent's box around its valid centres ``(N, 4)``, and the cos and sin of the headings (read-only,

@@ -197,6 +197,9 @@ class PolylineIndex:
             cell = max(4.0 * float(np.median(seg_len)) if len(seg_len) else 1.0, extent / 512.0, 1e-6)
         shape = tuple(int(v) for v in np.floor((hi - lo) / cell).astype(np.int64) + 1)
         cell_start, cell_segments = _bucket_segments(line, lo, float(cell), shape[0], shape[1])
+        line = line.view()
+        for a in (line, cum, lo, cell_start, cell_segments):  # read-only, whatever the source: one type for the kernels
+            a.setflags(write=False)
         return PolylineIndex(line, cum, lo, float(cell), shape, cell_start, cell_segments)
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -42,6 +42,12 @@ class PolygonIndex:
     #: HELD_BY_NONE / HELD_BY_SEVERAL where that holds for all of it, else UNKNOWN (an outline crosses it)
     _raster_state: list = field(default_factory=lambda: [0, NO_RASTER], init=False, repr=False, compare=False)
 
+    def __post_init__(self) -> None:
+        # Read-only, as a memory-mapped scene's arrays are: the compiled queries see one array type whichever way the
+        # index was made (each type is a compilation of its own).
+        for a in (self.triangles, self.boundary, self.edges, self.polygon, self.origin, self.cell_start, self.cell_triangles):
+            a.setflags(write=False)
+
     @staticmethod
     def build(polygons: Ragged, cell: float = 2.0) -> "PolygonIndex":
         triangles, boundary, owner = triangulate(polygons)
@@ -99,6 +105,9 @@ class PolygonIndex:
         :func:`straddles_compiled`): the polygon mask (all polygons, or ``mask``), the raster (counted as one query, as
         :meth:`contains_any` counts it; never built for an empty index) and the grid."""
         mask = self._all_polygons() if mask is None else np.ascontiguousarray(mask, dtype=bool)
+        if mask.flags.writeable:  # read-only, as _all_polygons' is: one argument type for the compiled callers
+            mask = mask.view()
+            mask.setflags(write=False)
         raster = NO_RASTER if len(self.cell_triangles) == 0 else self._raster()
         return (mask, raster) + self._grid()
 
@@ -110,7 +119,9 @@ class PolygonIndex:
         state = self._raster_state
         queries = state[0] = state[0] + 1  # a count two threads race on may miss one: at worst one builds it twice
         if queries == RASTER_AFTER:
-            state[1] = _inside_cells(self)
+            raster = _inside_cells(self)
+            raster.setflags(write=False)  # read-only as NO_RASTER is: one array type for the compiled queries
+            state[1] = raster
         return state[1]
 
     def _all_polygons(self) -> np.ndarray:

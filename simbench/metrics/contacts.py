@@ -52,28 +52,20 @@ def sweep_contacts(
     candidates it reached. FCL then tests exactly those; if it confirms them all, the walk went as it would have with
     FCL's answers at each step, so its result is exact. Otherwise the walk is redone here with FCL deciding each step.
     """
-    count = len(g)
-    if count == 0:
+    if len(g) == 0:
         return np.ones(num_proposals), np.full(num_proposals, NO_VIOLATION, dtype=np.int64)
     maybe = _NO_FLAGS if undecided is None else undecided
     decided = _NO_FLAGS
-    confirmed: dict[int, bool] = {}
-    fcl_ego = None
     while True:
-        value, first, reached, needs_decide = _speculative_walk(num_proposals, g, agent, step, infraction, penalty, maybe,
-                                                                decided)
-        for k in reached.tolist():
-            hit = confirmed.get(k)
-            if hit is None:
-                fcl_ego = fcl_ego or index.fcl_ego
-                hit = confirmed[k] = _touches(index, fcl_ego, k, agent, frame, ego_xy, ego_cos, ego_sin)
-            if not hit:
-                return _walk(index, num_proposals, g, step, agent, frame, ego_xy, ego_cos, ego_sin, infraction, penalty,
-                             undecided, decide)
+        value, first, probes, needs_decide = speculative_probes(num_proposals, g, agent, step, frame, ego_xy, ego_cos,
+                                                                ego_sin, infraction, penalty, maybe, decided)
+        if not all_touch(index, probes):
+            return _walk(index, num_proposals, g, step, agent, frame, ego_xy, ego_cos, ego_sin, infraction, penalty,
+                         undecided, decide)
         if not needs_decide:
             return value, first
         # one batched area test, not one per contact (each call costs ~10 us)
-        decided = np.zeros(count, np.bool_)
+        decided = np.zeros(len(g), np.bool_)
         asked = np.flatnonzero(undecided)
         decided[asked] = decide(asked)
 
@@ -175,14 +167,6 @@ def _speculative_walk(num_proposals, g, agent, step, infraction, penalty, undeci
                 break
         begin = end
     return value, first, reached[:num_reached], False
-
-
-def _touches(index: SceneIndex, fcl_ego: tuple, k: int, agent, frame, ego_xy, ego_cos, ego_sin) -> bool:
-    """FCL's answer for candidate ``k``: the ego box (``SceneIndex.fcl_ego``) posed as given touches the agent in its
-    frame."""
-    ego, request, (rotation, translation) = fcl_ego
-    _pose(ego, rotation, translation, ego_cos[k], ego_sin[k], ego_xy[k, 0], ego_xy[k, 1])
-    return fcl.collide(ego, index.posed_agent(int(agent[k]), int(frame[k])), request, fcl.CollisionResult()) > 0
 
 
 def _walk(index, num_proposals, g, step, agent, frame, ego_xy, ego_cos, ego_sin, infraction, penalty, undecided, decide):

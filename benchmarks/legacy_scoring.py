@@ -250,6 +250,7 @@ def legacy_path():
         (scene_index, "candidate_pairs", scene_index.candidate_pairs),
         (EgoRollout, "multiple_lanes_at", EgoRollout.multiple_lanes_at),
         (rollout_module, "ego_areas", rollout_module.ego_areas),
+        (rollout_module, "ego_areas_and_state_metrics", rollout_module.ego_areas_and_state_metrics),
         (metrics, "no_at_fault_collision", metrics.no_at_fault_collision),
         (metrics, "time_to_collision", metrics.time_to_collision),
     ]
@@ -260,6 +261,9 @@ def legacy_path():
     scene_index.candidate_pairs = candidate_pairs
     EgoRollout.multiple_lanes_at = multiple_lanes_at
     rollout_module.ego_areas = ego_areas
+    # No state metrics from the build: each metric computes its own, as before the fused call.
+    rollout_module.ego_areas_and_state_metrics = lambda index, corners, center, intersections, projection, *_: (
+        *ego_areas(index, corners, center, intersections, projection), {})
     metrics.no_at_fault_collision, metrics.time_to_collision = no_at_fault_collision, time_to_collision
     try:
         yield

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from simbench.metrics import METRICS, SCENE_BATCH_METRICS, MetricResult, extended_comfort, raw_progress
-from simbench.metrics.rollout import EgoRollout, box_geometry
+from simbench.metrics.rollout import STATE_METRICS, EgoRollout, box_geometry
 from simbench.presets import Preset
 from simbench.presets import preset as get_preset
 from simbench.scene.index import SceneIndex
@@ -315,7 +315,7 @@ def _simulate_groups(indexes: Sequence[SceneIndex], groups: np.ndarray, interval
         by_wheel_base.setdefault(float(index.scene.ego.vehicle.wheel_base), []).append(b)
     for wheel_base, members in by_wheel_base.items():
         tracker = _tracker_for(wheel_base)
-        starts = np.repeat([_start_state(indexes[b].scene.ego) for b in members], g_count, axis=0)  # per row
+        starts = np.repeat([_start_state_of(indexes[b]) for b in members], g_count, axis=0)  # per row
         rows = groups[members].reshape((-1,) + groups.shape[2:])
         world = resample_poses(rows, interval, starts[:, :3], NUM_STATES, tracker.step)
         states = tracker.simulate(world, starts)
@@ -338,6 +338,17 @@ def _start_state(ego) -> np.ndarray:
     return initial_state(ego.pose, ego.velocity[0], ego.acceleration[0], ego.velocity[1], ego.acceleration[1])
 
 
+def _start_state_of(index: SceneIndex) -> np.ndarray:
+    """:func:`_start_state` of the index's scene, made once per index and kept (read-only)."""
+    memo = index._frames_memo
+    start = memo.get("start_state")
+    if start is None:
+        start = _start_state(index.scene.ego)
+        start.setflags(write=False)
+        memo["start_state"] = start
+    return start
+
+
 def _score_rows(
     index: SceneIndex, p: Preset, states: np.ndarray, names: tuple[str, ...], given: dict[str, MetricResult] | None = None,
     geometry: tuple | None = None,
@@ -346,12 +357,19 @@ def _score_rows(
     there), raw progress and the multiplier. ``geometry``: the rollout's box geometry, where the caller has it."""
     lk = "lk" in names
     rollout = EgoRollout.build(states, index, geometry, intersections=lk or (p.ddc_skip_intersections and "ddc" in names),
-                               projection=lk)
+                               projection=lk, state_metrics=_state_metrics(names),
+                               ddc_skip_intersections=p.ddc_skip_intersections)
     given = given or {}
     results = {n: given[n] if n in given else METRICS[n](rollout, index, p) for n in names if n in METRICS}
     raw = {n: r.value for n, r in results.items()}
     multiplier = _product([raw[n] for n in p.multipliers])
     return _Rows(raw, {n: r.first_step for n, r in results.items()}, raw_progress(rollout, index), multiplier, states)
+
+
+@functools.lru_cache(maxsize=64)
+def _state_metrics(names: tuple[str, ...]) -> frozenset[str]:
+    """Those of ``names`` that :meth:`EgoRollout.build` computes in its own compiled call."""
+    return frozenset(names) & STATE_METRICS
 
 
 @functools.lru_cache(maxsize=8)

@@ -125,3 +125,40 @@ def test_ego_areas_in_one_call_match_one_query_each():
         assert np.array_equal(fused.center_in_intersection, r.center_in_intersection)
         assert np.array_equal(np.stack(fused.centerline_projection), np.stack(r.centerline_projection))
     assert seen.all()  # every flag both set and clear somewhere
+
+
+def test_state_metrics_computed_in_the_build_match_each_metric_alone():
+    # EgoRollout.build's state_metrics (DAC, DDC with and without the intersection skip, LK, TLC's candidates in the
+    # rollout's own compiled call) against each metric computing its own answer from a rollout built without them.
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from scenes import curved_scene, road_plans
+
+    from simbench.metrics import METRICS
+    from simbench.metrics.rollout import STATE_METRICS
+    from simbench.presets import preset
+
+    cases = [(_busy_scene(), Trajectory(_plans()))]
+    for seed in range(4):
+        scene = curved_scene(num_agents=10, seed=seed)
+        cases.append((scene, road_plans(scene, 24, seed=seed)))
+    failed = dict.fromkeys(STATE_METRICS, 0)
+    for scene, plans in cases:
+        index = SceneIndex.build(scene)
+        states = _simulate(index, [plans])
+        for p in (preset("navsim-v1.1"), preset("navsim-v2.2")):
+            names = frozenset(p.metric_names) & STATE_METRICS
+            lk = "lk" in p.metric_names
+            kwargs = dict(intersections=lk or p.ddc_skip_intersections, projection=lk)
+            alone = EgoRollout.build(states, index, **kwargs)
+            fused = EgoRollout.build(states, index, **kwargs, state_metrics=names,
+                                     ddc_skip_intersections=p.ddc_skip_intersections)
+            assert "dac" in fused._lazy and ("ddc", p.ddc_skip_intersections) in fused._lazy
+            assert ("lk" in fused._lazy) == lk
+            for name in names:
+                want, got = METRICS[name](alone, index, p), METRICS[name](fused, index, p)
+                assert np.array_equal(got.value, want.value) and np.array_equal(got.first_step, want.first_step), name
+                failed[name] += int((want.value < 1).sum())
+    assert all(failed.values()), failed  # every metric fails some plan: the comparisons are not all of ones

@@ -114,6 +114,7 @@ def _candidate_pairs(ego_center, ego_cos, ego_sin, ego_hl, ego_hw, agent_center,
     reach = np.empty(n_count)
     for n in range(n_count):
         reach[n] = ego_radius + math.sqrt(agent_half[n, 0] ** 2 + agent_half[n, 1] ** 2) + margin
+    reach2 = reach * reach
     # (0) the agents that come within reach of the box around every ego centre.
     lo_x = hi_x = ego_center[0, 0, 0]
     lo_y = hi_y = ego_center[0, 0, 1]
@@ -139,17 +140,16 @@ def _candidate_pairs(ego_center, ego_cos, ego_sin, ego_hl, ego_hw, agent_center,
         for g in range(1, g_count):
             lo_x, hi_x = min(lo_x, ego_center[g, s, 0]), max(hi_x, ego_center[g, s, 0])
             lo_y, hi_y = min(lo_y, ego_center[g, s, 1]), max(hi_y, ego_center[g, s, 1])
+        f = slot_frame[s]
         for i in range(num_active):
             n = active[i]
-            if not agent_valid[s, n]:
-                continue
-            f = slot_frame[s]
             ax, ay = agent_center[f, n, 0], agent_center[f, n, 1]
             gx = max(lo_x - ax, 0.0) + max(ax - hi_x, 0.0)
             gy = max(lo_y - ay, 0.0) + max(ay - hi_y, 0.0)
-            if gx * gx + gy * gy <= reach[n] * reach[n]:
-                near[count] = n
-                count += 1
+            # Written always, kept by the count: without the branch (taken about one time in ten, unpredictably)
+            # this loop, most of a small group's broad phase, takes about 0.6 of the time.
+            near[count] = n
+            count += (gx * gx + gy * gy <= reach2[n]) & agent_valid[s, n]
         near_start[s + 1] = count
     out_g, out_s, out_n = [], [], []
     for g in range(g_count):
@@ -163,7 +163,7 @@ def _candidate_pairs(ego_center, ego_cos, ego_sin, ego_hl, ego_hw, agent_center,
                 n = near[k]
                 dx, dy = agent_center[f, n, 0] - ex, agent_center[f, n, 1] - ey
                 # (2) bounding circles.
-                if dx * dx + dy * dy > reach[n] * reach[n]:
+                if dx * dx + dy * dy > reach2[n]:
                     continue
                 # (3) separating axes: the ego's two, then the agent's two.
                 ca, sa = agent_cos[f, n], agent_sin[f, n]

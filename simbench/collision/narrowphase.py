@@ -183,6 +183,27 @@ class PolygonCollider:
         return result
 
 
+    def first_touch_of_rows(self, survivors: np.ndarray, size: tuple[float, float], first: np.ndarray) -> None:
+        """For survivors ``(K, 6)`` of a separating-axis filter, rows (row, slot, polygon, box x, box y, box heading)
+        sorted by row: set ``first[row]`` to the slot of the row's first pair FCL confirms (the rest of the row is
+        not tested). :meth:`touches` for this one layout, with a tenth of its per-call work: TLC meets it on every
+        call that passes a red light."""
+        cos, sin = np.cos(survivors[:, 5]).tolist(), np.sin(survivors[:, 5]).tolist()  # as rotations() has them
+        box = self._boxes._object(0, float(size[0]), float(size[1]))
+        rotation, translation = self._boxes.pose_buffers
+        request, models = self._request, self._models
+        done = -1.0
+        for (row, slot, polygon, x, y, _), c, s in zip(survivors.tolist(), cos, sin):
+            model = models[int(polygon)]
+            if row == done or model is None:
+                continue
+            rotation[0, 0], rotation[0, 1], rotation[1, 0], rotation[1, 1] = c, -s, s, c
+            translation[0], translation[1] = x, y
+            box.setRotation(rotation)
+            box.setTranslation(translation)
+            if fcl.collide(box, model, request, fcl.CollisionResult()) > 0:
+                first[int(row)], done = int(slot), row
+
 @njit(cache=True, error_model="numpy")
 def _box_may_touch_polygon(center, heading, half_length, half_width, polygon, triangles, start, margin):
     """Per box k, False when each triangle of ``polygon[k]`` is separated from it by more than ``margin`` along

@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
-from simbench.metrics.base import NO_VIOLATION, MetricResult
+from simbench.metrics.base import MetricResult
 from simbench.metrics.rollout import EgoRollout
+from simbench.metrics.statewise import LANE_KEEPING_LIMIT, LANE_KEEPING_STEPS
+from simbench.metrics.statewise import lane_keeping as _lane_keeping
 from simbench.scene.index import SceneIndex
 
-LANE_KEEPING_LIMIT = 0.5  # [m]
-LANE_KEEPING_STEPS = 20  # consecutive steps (2 s at 0.1 s)
+__all__ = ["LANE_KEEPING_LIMIT", "LANE_KEEPING_STEPS", "lane_keeping", "raw_progress"]
 
 
 def raw_progress(rollout: EgoRollout, index: SceneIndex) -> np.ndarray:
@@ -29,29 +29,9 @@ def lane_keeping(rollout: EgoRollout, index: SceneIndex) -> MetricResult:
 
     Steps with the centre in an intersection are skipped without resetting the count, as NAVSIM does.
     """
+    hit = rollout._lazy.get("lk")  # computed in the rollout's build
+    if hit is not None:
+        return hit
     _, distance = rollout.centerline_projection
     value, first = _lane_keeping(distance, rollout.center_in_intersection, LANE_KEEPING_LIMIT, LANE_KEEPING_STEPS)
     return MetricResult(value, first)
-
-
-@njit(cache=True, error_model="numpy")
-def _lane_keeping(distance, skipped, limit, steps):
-    """Per row: the run of off-centre steps since the last on-centre one (skipped steps neither count nor reset);
-    the value is 0 from the first step where the run reaches ``steps``, with that step as the first violation."""
-    g_count, t_count = distance.shape
-    value = np.ones(g_count)
-    first = np.full(g_count, NO_VIOLATION, np.int64)
-    for g in range(g_count):
-        run = 0
-        for t in range(t_count):
-            if skipped[g, t]:
-                pass
-            elif distance[g, t] > limit:
-                run += 1
-            elif distance[g, t] <= limit:
-                run = 0
-            if run >= steps:
-                value[g] = 0.0
-                first[g] = t
-                break
-    return value, first

@@ -15,9 +15,23 @@ import numpy as np
 from numba import njit
 
 from simbench.geometry import _project
-from simbench.scene.index import SceneIndex
+from simbench.metrics.base import MetricResult
+from simbench.metrics.statewise import (
+    DDC_COMPLIANT,
+    DDC_HORIZON,
+    DDC_VIOLATION,
+    LANE_KEEPING_LIMIT,
+    LANE_KEEPING_STEPS,
+    _first_flags,
+    driving_direction,
+    lane_keeping,
+)
+from simbench.scene.index import SceneIndex, _red_light_survivors
 from simbench.scene.polygon_index import contains_any_compiled
 from simbench.states import StateIndex, VehicleParameters
+
+#: The metrics :meth:`EgoRollout.build` can compute in its compiled call (``state_metrics``).
+STATE_METRICS = frozenset({"dac", "ddc", "lk", "tlc"})
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,19 +86,29 @@ class EgoRollout:
     @staticmethod
     def build(
         states: np.ndarray, index: SceneIndex, geometry: tuple[np.ndarray, ...] | None = None, intersections: bool = False,
-        projection: bool = False,
+        projection: bool = False, state_metrics: frozenset[str] = frozenset(), ddc_skip_intersections: bool = False,
     ) -> "EgoRollout":
         """The rollout of ``states`` ``(G, T, 11)`` in ``index``'s scene; ``geometry``: its :func:`box_geometry`, where
         the caller has it (computed for many scenes at once). ``intersections`` and ``projection``: compute
         :attr:`center_in_intersection` and :attr:`centerline_projection` now, in the same compiled call as the map
-        tests every rollout needs (what a preset's metrics will read; otherwise each is computed on first use)."""
+        tests every rollout needs (what a preset's metrics will read; otherwise each is computed on first use).
+
+        ``state_metrics``: those of ``dac``, ``ddc`` (with ``ddc_skip_intersections``), ``lk`` and ``tlc`` to
+        compute in that call too, from the flags it has just made (TLC: its candidates; FCL decides them later). Each
+        metric function reads its answer from the rollout; they are what it would compute itself, bit for bit. As one
+        call each, their wrappers cost more than their work for small groups."""
         states = np.ascontiguousarray(states, dtype=np.float64)
         if geometry is None:
             geometry = box_geometry(states, index.scene.ego.vehicle)
         center, corners, speed, c, s = geometry
         line_ok = len(index.centerline.polyline) >= 2  # else the property's and raw_progress' own special case
-        flags, arc_distance = ego_areas(index, corners, center, intersections, projection and line_ok)
         lazy = {}
+        if state_metrics:
+            flags, arc_distance, done = ego_areas_and_state_metrics(
+                index, corners, center, intersections, projection and line_ok, state_metrics, ddc_skip_intersections)
+            lazy.update(done)
+        else:
+            flags, arc_distance = ego_areas(index, corners, center, intersections, projection and line_ok)
         if intersections:
             lazy["center_in_intersection"] = flags[2]
         if projection and line_ok:
@@ -120,6 +144,61 @@ def ego_areas(index: SceneIndex, corners: np.ndarray, center: np.ndarray, inters
         index.intersections.query_inputs() if intersections else index.drivable.query_inputs(), projection,
         (line.polyline, line.cum, line.origin, line.cell, nx, ny, line.cell_start, line.cell_segments),
     )
+
+
+def ego_areas_and_state_metrics(
+    index: SceneIndex, corners: np.ndarray, center: np.ndarray, intersections: bool, projection: bool,
+    names: frozenset[str], ddc_skip_intersections: bool,
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """:func:`ego_areas` and, in the same compiled call, the state metrics ``names`` can take from its flags (see
+    :meth:`EgoRollout.build`): the flags, the arc lengths and distances, and the answers as the rollout keeps them
+    (``dac``, ``("ddc", skip)`` and ``lk`` as MetricResults; ``red_light_survivors``, TLC's candidates)."""
+    dac = "dac" in names
+    ddc = "ddc" in names and (intersections or not ddc_skip_intersections)  # skipping reads the intersection flags
+    lk = "lk" in names and intersections and projection
+    tlc = "tlc" in names and len(index.scene.red_lights.ids) > 0 and center.shape[1] > 0
+    line = index.centerline
+    nx, ny = line.shape
+    flags, arc_distance, value, first, survivors = _ego_areas_and_state_metrics(
+        np.ascontiguousarray(corners), np.ascontiguousarray(center), index.drivable.query_inputs(),
+        index.lanes.query_inputs(index.scene.map.lanes.on_route), intersections,
+        index.intersections.query_inputs() if intersections else index.drivable.query_inputs(), projection,
+        (line.polyline, line.cum, line.origin, line.cell, nx, ny, line.cell_start, line.cell_segments),
+        (dac, ddc, lk, tlc), bool(ddc_skip_intersections), index.red_light_survivor_inputs(center.shape[1]),
+    )
+    done: dict = {}
+    if dac:
+        done["dac"] = MetricResult(value[0], first[0])
+    if ddc:
+        done[("ddc", bool(ddc_skip_intersections))] = MetricResult(value[1], first[1])
+    if lk:
+        done["lk"] = MetricResult(value[2], first[2])
+    if tlc:
+        done["red_light_survivors"] = survivors
+    return flags, arc_distance, done
+
+
+@njit(cache=True, error_model="numpy")
+def _ego_areas_and_state_metrics(corners, center, drivable, lanes, in_intersections, intersections, projection, line,
+                                 wanted, ddc_skip_intersections, red_lights):
+    """:func:`_ego_areas`, then DAC, DDC and LK on its flags (rows 0, 1, 2 of value and first ``(3, G)``, where
+    ``wanted``) and TLC's candidates (``wanted[3]``; else none): one compiled call."""
+    flags, arc_distance = _ego_areas(corners, center, drivable, lanes, in_intersections, intersections, projection, line)
+    g_count = center.shape[0]
+    value = np.ones((3, g_count))
+    first = np.full((3, g_count), -1, np.int64)
+    if wanted[0]:
+        value[0], first[0] = _first_flags(flags[0], 0.0)
+    if wanted[1]:
+        value[1], first[1] = driving_direction(center, flags[1], flags[2], ddc_skip_intersections, DDC_HORIZON,
+                                               DDC_COMPLIANT, DDC_VIOLATION)
+    if wanted[2]:
+        value[2], first[2] = lane_keeping(arc_distance[1], flags[2], LANE_KEEPING_LIMIT, LANE_KEEPING_STEPS)
+    if wanted[3]:
+        survivors = _red_light_survivors(center, *red_lights)
+    else:
+        survivors = np.zeros((0, 6))
+    return flags, arc_distance, value, first, survivors
 
 
 @njit(cache=True, error_model="numpy")

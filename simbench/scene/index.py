@@ -212,26 +212,35 @@ class SceneIndex:
         out[g[hit], s[hit]] = True
         return out
 
-    def first_red_light_slots(self, ego_center: np.ndarray) -> np.ndarray:
+    def first_red_light_slots(self, ego_center: np.ndarray, survivors: np.ndarray | None = None) -> np.ndarray:
         """Per row of ego boxes ``ego_center`` ``(G, S, 3)`` (box-centre poses; slot s reads frame s), the first slot
         whose box touches a polygon red in that frame, or -1: ``(G,)`` int64, what :meth:`red_light_hits` with
-        ``first_only`` sets. The candidates and their separating-axis filter are one compiled call; FCL decides the
+        ``first_only`` sets. The candidates and their separating-axis filter are one compiled call (``survivors``:
+        its answer, where the caller's own compiled call made it, :meth:`red_light_survivor_inputs`); FCL decides the
         survivors in order, one confirmed hit ending a row."""
         first = np.full(ego_center.shape[0], -1, np.int64)
         if len(self.scene.red_lights.ids) == 0 or ego_center.shape[1] == 0:
             return first
-        active, reach2 = self._red_light_inputs()
-        frames = _clipped_frames(ego_center.shape[1], active.shape[0])
-        length, width = self.ego_size
-        survivors = _red_light_survivors(np.ascontiguousarray(ego_center, dtype=np.float64), frames, active,
-                                         self.red_lights.center, reach2, length / 2.0, width / 2.0,
-                                         *self.red_lights.triangle_lists, SEPARATION_MARGIN)
-        if len(survivors) == 0:
-            return first
-        rows, slots, lights = survivors[:, :3].astype(np.int64).T
-        hit = self.red_lights.touches(survivors[:, 3:5], survivors[:, 5], self.ego_size, lights, np.arange(len(rows)), rows)
-        first[rows[hit]] = slots[hit]  # at most one hit per row
+        if survivors is None:
+            survivors = _red_light_survivors(np.ascontiguousarray(ego_center, dtype=np.float64),
+                                             *self.red_light_survivor_inputs(ego_center.shape[1]))
+        if len(survivors):
+            self.red_lights.first_touch_of_rows(survivors, self.ego_size, first)
         return first
+
+    def red_light_survivor_inputs(self, num_slots: int) -> tuple:
+        """What :func:`_red_light_survivors` takes after the ego boxes, for ``num_slots`` slots (slot s reads frame
+        s): the slots' frames, the lights' activity, centres and squared reach, the ego's half length and width, the
+        lights' triangle lists and the separating margin."""
+        key = ("red_light_survivor_inputs", num_slots)
+        hit = self._frames_memo.get(key)
+        if hit is None:
+            active, reach2 = self._red_light_inputs()
+            length, width = self.ego_size
+            hit = self._frames_memo[key] = (_clipped_frames(num_slots, active.shape[0]), active, self.red_lights.center,
+                                            reach2, length / 2.0, width / 2.0, *self.red_lights.triangle_lists,
+                                            SEPARATION_MARGIN)
+        return hit
 
     def _red_light_inputs(self) -> tuple[np.ndarray, np.ndarray]:
         """The red lights' activity ``(T, R)`` (contiguous) and each light's squared reach from an ego box centre

@@ -41,6 +41,8 @@ class PolygonIndex:
     #: cell of the same grid the one polygon holding all of it (no other polygon reaches into it), or
     #: HELD_BY_NONE / HELD_BY_SEVERAL where that holds for all of it, else UNKNOWN (an outline crosses it)
     _raster_state: list = field(default_factory=lambda: [0, NO_RASTER], init=False, repr=False, compare=False)
+    #: query_inputs' answers per mask (keyed by its id, the mask held so that the id stays its), kept once final
+    _inputs_memo: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         # Read-only, as a memory-mapped scene's arrays are: the compiled queries see one array type whichever way the
@@ -103,13 +105,21 @@ class PolygonIndex:
     def query_inputs(self, mask: np.ndarray | None = None) -> tuple:
         """What a compiled caller passes to this index's kernels (:func:`contains_any_compiled`,
         :func:`straddles_compiled`): the polygon mask (all polygons, or ``mask``), the raster (counted as one query, as
-        :meth:`contains_any` counts it; never built for an empty index) and the grid."""
+        :meth:`contains_any` counts it; never built for an empty index) and the grid. Once the raster is built, the
+        answer for each mask is kept: a scored scene asks for the same few several times a call."""
+        hit = self._inputs_memo.get(id(mask))
+        if hit is not None and hit[0] is mask:
+            return hit[1]
+        given = mask
         mask = self._all_polygons() if mask is None else np.ascontiguousarray(mask, dtype=bool)
         if mask.flags.writeable:  # read-only, as _all_polygons' is: one argument type for the compiled callers
             mask = mask.view()
             mask.setflags(write=False)
         raster = NO_RASTER if len(self.cell_triangles) == 0 else self._raster()
-        return (mask, raster) + self._grid()
+        inputs = (mask, raster) + self._grid()
+        if (raster is not NO_RASTER or len(self.cell_triangles) == 0) and len(self._inputs_memo) < 8:
+            self._inputs_memo[id(given)] = (given, inputs)
+        return inputs
 
     def _raster(self) -> np.ndarray:
         """The raster of cells wholly inside one polygon, built on this index's ``RASTER_AFTER``-th query (before:

@@ -7,7 +7,16 @@ This module is the public API: what a policy, a reward service or a user script 
 """
 
 from simbench.collision import BoxCollider
-from simbench.geometry import box_corners, polyline_poses, polyline_project, to_local, to_world, waypoint_headings, wrap_angle
+from simbench.geometry import (
+    PolylineIndex,
+    box_corners,
+    polyline_poses,
+    polyline_project,
+    to_local,
+    to_world,
+    waypoint_headings,
+    wrap_angle,
+)
 from simbench.policy import Policy, ScenarioInfo, drives_in_sumo, load_policy, make_policy, plan_batch
 from simbench.presets import NAVSIM_V1_1, NAVSIM_V2_2, PRESETS, Preset, preset
 from simbench.scene import (
@@ -69,6 +78,7 @@ __all__ = [
     "Observation",
     "Policy",
     "PolygonIndex",
+    "PolylineIndex",
     "PreparedScene",
     "Preset",
     "Ragged",

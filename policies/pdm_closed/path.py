@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simbench import polyline_project, wrap_angle
+from simbench import PolylineIndex, wrap_angle
 
 MIN_DISTANCE = 1e-5  # [m] interpolate clips distances to [MIN_DISTANCE, length], as PDMPath
 VERTEX_SPACING = 0.25  # [m] at most between a centreline's vertices (nuPlan's baseline paths: 0.02 to 0.3 m)
@@ -115,8 +115,15 @@ class PDMPath:
     def project(self, points: np.ndarray) -> np.ndarray:
         """Arc length [m] of the nearest point of the path to each of ``points`` ``(..., 2)`` (shapely's ``project``),
         on the line without its collinear vertices (the same line and arc lengths, far fewer segments)."""
-        arc, _ = polyline_project(np.asarray(points, dtype=np.float64), self.outline)
+        arc, _ = self.outline_index.project(np.asarray(points, dtype=np.float64))
         return arc
+
+    @functools.cached_property
+    def outline_index(self) -> PolylineIndex:
+        """The :class:`PolylineIndex` of :attr:`outline`, built once: a route's paths outlive an episode's replans
+        (``proposals.route_paths``), and each replan projects hundreds of obstacle centroids on each (bit for bit what
+        :func:`polyline_project` gives)."""
+        return PolylineIndex.build(self.outline)
 
     @functools.cached_property
     def outline(self) -> np.ndarray:

@@ -42,7 +42,8 @@ class SceneIndex:
     @staticmethod
     def build(scene: Scene, cell: float = 2.0, same_map: "SceneIndex | None" = None) -> "SceneIndex":
         """Index ``scene``. ``same_map``: the index of a scene with the very same lane and area records (the
-        scenes cut from one episode), whose map polygon indexes are reused instead of triangulated again."""
+        scenes cut from one episode), whose map polygon indexes are reused instead of triangulated again (and its
+        red-light meshes and centreline index, where the scene's red-light polygons and centreline are equal)."""
         lanes, areas = scene.map.lanes, scene.map.areas
         if same_map is not None:
             if same_map.scene.map.lanes is not lanes or same_map.scene.map.areas is not areas:
@@ -53,7 +54,13 @@ class SceneIndex:
             lane_index = PolygonIndex.build(lanes.polygons, cell)
             drivable_index = PolygonIndex.build(_subset(areas.polygons, drivable), cell)
             intersection_index = PolygonIndex.build(_subset(areas.polygons, areas.kind == AreaKind.INTERSECTION), cell)
-        red = PolygonIndex.build(scene.red_lights.polygons, cell)
+        if same_map is not None and _same_ragged(same_map.scene.red_lights.polygons, scene.red_lights.polygons):
+            red_lights = same_map.red_lights  # built from equal polygons: the same triangles and FCL meshes
+        else:
+            red = PolygonIndex.build(scene.red_lights.polygons, cell)
+            red_lights = PolygonCollider(red.triangles, red.polygon, len(scene.red_lights.ids))
+        centerline = same_map.centerline if same_map is not None and np.array_equal(
+            same_map.scene.map.centerline, scene.map.centerline) else PolylineIndex.build(scene.map.centerline)
         boxes = BoxCollider()
         agents = scene.agents
         first = np.argmax(agents.valid, axis=0)  # (N,) first valid frame (0 if never valid)
@@ -63,8 +70,8 @@ class SceneIndex:
             lanes=lane_index,
             drivable=drivable_index,
             intersections=intersection_index,
-            centerline=PolylineIndex.build(scene.map.centerline),
-            red_lights=PolygonCollider(red.triangles, red.polygon, len(scene.red_lights.ids)),
+            centerline=centerline,
+            red_lights=red_lights,
             boxes=boxes,
             agent_half=np.column_stack([agents.length, agents.width]) / 2.0,
             agent_first_speed=speed,
@@ -258,6 +265,10 @@ class SceneIndex:
         mask = np.zeros(self.scene.agents.num_agents, bool)
         mask[n] = True
         return mask
+
+
+def _same_ragged(a: Ragged, b: Ragged) -> bool:
+    return a is b or (np.array_equal(a.offsets, b.offsets) and np.array_equal(a.values, b.values))
 
 
 def _subset(rings: Ragged, keep: np.ndarray) -> Ragged:

@@ -17,9 +17,11 @@ resampled every :data:`VERTEX_SPACING` first: the path is the same line, with nu
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from simbench import PolylineIndex, wrap_angle
 
@@ -54,10 +56,22 @@ def drop_collinear(line: np.ndarray) -> np.ndarray:
     """``line`` ``(L, 2)`` without the interior vertices that lie on a straight run: the same line."""
     if len(line) < 3:
         return line
-    u, w = line[1:-1] - line[:-2], line[2:] - line[1:-1]
-    cross = u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]
-    straight = (np.abs(cross) <= 1e-9 * np.linalg.norm(u, axis=1) * np.linalg.norm(w, axis=1)) & (np.sum(u * w, axis=1) > 0)
-    return np.vstack([line[:1], line[1:-1][~straight], line[-1:]])
+    return _drop_collinear(np.ascontiguousarray(line, dtype=np.float64))
+
+
+@njit(cache=True, error_model="numpy")
+def _drop_collinear(line):
+    """A vertex is on a straight run when ``|u x w| <= 1e-9 |u| |w|`` and ``u . w > 0`` for the segments ``u`` before it
+    and ``w`` after it: numpy's formulation (``np.linalg.norm`` of a 2-vector is ``sqrt(x * x + y * y)``) in one
+    compiled pass, as numpy calls it was a tenth of a PDM-Closed plan."""
+    keep = np.ones(len(line), np.bool_)
+    for i in range(1, len(line) - 1):
+        ux, uy = line[i, 0] - line[i - 1, 0], line[i, 1] - line[i - 1, 1]
+        wx, wy = line[i + 1, 0] - line[i, 0], line[i + 1, 1] - line[i, 1]
+        cross = ux * wy - uy * wx
+        straight = abs(cross) <= 1e-9 * math.sqrt(ux * ux + uy * uy) * math.sqrt(wx * wx + wy * wy) and ux * wx + uy * wy > 0
+        keep[i] = not straight
+    return line[keep]
 
 
 @dataclass(frozen=True)
@@ -108,7 +122,7 @@ class PDMPath:
     def interpolate(self, distances) -> np.ndarray:
         """Poses ``(..., 3)`` at arc lengths ``distances`` [m], clipped to the path; heading in [-pi, pi]."""
         d = np.clip(np.asarray(distances, dtype=np.float64), MIN_DISTANCE, self.length)
-        out = np.stack([np.interp(d, self.progress, self.poses[:, k]) for k in range(3)], axis=-1)
+        out = np.stack([np.interp(d, self.progress, column) for column in self._pose_columns], axis=-1)
         out[..., 2] = wrap_angle(out[..., 2])
         return out
 
@@ -138,8 +152,15 @@ class PDMPath:
         ahead, so the exact cut (NAVSIM's fallback, ``shapely.ops.substring``) is taken.
         """
         start, end = np.clip([start, end], 0.0, self.length)
-        inner = (self.progress > start) & (self.progress < end)
-        return np.vstack([self.interpolate(start)[:2], self.points[inner], self.interpolate(end)[:2]])
+        # The vertices with start < progress < end: progress increases, so a slice (a mask would scan every vertex).
+        inner = slice(np.searchsorted(self.progress, start, side="right"), np.searchsorted(self.progress, end, side="left"))
+        ends = self.interpolate(np.array([start, end]))[:, :2]  # both ends in one call (interpolate is elementwise)
+        return np.vstack([ends[:1], self.points[inner], ends[1:]])
+
+    @functools.cached_property
+    def _pose_columns(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """x, y and heading of the vertices as contiguous arrays (np.interp copies a strided column on every call)."""
+        return tuple(np.ascontiguousarray(self.poses[:, k]) for k in range(3))
 
 
 __all__ = ["MIN_DISTANCE", "VERTEX_SPACING", "PDMPath", "resample", "vertex_headings"]

@@ -122,6 +122,11 @@ class Obstacles:
             np.concatenate([speed, np.zeros(len(red))]), np.concatenate([a.heading[0, valid], np.zeros(len(red))]),
         )
 
+    def at(self, frames: slice) -> Obstacles:
+        """The same obstacles at a slice of the frames."""
+        return Obstacles(self.frames[frames], self.polygons[frames], self.centroids[frames], self.light, self.speed,
+                         self.heading)
+
     def in_corridor(self, line: np.ndarray, half_width: float) -> np.ndarray:
         """``(F, N)`` which obstacles of each frame meet the corridor along ``line`` (one query for every frame)."""
         n = len(self.light)
@@ -192,13 +197,27 @@ def unroll_path(
 
 
 def _padded(paths: tuple[PDMPath, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The paths' arc lengths ``(P, C)`` and vertex poses ``(P, C, 3)`` padded to the longest, and their lengths ``(P,)``."""
+    """The paths' arc lengths ``(P, C)`` and vertex poses ``(P, C, 3)`` padded to the longest, and their lengths ``(P,)``,
+    made once per tuple of paths (:func:`route_paths` gives the same tuple at each replan of a route) and kept."""
+    key = tuple(id(path) for path in paths)
+    hit = _PADDED.get(key)
+    if hit is not None and all(a is b for a, b in zip(hit[0], paths)):  # the held paths keep their ids from reuse
+        return hit[1]
     counts = np.array([len(path.progress) for path in paths], np.int64)
     progress = np.zeros((len(paths), counts.max()))
     poses = np.zeros((len(paths), counts.max(), 3))
     for p, path in enumerate(paths):
         progress[p, : counts[p]], poses[p, : counts[p]] = path.progress, path.poses
-    return progress, poses, counts
+    out = (progress, poses, counts)
+    for a in out:
+        a.setflags(write=False)
+    if len(_PADDED) >= 8:
+        _PADDED.pop(next(iter(_PADDED)))
+    _PADDED[key] = (paths, out)
+    return out
+
+
+_PADDED: dict[tuple[int, ...], tuple] = {}  # _padded's answers, by the paths' ids
 
 
 @functools.lru_cache(maxsize=8)
@@ -223,8 +242,8 @@ def target_speeds(speed_limit: float) -> np.ndarray:
 def proposals(scene: Scene, speed_limit: float, num_poses: int = 40, quirks: Quirks = NAVSIM) -> Proposals:
     """PDM-Closed's 15 proposals in ``scene`` (its forecast) for the lane's ``speed_limit`` [m/s] (NaN: none known)."""
     targets = target_speeds(speed_limit)
-    obstacles = Obstacles.of(scene, search_frames(num_poses, quirks))
-    ignored = initially_ignored(scene, Obstacles.of(scene, (0,)))
+    both = Obstacles.of(scene, (0,) + search_frames(num_poses, quirks))  # t0's (what NAVSIM drops) and the search steps'
+    obstacles, ignored = both.at(slice(1, None)), initially_ignored(scene, both.at(slice(0, 1)))
     return Proposals(unroll_paths(scene, route_paths(scene.map.centerline), targets, num_poses, obstacles, ignored, quirks))
 
 

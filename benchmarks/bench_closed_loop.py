@@ -27,6 +27,7 @@ import sumolib  # noqa: E402
 from legacy_pdm_closed import legacy_proposals  # noqa: E402
 
 import policies.pdm_closed as pdm_closed  # noqa: E402
+from policies.pdm_closed.proposals import clear_route_caches  # noqa: E402
 from simbench.policy import make_policy  # noqa: E402
 from simbench.scene.index import SceneIndex  # noqa: E402
 from simbench.scene.observation import observation_from_scene  # noqa: E402
@@ -149,22 +150,26 @@ def closed_loop(label: str, scenarios: list, timers: Timers, cache: Path) -> lis
     return logs
 
 
-def pdm_plan_cost(logs: list, limit: int = 40) -> tuple[float, float]:
+def pdm_plan_cost(logs: list, limit: int = 40, repeat: int = 3) -> tuple[float, float]:
     """PDM-Closed's ms per plan on up to ``limit`` observations of ``logs`` (replans in order): now and with the legacy
-    proposals and no map cache; the plans must agree bit for bit."""
+    proposals and no map cache, each the best of ``repeat`` passes that start as a run does (a new planner, no route
+    paths kept from before); the plans must agree bit for bit."""
     observations = [observation_from_scene(scene_at(log, p.step)) for log in logs for p in log.plans][:limit]
-    planner = make_policy("pdm_closed")
-    planner.plan(observations[0])  # compile
-    t0 = time.perf_counter()
-    now = [planner.plan(o).poses for o in observations]
-    t_now = (time.perf_counter() - t0) / len(observations)
+    make_policy("pdm_closed").plan(observations[0])  # compile
+
+    def one_pass() -> tuple[float, list]:
+        clear_route_caches()
+        planner = make_policy("pdm_closed")
+        t0 = time.perf_counter()
+        plans = [planner.plan(o).poses for o in observations]
+        return (time.perf_counter() - t0) / len(observations), plans
+
+    t_now, now = min(one_pass() for _ in range(repeat))
     saved = pdm_closed.proposals, pdm_closed.MapIndexCache.index
     pdm_closed.proposals = legacy_proposals
     pdm_closed.MapIndexCache.index = lambda self, scene: SceneIndex.build(scene)
     try:
-        t0 = time.perf_counter()
-        before = [planner.plan(o).poses for o in observations]
-        t_before = (time.perf_counter() - t0) / len(observations)
+        t_before, before = min(one_pass() for _ in range(repeat))
     finally:
         pdm_closed.proposals, pdm_closed.MapIndexCache.index = saved
     if any((a != b).any() for a, b in zip(now, before)):
@@ -192,7 +197,8 @@ def main() -> None:
     suite = closed_loop(f"test suite, constant_velocity ({len(ids)} scenarios)", [load_scenario(i) for i in ids], timers, cache)
     drt = closed_loop(f"DRT network (randomTrips every {args.period:g} s), constant_velocity",
                       [(drt_spec(args.period, args.duration), DRT.parent)], timers, cache)
-    print("\nPDM-Closed plan (15 proposals scored, from the runs' observations), now vs the numpy leader search:")
+    print("\nPDM-Closed plan (15 proposals scored, from the runs' observations; best of 3 passes, each as a run starts),"
+          " now vs the numpy leader search:")
     for label, logs in (("test suite", suite), ("DRT network", drt)):
         now, before = pdm_plan_cost(logs)
         print(f"  {label:12} {now:6.2f} ms/plan (before: {before:6.2f} ms, {before / now:.1f}x faster; plans identical)")

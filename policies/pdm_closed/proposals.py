@@ -220,6 +220,12 @@ def _padded(paths: tuple[PDMPath, ...]) -> tuple[np.ndarray, np.ndarray, np.ndar
 _PADDED: dict[tuple[int, ...], tuple] = {}  # _padded's answers, by the paths' ids
 
 
+def clear_route_caches() -> None:
+    """Forget the route paths (and their padded arrays) kept between replans: a planner then starts as on a new route."""
+    _route_paths.cache_clear()
+    _PADDED.clear()
+
+
 @functools.lru_cache(maxsize=8)
 def _route_paths(centerline: bytes) -> tuple[PDMPath, ...]:
     """The three paths (LATERAL_OFFSETS) along a route centreline given as its float64 bytes: they stay the same
@@ -255,6 +261,7 @@ __all__ = [
     "SPEED_FRACTIONS",
     "Proposals",
     "Quirks",
+    "clear_route_caches",
     "ego_box",
     "idm_step",
     "initially_ignored",

@@ -600,3 +600,20 @@ def test_ragged_row_distances_equal_the_nearest_segment_per_row(seed, closed):
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-9)
     picked = Ragged.from_rows(rows).take(np.array([len(rows) - 1, 0]))
     assert np.array_equal(picked[0], rows[-1]) and np.array_equal(picked[1], rows[0])
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), closed=st.booleans())
+def test_ragged_within_is_distances_at_most_the_radius(seed, closed):
+    """``Ragged.within`` (rows measured only where their bounding box comes near) equals ``distances <= radius``, bit
+    for bit, with empty and one-point rows, radii that put rows on either side, and a Ragged asked twice (its boxes
+    kept from the first call)."""
+    rng = np.random.default_rng(seed)
+    rows = [rng.uniform(-20, 20, size=(int(rng.integers(0, 7)), 2)) for _ in range(int(rng.integers(1, 12)))]
+    ragged = Ragged.from_rows(rows)
+    for _ in range(3):
+        point = rng.uniform(-25, 25, size=2)
+        distances = ragged.distances(point, closed=closed)
+        finite = distances[np.isfinite(distances)]
+        for radius in [rng.uniform(0, 30), *finite[:3]]:  # a row's own distance: on the boundary, kept
+            assert np.array_equal(ragged.within(point, float(radius), closed=closed), distances <= radius)

@@ -98,7 +98,7 @@ def _rasterise_lines(lines: list[np.ndarray], pose: np.ndarray, size: int, resol
 
 def crop_lanes(lanes: Lanes, center: np.ndarray, radius: float) -> tuple[Lanes, np.ndarray]:
     """Lanes with a centreline point or segment within ``radius`` of ``center``; successors re-indexed."""
-    keep = lanes.centerlines.distances(center) <= radius
+    keep = lanes.centerlines.within(center, radius)
     new_index = np.full(len(lanes.ids), -1)
     new_index[keep] = np.arange(keep.sum())
     kept = np.flatnonzero(keep)
@@ -117,7 +117,7 @@ def crop_lanes(lanes: Lanes, center: np.ndarray, radius: float) -> tuple[Lanes, 
 
 def crop_areas(areas: Areas, center: np.ndarray, radius: float) -> Areas:
     """Areas with an outline point or edge within ``radius`` of ``center``."""
-    near = np.flatnonzero(areas.polygons.distances(center, closed=True) <= radius)
+    near = np.flatnonzero(areas.polygons.within(center, radius, closed=True))
     return Areas(tuple(areas.ids[i] for i in near), areas.kind[near], areas.polygons.take(near))
 
 

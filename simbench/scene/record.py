@@ -103,11 +103,47 @@ class Ragged:
         np.minimum.at(out, row, d)
         return out
 
+    def within(self, point: np.ndarray, radius: float, closed: bool = False) -> np.ndarray:
+        """``distances(point, closed) <= radius`` per row ``(rows,)`` bool, measuring only the rows whose bounding box
+        comes within ``radius`` (the same arithmetic on those rows; a row's distance is at least its box's). The
+        boxes are made once per Ragged and kept: an episode crops the same map at every replan."""
+        point = np.asarray(point, dtype=np.float64)
+        lo, hi = _row_boxes(self)
+        gap = np.hypot(np.maximum(np.maximum(lo[:, 0] - point[0], point[0] - hi[:, 0]), 0.0),
+                       np.maximum(np.maximum(lo[:, 1] - point[1], point[1] - hi[:, 1]), 0.0))
+        near = np.flatnonzero(gap <= radius + 1e-6)  # a margin far above the rounding of either computation
+        out = np.zeros(len(self), dtype=bool)
+        if len(near):
+            out[near] = self.take(near).distances(point, closed) <= radius
+        return out
+
     def validate(self, name: str, min_length: int = 0) -> None:
         if self.offsets.ndim != 1 or len(self.offsets) < 1 or self.offsets[0] != 0:
             raise ValueError(f"{name}.offsets: expected a 1-D array starting at 0, got {self.offsets[:3]}...")
         if np.any(np.diff(self.offsets) < min_length) or self.offsets[-1] != len(self.values):
             raise ValueError(f"{name}: expected rows of at least {min_length} values covering all {len(self.values)} values")
+
+
+def _row_boxes(rows: Ragged) -> tuple[np.ndarray, np.ndarray]:
+    """Each row's (x, y) minimum and maximum ``(rows, 2)`` (an empty row: +inf and -inf, so that it is never near),
+    kept per Ragged (by identity, the Ragged held) for the last few."""
+    hit = _ROW_BOXES.get(id(rows))
+    if hit is not None and hit[0] is rows:
+        return hit[1]
+    lengths = rows.lengths()
+    lo, hi = np.full((len(rows), 2), np.inf), np.full((len(rows), 2), -np.inf)
+    has = lengths > 0
+    if has.any():
+        starts = rows.offsets[:-1][has]
+        values = rows.values[:, :2]
+        lo[has], hi[has] = np.minimum.reduceat(values, starts, axis=0), np.maximum.reduceat(values, starts, axis=0)
+    if len(_ROW_BOXES) >= 16:
+        _ROW_BOXES.pop(next(iter(_ROW_BOXES)))
+    _ROW_BOXES[id(rows)] = (rows, (lo, hi))
+    return lo, hi
+
+
+_ROW_BOXES: dict[int, tuple] = {}
 
 
 @dataclass(frozen=True, slots=True)

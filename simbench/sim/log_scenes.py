@@ -124,6 +124,23 @@ def _edge(lane_id: str) -> str:
     return lane_id.rsplit("_", 1)[0]
 
 
+def _route_edge_lanes(lanes, edges: tuple[str, ...]) -> list[int]:
+    """The indices of ``lanes`` on ``edges``, kept for the last few (lanes, edges): an episode asks at every plan."""
+    key = (id(lanes), edges)
+    hit = _EDGE_LANES.get(key)
+    if hit is not None and hit[0] is lanes:
+        return hit[1]
+    wanted = set(edges)
+    found = [i for i in range(len(lanes.ids)) if _edge(lanes.ids[i]) in wanted]
+    if len(_EDGE_LANES) >= 16:
+        _EDGE_LANES.pop(next(iter(_EDGE_LANES)))
+    _EDGE_LANES[key] = (lanes, found)
+    return found
+
+
+_EDGE_LANES: dict[tuple, tuple] = {}
+
+
 def route_from_current_lane(map_: MapGeometry, pose: np.ndarray) -> MapGeometry:
     """``map_`` with its route and centreline re-chained from the route lane the ego is on now.
 
@@ -134,15 +151,17 @@ def route_from_current_lane(map_: MapGeometry, pose: np.ndarray) -> MapGeometry:
     """
     lanes, route = map_.lanes, [int(i) for i in map_.route]
     edges = [_edge(lanes.ids[i]) for i in route]
-    best, best_d = None, np.inf
-    for i in range(len(lanes.ids)):
-        if _edge(lanes.ids[i]) not in edges:
-            continue
-        line = lanes.centerlines[i]
-        arc, d = polyline_project(pose[:2], line)
-        aligned = np.cos(polyline_poses(line, arc)[2] - pose[2]) > 0
-        if aligned and d < best_d:
-            best, best_d = i, float(d)
+    # The nearest lane of the route's edges whose direction at the ego's projection is within 90 degrees of the ego's
+    # heading (ties: the lowest index): the lanes in order of distance, headings computed until one is aligned.
+    projected = []
+    for i in _route_edge_lanes(lanes, tuple(edges)):
+        arc, d = polyline_project(pose[:2], lanes.centerlines[i])
+        projected.append((float(d), i, arc))
+    best = None
+    for _, i, arc in sorted(projected, key=lambda x: (x[0], x[1])):
+        if np.cos(polyline_poses(lanes.centerlines[i], arc)[2] - pose[2]) > 0:
+            best = i
+            break
     if best is None or best in route:
         return map_
     position = edges.index(_edge(lanes.ids[best]))

@@ -133,6 +133,31 @@ def polyline_project(points: np.ndarray, polyline: np.ndarray) -> tuple[np.ndarr
 BRUTE_FORCE_PAIRS = 20_000  # below this many point-segment pairs, polyline_project needs no index
 
 
+def polyline_project_rows(point: np.ndarray, values: np.ndarray, offsets: np.ndarray, rows: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`polyline_project` of one ``point`` ``(2,)`` onto each of several polylines, rows ``rows`` ``(K,)`` of a
+    CSR layout (``values`` ``(V, 2)``, ``offsets`` ``(R + 1,)``; each row at least two vertices): ``(K,)`` arc
+    lengths and distances, bit for bit what one call per row gives, in one compiled call (the same arithmetic: the
+    arc lengths summed as numpy's cumsum sums them)."""
+    return _project_rows(float(point[0]), float(point[1]), np.ascontiguousarray(values, dtype=np.float64),
+                         np.ascontiguousarray(offsets, dtype=np.int64), np.ascontiguousarray(rows, dtype=np.int64))
+
+
+@njit(cache=True, error_model="numpy")
+def _project_rows(px, py, values, offsets, rows):
+    arc, dist = np.empty(len(rows)), np.empty(len(rows))
+    for k in range(len(rows)):
+        line = values[offsets[rows[k]]:offsets[rows[k] + 1]]
+        cum = np.empty(len(line))
+        cum[0] = 0.0
+        for i in range(len(line) - 1):
+            dx, dy = line[i + 1, 0] - line[i, 0], line[i + 1, 1] - line[i, 1]
+            cum[i + 1] = cum[i] + np.sqrt(dx * dx + dy * dy)
+        best, best_d2, best_u = _scan_all(px, py, line)
+        arc[k], dist[k] = _arc_and_distance(line, cum, best, best_d2, best_u)
+    return arc, dist
+
+
 @njit(cache=True, error_model="numpy")
 def _project_all(points, line, cum):
     """:func:`_project` examining every segment: the first of the nearest (numpy's argmin over the pairs)."""

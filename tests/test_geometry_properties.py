@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 from simbench.collision import BoxCollider, candidate_pairs
 from simbench.geometry import (
     polyline_project,
+    polyline_project_rows,
     segment_hits_box,
     to_local,
     to_world,
@@ -617,3 +618,24 @@ def test_ragged_within_is_distances_at_most_the_radius(seed, closed):
         finite = distances[np.isfinite(distances)]
         for radius in [rng.uniform(0, 30), *finite[:3]]:  # a row's own distance: on the boundary, kept
             assert np.array_equal(ragged.within(point, float(radius), closed=closed), distances <= radius)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1))
+def test_polyline_project_rows_equals_one_call_per_row(seed):
+    """One point projected onto several rows of a CSR layout in one call: bit for bit ``polyline_project`` per row,
+    rows of 2 to 40 points (with repeated points: zero-length segments), in any order and repeated."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for _ in range(int(rng.integers(1, 8))):
+        line = np.cumsum(rng.normal(0, 3, size=(int(rng.integers(2, 41)), 2)), axis=0)
+        if rng.random() < 0.3:
+            line = np.repeat(line, 2, axis=0)  # every segment followed by one of zero length
+        rows.append(line)
+    ragged = Ragged.from_rows(rows)
+    which = rng.integers(0, len(rows), size=int(rng.integers(1, 10)))
+    point = rng.uniform(-30, 30, size=2)
+    arc, dist = polyline_project_rows(point, ragged.values, ragged.offsets, which)
+    for k, r in enumerate(which):
+        want_arc, want_dist = polyline_project(point, rows[r])
+        assert arc[k] == want_arc and dist[k] == want_dist

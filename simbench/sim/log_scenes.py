@@ -14,7 +14,7 @@ import dataclasses
 
 import numpy as np
 
-from simbench.geometry import polyline_poses, polyline_project, to_local, unwrap_angles, wrap_angle
+from simbench.geometry import polyline_poses, polyline_project, polyline_project_rows, to_local, unwrap_angles, wrap_angle
 from simbench.scene.observation import observation_from_scene
 from simbench.scene.record import (
     HISTORY_FRAMES,
@@ -124,14 +124,17 @@ def _edge(lane_id: str) -> str:
     return lane_id.rsplit("_", 1)[0]
 
 
-def _route_edge_lanes(lanes, edges: tuple[str, ...]) -> list[int]:
-    """The indices of ``lanes`` on ``edges``, kept for the last few (lanes, edges): an episode asks at every plan."""
+def _route_edge_lanes(lanes, edges: tuple[str, ...]) -> tuple[np.ndarray, list[int]]:
+    """The indices of ``lanes`` on ``edges``, those whose centreline has at least two points and the others, kept for
+    the last few (lanes, edges): an episode asks at every plan."""
     key = (id(lanes), edges)
     hit = _EDGE_LANES.get(key)
     if hit is not None and hit[0] is lanes:
         return hit[1]
     wanted = set(edges)
-    found = [i for i in range(len(lanes.ids)) if _edge(lanes.ids[i]) in wanted]
+    on_edges = [i for i in range(len(lanes.ids)) if _edge(lanes.ids[i]) in wanted]
+    points = lanes.centerlines.lengths()
+    found = (np.array([i for i in on_edges if points[i] >= 2], dtype=np.int64), [i for i in on_edges if points[i] < 2])
     if len(_EDGE_LANES) >= 16:
         _EDGE_LANES.pop(next(iter(_EDGE_LANES)))
     _EDGE_LANES[key] = (lanes, found)
@@ -153,10 +156,11 @@ def route_from_current_lane(map_: MapGeometry, pose: np.ndarray) -> MapGeometry:
     edges = [_edge(lanes.ids[i]) for i in route]
     # The nearest lane of the route's edges whose direction at the ego's projection is within 90 degrees of the ego's
     # heading (ties: the lowest index): the lanes in order of distance, headings computed until one is aligned.
-    projected = []
-    for i in _route_edge_lanes(lanes, tuple(edges)):
-        arc, d = polyline_project(pose[:2], lanes.centerlines[i])
-        projected.append((float(d), i, arc))
+    lines = lanes.centerlines
+    long, short = _route_edge_lanes(lanes, tuple(edges))  # lines of at least two points, and the others
+    arcs, distances = polyline_project_rows(pose[:2], lines.values, lines.offsets, long)
+    projected = [(float(d), int(i), a) for i, a, d in zip(long, arcs, distances)]
+    projected += [(float(d), i, a) for i in short for a, d in [polyline_project(pose[:2], lines[i])]]
     best = None
     for _, i, arc in sorted(projected, key=lambda x: (x[0], x[1])):
         if np.cos(polyline_poses(lanes.centerlines[i], arc)[2] - pose[2]) > 0:

@@ -136,9 +136,15 @@ def ego_areas(index: SceneIndex, corners: np.ndarray, center: np.ndarray, inters
     centreline ``(2, G, T)``, or, without ``projection``, those of each row's first and last state ``(2, G, 2)`` (EP's
     raw progress). One compiled call: as one call per query, the
     wrappers and the boxing of each returned array cost more than the queries for small groups."""
+    return _ego_areas(*_ego_areas_inputs(index, corners, center, intersections, projection))
+
+
+def _ego_areas_inputs(index: SceneIndex, corners: np.ndarray, center: np.ndarray, intersections: bool, projection: bool
+                      ) -> tuple:
+    """What :func:`_ego_areas` takes: the boxes, the polygon indexes' query inputs and the centreline's arrays."""
     line = index.centerline
     nx, ny = line.shape
-    return _ego_areas(
+    return (
         np.ascontiguousarray(corners), np.ascontiguousarray(center), index.drivable.query_inputs(),
         index.lanes.query_inputs(index.scene.map.lanes.on_route), intersections,
         index.intersections.query_inputs() if intersections else index.drivable.query_inputs(), projection,
@@ -157,14 +163,9 @@ def ego_areas_and_state_metrics(
     ddc = "ddc" in names and (intersections or not ddc_skip_intersections)  # skipping reads the intersection flags
     lk = "lk" in names and intersections and projection
     tlc = "tlc" in names and len(index.scene.red_lights.ids) > 0 and center.shape[1] > 0
-    line = index.centerline
-    nx, ny = line.shape
     flags, arc_distance, value, first, survivors = _ego_areas_and_state_metrics(
-        np.ascontiguousarray(corners), np.ascontiguousarray(center), index.drivable.query_inputs(),
-        index.lanes.query_inputs(index.scene.map.lanes.on_route), intersections,
-        index.intersections.query_inputs() if intersections else index.drivable.query_inputs(), projection,
-        (line.polyline, line.cum, line.origin, line.cell, nx, ny, line.cell_start, line.cell_segments),
-        (dac, ddc, lk, tlc), bool(ddc_skip_intersections), index.red_light_survivor_inputs(center.shape[1]),
+        *_ego_areas_inputs(index, corners, center, intersections, projection), (dac, ddc, lk, tlc),
+        bool(ddc_skip_intersections), index.red_light_survivor_inputs(center.shape[1]),
     )
     done: dict = {}
     if dac:

@@ -102,13 +102,8 @@ class EgoRollout:
             geometry = box_geometry(states, index.scene.ego.vehicle)
         center, corners, speed, c, s = geometry
         line_ok = len(index.centerline.polyline) >= 2  # else the property's and raw_progress' own special case
-        lazy = {}
-        if state_metrics:
-            flags, arc_distance, done = ego_areas_and_state_metrics(
-                index, corners, center, intersections, projection and line_ok, state_metrics, ddc_skip_intersections)
-            lazy.update(done)
-        else:
-            flags, arc_distance = ego_areas(index, corners, center, intersections, projection and line_ok)
+        flags, arc_distance, lazy = ego_areas_and_state_metrics(
+            index, corners, center, intersections, projection and line_ok, state_metrics, ddc_skip_intersections)
         if intersections:
             lazy["center_in_intersection"] = flags[2]
         if projection and line_ok:
@@ -136,7 +131,9 @@ def ego_areas(index: SceneIndex, corners: np.ndarray, center: np.ndarray, inters
     centreline ``(2, G, T)``, or, without ``projection``, those of each row's first and last state ``(2, G, 2)`` (EP's
     raw progress). One compiled call: as one call per query, the
     wrappers and the boxing of each returned array cost more than the queries for small groups."""
-    return _ego_areas(*_ego_areas_inputs(index, corners, center, intersections, projection))
+    flags, arc_distance, _ = ego_areas_and_state_metrics(index, corners, center, intersections, projection, frozenset(),
+                                                         False)
+    return flags, arc_distance
 
 
 def _ego_areas_inputs(index: SceneIndex, corners: np.ndarray, center: np.ndarray, intersections: bool, projection: bool
@@ -158,7 +155,8 @@ def ego_areas_and_state_metrics(
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """:func:`ego_areas` and, in the same compiled call, the state metrics ``names`` can take from its flags (see
     :meth:`EgoRollout.build`): the flags, the arc lengths and distances, and the answers as the rollout keeps them
-    (``dac``, ``("ddc", skip)`` and ``lk`` as MetricResults; ``red_light_survivors``, TLC's candidates)."""
+    (``dac``, ``("ddc", skip)`` and ``lk`` as MetricResults; ``red_light_survivors``, TLC's candidates). The one
+    compiled entry point of the map tests, with or without state metrics (one kernel to compile, not two)."""
     dac = "dac" in names
     ddc = "ddc" in names and (intersections or not ddc_skip_intersections)  # skipping reads the intersection flags
     lk = "lk" in names and intersections and projection

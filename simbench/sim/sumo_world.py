@@ -126,6 +126,9 @@ class SumoWorld:
         self._red_links: list[tuple[str, int, str]] = []
         self._jaywalkers: JaywalkerControl | None = None
         self._lane_lines: dict[int, PolylineIndex] = {}  # lane index -> its centreline's PolylineIndex
+        # vehicle id -> (kind, length, width): fixed for a vehicle's life, so asked of SUMO once (three of the six
+        # calls a vehicle cost each recorded step); dropped when it arrives, in case its id comes back
+        self._vehicle_shapes: dict[str, tuple] = {}
         self._route_line = PolylineIndex.build(self.map.geometry.centerline)  # progress, every step
         self._curve_speeds = curve_speeds(self.map.geometry.centerline) if expert else None  # see expert_speed
         self._lateral = 0.0  # the expert's offset from its lane's centre [m], SUMO's, at the last step
@@ -392,15 +395,21 @@ class SumoWorld:
 
     def _record(self) -> None:
         v, p = self.sumo.vehicle, self.sumo.person
+        shapes = self._vehicle_shapes
+        for vid in self.sumo.simulation.getArrivedIDList():
+            shapes.pop(vid, None)
         agents = {}
         for vid in v.getIDList():
             if vid in (EGO_ID, SHADOW_ID) or self._jaywalkers.is_shadow(vid):
                 continue
             fx, fy = v.getPosition(vid)
             heading = heading_from_sumo(v.getAngle(vid))
-            length, width = v.getLength(vid), v.getWidth(vid)
             speed = v.getSpeed(vid)
-            kind = AgentType.BICYCLE if v.getVehicleClass(vid) == "bicycle" else AgentType.VEHICLE
+            shape = shapes.get(vid)
+            if shape is None:
+                kind = AgentType.BICYCLE if v.getVehicleClass(vid) == "bicycle" else AgentType.VEHICLE
+                shape = shapes[vid] = (kind, v.getLength(vid), v.getWidth(vid))
+            kind, length, width = shape
             c, s = math.cos(heading), math.sin(heading)
             agents[vid] = (kind, length, width, fx - length / 2 * c, fy - length / 2 * s, heading, speed * c, speed * s)
         for pid in p.getIDList():

@@ -159,12 +159,13 @@ def search_frames(num_poses: int, quirks: Quirks) -> tuple[int, ...]:
 
 def unroll_paths(
     scene: Scene, paths: tuple[PDMPath, ...], targets: np.ndarray, num_poses: int, obstacles: Obstacles, ignored: np.ndarray,
-    quirks: Quirks = NAVSIM,
+    quirks: Quirks = NAVSIM, padded: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Rear-axle poses ``(P * J, num_poses + 1, 3)``, path-major, of the IDM profiles ``targets`` [m/s] ``(J,)`` along
     each of ``paths``, all proposals advanced together by the compiled :func:`.unroll.unroll`.
 
-    ``obstacles`` at :func:`search_frames`; ``ignored`` ``(N,)`` the obstacles NAVSIM drops."""
+    ``obstacles`` at :func:`search_frames`; ``ignored`` ``(N,)`` the obstacles NAVSIM drops; ``padded``: the paths'
+    :func:`_padded` arrays, where the caller keeps them."""
     reach = abs(float(np.max(targets))) * CORRIDOR_HORIZON
     f, n = len(obstacles.frames), len(obstacles.light)
     points = np.vstack([scene.ego.pose[None, :2], obstacles.centroids.reshape(-1, 2)])  # projected together: one index
@@ -180,7 +181,7 @@ def unroll_paths(
         if t <= num_poses:
             search[t] = k
     vertices = np.stack([polygons.vertices for polygons in obstacles.polygons])
-    padded = _padded(paths)
+    padded = _padded(paths) if padded is None else padded
     return unroll(
         *padded, x0, float(scene.ego.velocity[0]), np.asarray(targets, dtype=np.float64), search, vertices, candidates,
         progress, obstacles.light, obstacles.speed, obstacles.heading, quirks.shared_leader_row, quirks.leader_at_path_end,
@@ -197,33 +198,19 @@ def unroll_path(
 
 
 def _padded(paths: tuple[PDMPath, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The paths' arc lengths ``(P, C)`` and vertex poses ``(P, C, 3)`` padded to the longest, and their lengths ``(P,)``,
-    made once per tuple of paths (:func:`route_paths` gives the same tuple at each replan of a route) and kept."""
-    key = tuple(id(path) for path in paths)
-    hit = _PADDED.get(key)
-    if hit is not None and all(a is b for a, b in zip(hit[0], paths)):  # the held paths keep their ids from reuse
-        return hit[1]
+    """The paths' arc lengths ``(P, C)`` and vertex poses ``(P, C, 3)`` padded to the longest, and their lengths ``(P,)``."""
     counts = np.array([len(path.progress) for path in paths], np.int64)
     progress = np.zeros((len(paths), counts.max()))
     poses = np.zeros((len(paths), counts.max(), 3))
     for p, path in enumerate(paths):
         progress[p, : counts[p]], poses[p, : counts[p]] = path.progress, path.poses
-    out = (progress, poses, counts)
-    for a in out:
-        a.setflags(write=False)
-    if len(_PADDED) >= 8:
-        _PADDED.pop(next(iter(_PADDED)))
-    _PADDED[key] = (paths, out)
-    return out
-
-
-_PADDED: dict[tuple[int, ...], tuple] = {}  # _padded's answers, by the paths' ids
+    return progress, poses, counts
 
 
 def clear_route_caches() -> None:
     """Forget the route paths (and their padded arrays) kept between replans: a planner then starts as on a new route."""
     _route_paths.cache_clear()
-    _PADDED.clear()
+    _route_padded.cache_clear()
 
 
 @functools.lru_cache(maxsize=8)
@@ -232,6 +219,15 @@ def _route_paths(centerline: bytes) -> tuple[PDMPath, ...]:
     between an episode's replans, so they are built once."""
     centre = PDMPath.from_points(np.frombuffer(centerline, dtype=np.float64).reshape(-1, 2))
     return tuple(centre if offset == 0.0 else centre.parallel(offset) for offset in LATERAL_OFFSETS)
+
+
+@functools.lru_cache(maxsize=8)
+def _route_padded(centerline: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_padded` of :func:`_route_paths`, kept as they are (read-only): the same at every replan of a route."""
+    out = _padded(_route_paths(centerline))
+    for a in out:
+        a.setflags(write=False)
+    return out
 
 
 def route_paths(centerline: np.ndarray) -> tuple[PDMPath, ...]:
@@ -250,7 +246,9 @@ def proposals(scene: Scene, speed_limit: float, num_poses: int = 40, quirks: Qui
     targets = target_speeds(speed_limit)
     both = Obstacles.of(scene, (0,) + search_frames(num_poses, quirks))  # t0's (what NAVSIM drops) and the search steps'
     obstacles, ignored = both.at(slice(1, None)), initially_ignored(scene, both.at(slice(0, 1)))
-    return Proposals(unroll_paths(scene, route_paths(scene.map.centerline), targets, num_poses, obstacles, ignored, quirks))
+    line = np.ascontiguousarray(scene.map.centerline, dtype=np.float64).tobytes()
+    return Proposals(unroll_paths(scene, _route_paths(line), targets, num_poses, obstacles, ignored, quirks,
+                                  _route_padded(line)))
 
 
 __all__ = [

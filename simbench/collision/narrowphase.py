@@ -166,22 +166,16 @@ class PolygonCollider:
             return result
         cos, sin = np.cos(heading[survivors]).tolist(), np.sin(heading[survivors]).tolist()  # as rotations() has them
         box = self._boxes._object(0, float(size[0]), float(size[1]))
-        rotation, translation = self._boxes.pose_buffers
         rows = None if row is None else row.tolist()
         done = None
         for j, k in enumerate(survivors.tolist()):
             model = self._models[polygon[k]]
             if model is None or (rows is not None and rows[k] == done):
                 continue
-            rotation[0, 0], rotation[0, 1], rotation[1, 0], rotation[1, 1] = cos[j], -sin[j], sin[j], cos[j]
-            translation[0], translation[1] = center[k, 0], center[k, 1]
-            box.setRotation(rotation)
-            box.setTranslation(translation)
-            result[k] = fcl.collide(box, model, self._request, fcl.CollisionResult()) > 0
+            result[k] = self._touching(box, model, cos[j], sin[j], center[k, 0], center[k, 1])
             if result[k] and rows is not None:
                 done = rows[k]
         return result
-
 
     def first_touch_of_rows(self, survivors: np.ndarray, size: tuple[float, float], first: np.ndarray) -> None:
         """For survivors ``(K, 6)`` of a separating-axis filter, rows (row, slot, polygon, box x, box y, box heading)
@@ -190,19 +184,22 @@ class PolygonCollider:
         call that passes a red light."""
         cos, sin = np.cos(survivors[:, 5]).tolist(), np.sin(survivors[:, 5]).tolist()  # as rotations() has them
         box = self._boxes._object(0, float(size[0]), float(size[1]))
-        rotation, translation = self._boxes.pose_buffers
-        request, models = self._request, self._models
+        models = self._models
         done = -1.0
         for (row, slot, polygon, x, y, _), c, s in zip(survivors.tolist(), cos, sin):
             model = models[int(polygon)]
-            if row == done or model is None:
-                continue
-            rotation[0, 0], rotation[0, 1], rotation[1, 0], rotation[1, 1] = c, -s, s, c
-            translation[0], translation[1] = x, y
-            box.setRotation(rotation)
-            box.setTranslation(translation)
-            if fcl.collide(box, model, request, fcl.CollisionResult()) > 0:
+            if row != done and model is not None and self._touching(box, model, c, s, x, y):
                 first[int(row)], done = int(slot), row
+
+    def _touching(self, box: fcl.CollisionObject, model: fcl.CollisionObject, c: float, s: float, x: float, y: float
+                  ) -> bool:
+        """FCL's answer for ``box`` posed at (x, y) with heading cosine ``c`` and sine ``s`` against ``model``."""
+        rotation, translation = self._boxes.pose_buffers
+        rotation[0, 0], rotation[0, 1], rotation[1, 0], rotation[1, 1] = c, -s, s, c
+        translation[0], translation[1] = x, y
+        box.setRotation(rotation)
+        box.setTranslation(translation)
+        return fcl.collide(box, model, self._request, fcl.CollisionResult()) > 0
 
 @njit(cache=True, error_model="numpy")
 def _box_may_touch_polygon(center, heading, half_length, half_width, polygon, triangles, start, margin):

@@ -15,6 +15,7 @@ import numpy as np
 from simbench.scene.checks import validate_scene
 from simbench.states import PACIFICA, STATE_SIZE, VehicleParameters
 from simbench.trajectory import Trajectory
+from simbench.util.identity_memo import IdentityMemo
 
 HISTORY_FRAMES = 16  # frames of the 1.5 s history, t0 - 1.5 s ... t0
 #: Frames an agent table needs for both presets: v1.1's TTC reads frame 40 + 9 = 49; NAVSIM v1.1 caches 51.
@@ -126,24 +127,21 @@ class Ragged:
 
 def _row_boxes(rows: Ragged) -> tuple[np.ndarray, np.ndarray]:
     """Each row's (x, y) minimum and maximum ``(rows, 2)`` (an empty row: +inf and -inf, so that it is never near),
-    kept per Ragged (by identity, the Ragged held) for the last few."""
-    hit = _ROW_BOXES.get(id(rows))
-    if hit is not None and hit[0] is rows:
-        return hit[1]
-    lengths = rows.lengths()
+    kept per Ragged for the last few."""
+    return _ROW_BOXES.get((rows,), None, lambda: _make_row_boxes(rows))
+
+
+def _make_row_boxes(rows: Ragged) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = np.full((len(rows), 2), np.inf), np.full((len(rows), 2), -np.inf)
-    has = lengths > 0
+    has = rows.lengths() > 0
     if has.any():
         starts = rows.offsets[:-1][has]
         values = rows.values[:, :2]
         lo[has], hi[has] = np.minimum.reduceat(values, starts, axis=0), np.maximum.reduceat(values, starts, axis=0)
-    if len(_ROW_BOXES) >= 16:
-        _ROW_BOXES.pop(next(iter(_ROW_BOXES)))
-    _ROW_BOXES[id(rows)] = (rows, (lo, hi))
     return lo, hi
 
 
-_ROW_BOXES: dict[int, tuple] = {}
+_ROW_BOXES = IdentityMemo(16)
 
 
 @dataclass(frozen=True, slots=True)

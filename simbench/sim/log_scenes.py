@@ -31,6 +31,7 @@ from simbench.scene.record import (
 from simbench.sim.episode import EpisodeLog
 from simbench.states import PACIFICA, STEP
 from simbench.trajectory import Trajectory
+from simbench.util.identity_memo import IdentityMemo
 
 HUMAN_POSES = 8
 HUMAN_INTERVAL = 0.5  # [s]
@@ -127,21 +128,17 @@ def _edge(lane_id: str) -> str:
 def _route_edge_lanes(lanes, edges: tuple[str, ...]) -> tuple[np.ndarray, list[int]]:
     """The indices of ``lanes`` on ``edges``, those whose centreline has at least two points and the others, kept for
     the last few (lanes, edges): an episode asks at every plan."""
-    key = (id(lanes), edges)
-    hit = _EDGE_LANES.get(key)
-    if hit is not None and hit[0] is lanes:
-        return hit[1]
-    wanted = set(edges)
-    on_edges = [i for i in range(len(lanes.ids)) if _edge(lanes.ids[i]) in wanted]
-    points = lanes.centerlines.lengths()
-    found = (np.array([i for i in on_edges if points[i] >= 2], dtype=np.int64), [i for i in on_edges if points[i] < 2])
-    if len(_EDGE_LANES) >= 16:
-        _EDGE_LANES.pop(next(iter(_EDGE_LANES)))
-    _EDGE_LANES[key] = (lanes, found)
-    return found
+
+    def make() -> tuple[np.ndarray, list[int]]:
+        wanted = set(edges)
+        on_edges = [i for i in range(len(lanes.ids)) if _edge(lanes.ids[i]) in wanted]
+        points = lanes.centerlines.lengths()
+        return np.array([i for i in on_edges if points[i] >= 2], dtype=np.int64), [i for i in on_edges if points[i] < 2]
+
+    return _EDGE_LANES.get((lanes,), edges, make)
 
 
-_EDGE_LANES: dict[tuple, tuple] = {}
+_EDGE_LANES = IdentityMemo(16)
 
 
 def route_from_current_lane(map_: MapGeometry, pose: np.ndarray) -> MapGeometry:

@@ -194,12 +194,17 @@ class PolygonCollider:
     def _touching(self, box: fcl.CollisionObject, model: fcl.CollisionObject, c: float, s: float, x: float, y: float
                   ) -> bool:
         """FCL's answer for ``box`` posed at (x, y) with heading cosine ``c`` and sine ``s`` against ``model``."""
-        rotation, translation = self._boxes.pose_buffers
-        rotation[0, 0], rotation[0, 1], rotation[1, 0], rotation[1, 1] = c, -s, s, c
-        translation[0], translation[1] = x, y
-        box.setRotation(rotation)
-        box.setTranslation(translation)
+        pose_box(box, *self._boxes.pose_buffers, c, s, x, y)
         return fcl.collide(box, model, self._request, fcl.CollisionResult()) > 0
+
+def pose_box(obj: fcl.CollisionObject, rotation: np.ndarray, translation: np.ndarray, c, s, x, y) -> None:
+    """Pose ``obj`` at (x, y) with the z-rotation of cosine ``c`` and sine ``s`` (as ``collision.rotations``
+    builds it), through the buffers ``rotation`` (3, 3) and ``translation`` (3,)."""
+    rotation[0, 0], rotation[0, 1], rotation[1, 0], rotation[1, 1] = c, -s, s, c
+    translation[0], translation[1] = x, y
+    obj.setRotation(rotation)
+    obj.setTranslation(translation)
+
 
 @njit(cache=True, error_model="numpy")
 def _box_may_touch_polygon(center, heading, half_length, half_width, polygon, triangles, start, margin):

@@ -18,6 +18,7 @@ import fcl
 import numpy as np
 from numba import njit
 
+from simbench.collision.narrowphase import pose_box
 from simbench.metrics.base import NO_VIOLATION
 from simbench.scene.index import SceneIndex
 from simbench.scene.polygon_index import contains_any_compiled, straddles_compiled
@@ -121,7 +122,7 @@ def all_touch(index: SceneIndex, probes: np.ndarray) -> bool:
         return True
     ego, request, (rotation, translation) = index.fcl_ego
     for x, y, c, s, agent, frame in probes.tolist():
-        _pose(ego, rotation, translation, c, s, x, y)
+        pose_box(ego, rotation, translation, c, s, x, y)
         if fcl.collide(ego, index.posed_agent(int(agent), int(frame)), request, fcl.CollisionResult()) == 0:
             return False
     return True
@@ -190,7 +191,7 @@ def _walk(index, num_proposals, g, step, agent, frame, ego_xy, ego_cos, ego_sin,
             nk = agent_list[k]
             if nk in ignored:
                 continue
-            _pose(ego, rotation, translation, ego_cos[k], ego_sin[k], ego_xy[k, 0], ego_xy[k, 1])
+            pose_box(ego, rotation, translation, ego_cos[k], ego_sin[k], ego_xy[k, 0], ego_xy[k, 1])
             if fcl.collide(ego, posed_agent(nk, frame_list[k]), request, fcl.CollisionResult()) == 0:
                 continue
             # Either way this agent is done for this proposal: a contact that is no infraction puts it on the ignore
@@ -211,12 +212,3 @@ def _walk(index, num_proposals, g, step, agent, frame, ego_xy, ego_cos, ego_sin,
             if value[gk] <= floor:
                 break
     return np.array(value), np.array(first, dtype=np.int64)
-
-
-def _pose(obj: fcl.CollisionObject, rotation: np.ndarray, translation: np.ndarray, c, s, x, y) -> None:
-    """Pose ``obj`` at (x, y) with the z-rotation of cosine ``c`` and sine ``s`` (as ``collision.rotations``
-    builds it), through the buffers ``rotation`` (3, 3) and ``translation`` (3,)."""
-    rotation[0, 0], rotation[0, 1], rotation[1, 0], rotation[1, 1] = c, -s, s, c
-    translation[0], translation[1] = x, y
-    obj.setRotation(rotation)
-    obj.setTranslation(translation)

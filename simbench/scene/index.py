@@ -11,7 +11,7 @@ from numba import njit
 
 from simbench.collision import BoxCollider, PolygonCollider, candidate_pairs
 from simbench.collision.broadphase import SEPARATION_MARGIN, agent_boxes
-from simbench.collision.narrowphase import BOX_HEIGHT, _box_may_touch_polygon
+from simbench.collision.narrowphase import BOX_HEIGHT, _box_may_touch_polygon, pose_box
 from simbench.geometry import PolylineIndex
 from simbench.scene.polygon_index import PolygonIndex
 from simbench.scene.record import AgentType, AreaKind, Ragged, Scene
@@ -102,12 +102,8 @@ class SceneIndex:
             agents = self.scene.agents
             box = fcl.Box(float(agents.length[agent]), float(agents.width[agent]), BOX_HEIGHT)
             obj = fcl.CollisionObject(box, fcl.Transform())
-            rotation, translation = np.eye(3), np.zeros(3)
-            c, s = self.agent_cos[frame, agent], self.agent_sin[frame, agent]
-            rotation[0, 0], rotation[0, 1], rotation[1, 0], rotation[1, 1] = c, -s, s, c
-            translation[:2] = agents.center[frame, agent]
-            obj.setRotation(rotation)
-            obj.setTranslation(translation)
+            x, y = agents.center[frame, agent]
+            pose_box(obj, np.eye(3), np.zeros(3), self.agent_cos[frame, agent], self.agent_sin[frame, agent], x, y)
             posed[(agent, frame)] = obj
         return obj
 

@@ -63,7 +63,7 @@ def candidate_pairs(
         _as(agent_trig[0], np.float64, (s_count, n_count)),
         _as(agent_trig[1], np.float64, (s_count, n_count)),
         _as(agent_half, np.float64, (n_count, 2)),
-        _identity_frames(s_count),
+        identity_frames(s_count),
         agent_valid,
         agent_boxes(agent_center, agent_valid) if agent_box is None else agent_box,
         SEPARATION_MARGIN,
@@ -71,8 +71,8 @@ def candidate_pairs(
 
 
 @functools.lru_cache(maxsize=16)
-def _identity_frames(count: int) -> np.ndarray:
-    """Slot s reads row s of the per-slot agent arrays (read-only, shared)."""
+def identity_frames(count: int) -> np.ndarray:
+    """``0 .. count - 1`` (read-only, shared by every call): slot s reads row s (frame s)."""
     frames = np.arange(count)
     frames.setflags(write=False)
     return frames

@@ -13,13 +13,12 @@ group's NC time); only lateral contacts that FCL confirms go on to the lane test
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
 from numba import njit
 
-from simbench.collision.broadphase import SEPARATION_MARGIN, _candidate_pairs
+from simbench.collision.broadphase import SEPARATION_MARGIN, _candidate_pairs, identity_frames
 from simbench.metrics.base import NO_VIOLATION, MetricResult
 from simbench.metrics.contacts import all_touch, area_tests, speculative_probes, sweep_contacts
 from simbench.metrics.rollout import EgoRollout
@@ -142,7 +141,7 @@ def no_at_fault_collision(rollout: EgoRollout, index: SceneIndex, drop_initial_o
     """NC per proposal, over all states of ``rollout`` (state t reads agent frame t). The lane test runs only
     for the lateral contacts FCL confirms and the sweep reaches."""
     g_count, t_count = rollout.states.shape[:2]
-    frames = _all_frames(t_count)
+    frames = identity_frames(t_count)  # state t reads agent frame t
     agents = index.agent_slots(frames, agent_mask(index, drop_initial_overlaps))
     if g_count * t_count * len(index.agent_half) == 0:
         return MetricResult(np.ones(g_count), np.full(g_count, NO_VIOLATION, dtype=np.int64))
@@ -174,11 +173,3 @@ def _speculative(num_proposals, lanes, *args):
         value, first, probes, _ = speculative_probes(num_proposals, g, n, t, t, ego_xy, ego_cos, ego_sin, at_fault, penalty,
                                                      lateral, decided)
     return value, first, probes
-
-
-@functools.lru_cache(maxsize=8)
-def _all_frames(t_count: int) -> np.ndarray:
-    """``0 .. t_count - 1``: state t reads agent frame t (read-only, shared by every call)."""
-    frames = np.arange(t_count)
-    frames.setflags(write=False)
-    return frames

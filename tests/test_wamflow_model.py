@@ -116,6 +116,34 @@ def test_inputs_hold_raster_command_and_ego_codes():
     assert inputs.ego[1, 0] == NUM_CODES - 1 and clipped == 1
 
 
+def test_the_past_boxes_channel_shows_where_the_agents_were_and_tells_parked_from_moving():
+    from dataclasses import replace as with_fields
+
+    from simbench.scene.builder import agent, agent_tracks
+    # 16 past frames at 0.1 s, the last one t0: a car driving at 5 m/s ahead in lane, one parked in the left lane
+    past = agent_tracks([agent("moving", 5.0, speed=5.0), agent("parked", 20.0, y=3.5)], num_frames=16)
+    obs = with_fields(_observation(8.0), agents=past)
+    config = ModelConfig(**(TINY | dict(raster_size=48, raster_resolution=1.0, patch=12)), agent_past=10)
+    now, before = obs.agent_boxes(0, 48, 1.0), obs.agent_boxes(10, 48, 1.0)
+    np.testing.assert_array_equal(now, obs.raster(48, 1.0)[3])  # the raster's own agent channel
+    rows = lambda grid, col: np.flatnonzero(grid[:, col])  # noqa: E731  rows (x = 24 - row - 0.5) of one column
+    lane, left = 24, 24 - 4  # columns at y = -0.5 m and y = 3.5 m
+    # the moving car's centre at 12.5 m now and at 7.5 m 1 s before (5 m/s), 4.5 m long: cells at 14.5 ... 10.5 m, then
+    # 9.5 ... 5.5 m
+    assert rows(now, lane).tolist() == list(range(9, 14)) and rows(before, lane).tolist() == list(range(14, 19))
+    np.testing.assert_array_equal(now[:, left], before[:, left])  # parked: the same cells
+    inputs, _ = inputs_from_observations([obs], config)
+    assert inputs.raster.shape == (1, 6, 48, 48) and (inputs.raster[0, 5] == before).all()
+    model = WamFlowModel(config)
+    assert model(inputs.to_torch(), torch.zeros(1, 16, dtype=torch.int64)).shape == (1, 16, NUM_CODES)
+    short = with_fields(obs, agents=agent_tracks([agent("moving", 5.0, speed=5.0)], num_frames=4))
+    np.testing.assert_array_equal(short.agent_boxes(10, 48, 1.0), short.agent_boxes(3, 48, 1.0))  # the oldest frame
+    with pytest.raises(ValueError, match="frames_ago: expected an integer >= 0, got -1"):
+        obs.agent_boxes(-1)
+    with pytest.raises(ValueError, match=r"ModelConfig.agent_past: expected an integer .* in \[0, 16\)"):
+        ModelConfig(agent_past=16)
+
+
 def test_target_codes_are_the_human_future_in_order():
     codes, clipped = target_codes(_scene(4.0))
     assert clipped == 0

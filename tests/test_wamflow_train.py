@@ -79,7 +79,7 @@ def test_training_writes_a_loadable_checkpoint_curves_and_a_plot(straight, cache
     model, config = load_checkpoint(straight)
     assert config["steps"] == 6 and config["objective"] == "dfm" and config["embedding"] == "metric"
     assert config["model"]["d_model"] == 32 and config["data_hash"] == load_training_set(
-        cache, FeatureConfig(24, 4.0), cache.parent / "features").data_hash
+        cache, FeatureConfig(24, 4.0, agent_past=config["model"]["agent_past"]), cache.parent / "features").data_hash
     trained = config["trained"]
     assert trained["data"]["scenes"] == 18 and 0 < trained["data"]["val_scenes"] < 18
     assert 0.0 <= trained["final"]["val_pdms"] <= 1.0 and trained["final"]["val_l2"] >= 0.0

@@ -51,18 +51,26 @@ class FeatureConfig:
     raster_resolution: float
     tokenizer_version: str = TOKENIZER_VERSION
     features_version: str = FEATURES_VERSION
+    agent_past: int = 0  # frames before t0 of the agents' past-boxes channel (ModelConfig.agent_past; 0 = none)
 
     @staticmethod
     def of(config: ModelConfig) -> FeatureConfig:
-        return FeatureConfig(int(config.raster_size), float(config.raster_resolution))
+        return FeatureConfig(int(config.raster_size), float(config.raster_resolution), agent_past=int(config.agent_past))
+
+    def hashed(self) -> dict:
+        """The fields the data hash covers; ``agent_past`` only when set, so the features stored before it keep their hash."""
+        values = asdict(self)
+        if not values["agent_past"]:
+            del values["agent_past"]
+        return values
 
 
 @dataclass(frozen=True)
 class TrainingSet:
-    """N scenes' features. ``raster_bits`` (N, P) uint8: each scene's (5, H, W) raster, flattened and bit-packed;
-    ``command`` (N,) int64; ``ego`` (N, 4) int64 codes; ``target`` (N, 16) int64 codes (x1, y1, ..., x8, y8, ego
-    frame); ``target_clipped`` (N,) how many target values were clipped to [-100, 100] m; ``input_clipped`` the ego
-    values clipped over all scenes. Rows are sorted by scene id."""
+    """N scenes' features. ``raster_bits`` (N, P) uint8: each scene's (C, H, W) raster (C = 5, or 6 with past
+    boxes), flattened and bit-packed; ``command`` (N,) int64; ``ego`` (N, 4) int64 codes; ``target`` (N, 16) int64
+    codes (x1, y1, ..., x8, y8, ego frame); ``target_clipped`` (N,) how many target values were clipped to
+    [-100, 100] m; ``input_clipped`` the ego values clipped over all scenes. Rows are sorted by scene id."""
 
     data_hash: str
     scene_ids: np.ndarray  # (N,) str
@@ -103,7 +111,7 @@ def data_hash(folder: Path, config: FeatureConfig, variant: str | None = None) -
         content = (folder / name).read_bytes()
         h.update(f"{name}:{len(content)}:".encode())
         h.update(content)
-    h.update(json.dumps(asdict(config), sort_keys=True).encode())
+    h.update(json.dumps(config.hashed(), sort_keys=True).encode())
     if variant is not None:
         h.update(f"target:{variant}".encode())  # "target:" as the first variant wrote it: stored features keep their names
     return h.hexdigest()
@@ -241,7 +249,8 @@ def _chunk_features(folder: Path, scene_ids: Sequence[str], config: FeatureConfi
     """The features of some scenes of one cache (a pool task): packed rasters, command, ego, ``source`` target codes;
     with ``perturbations``, of each scene's perturbed copies in its place (scene after scene, copy after copy)."""
     cache = SceneCache(folder)
-    model_config = ModelConfig(raster_size=config.raster_size, raster_resolution=config.raster_resolution)
+    model_config = ModelConfig(raster_size=config.raster_size, raster_resolution=config.raster_resolution,
+                               agent_past=config.agent_past)
     scenes = [cache.load(s) for s in scene_ids]
     if perturbations is not None:
         scenes = [perturbed_copy(s, k, perturbations) for s in scenes for k in range(perturbations.copies)]

@@ -33,7 +33,7 @@ MIN_HEADING_STEP = 0.05
 class TorchInputs:
     """:class:`ModelInputs` as tensors on one device (same fields, same dtypes)."""
 
-    raster: torch.Tensor  # (B, 5, H, W) uint8
+    raster: torch.Tensor  # (B, C, H, W) uint8, C = 5 or 6
     command: torch.Tensor  # (B,) int64
     ego: torch.Tensor  # (B, 4) int64
 
@@ -45,9 +45,10 @@ class TorchInputs:
 class ModelInputs:
     """The model's context for B observations.
 
-    ``raster`` (B, 5, H, W) uint8 in {0, 1}: the channels of ``Observation.raster`` (drivable, lanes, route,
-    agents, red lights); ``command`` (B,) int64 ``Special`` ids; ``ego`` (B, 4) int64 numeric codes of
-    vx, vy [m/s], ax, ay [m/s^2] in the ego frame at 0.01.
+    ``raster`` (B, C, H, W) uint8 in {0, 1}: the 5 channels of ``Observation.raster`` (drivable, lanes, route,
+    agents, red lights), then, for a model with ``agent_past`` > 0, the agents' boxes that many frames before t0
+    (C = 6); ``command`` (B,) int64 ``Special`` ids; ``ego`` (B, 4) int64 numeric codes of vx, vy [m/s], ax, ay
+    [m/s^2] in the ego frame at 0.01.
     """
 
     raster: np.ndarray
@@ -56,8 +57,9 @@ class ModelInputs:
 
     def __post_init__(self) -> None:
         b = len(self.command)
-        if self.raster.ndim != 4 or self.raster.shape[:2] != (b, 5) or self.raster.dtype != np.uint8:
-            raise ValueError(f"ModelInputs.raster: expected (B={b}, 5, H, W) uint8, got {self.raster.shape} {self.raster.dtype}")
+        shape = self.raster.shape
+        if self.raster.ndim != 4 or shape[0] != b or shape[1] not in (5, 6) or self.raster.dtype != np.uint8:
+            raise ValueError(f"ModelInputs.raster: expected (B={b}, 5 or 6, H, W) uint8, got {shape} {self.raster.dtype}")
         if self.command.shape != (b,) or self.command.dtype != np.int64:
             raise ValueError(f"ModelInputs.command: expected ({b},) int64, got {self.command.shape} {self.command.dtype}")
         if self.ego.shape != (b, 4) or self.ego.dtype != np.int64:
@@ -84,11 +86,20 @@ def inputs_from_observations(observations: Sequence[Observation], config: ModelC
     m), and how many ego values lay outside the codebook's range and were clipped."""
     if len(observations) == 0:
         raise ValueError("inputs_from_observations: expected at least one observation, got none")
-    raster = np.stack([o.raster(config.raster_size, config.raster_resolution) for o in observations]).astype(np.uint8)
+    raster = np.stack([_raster(o, config) for o in observations]).astype(np.uint8)
     command = np.array([command_token(int(o.command)) for o in observations], dtype=np.int64)
     ego = np.stack([np.concatenate([o.ego.velocity, o.ego.acceleration]) for o in observations]).astype(np.float64)
     encoded = encode(ego, name="ego velocity and acceleration")
     return ModelInputs(raster, command, np.asarray(encoded.codes, dtype=np.int64)), int(encoded.clipped)
+
+
+def _raster(observation: Observation, config: ModelConfig) -> np.ndarray:
+    """(channels, H, W) {0, 1}: the Observation's raster, then the agents' boxes ``config.agent_past`` frames ago."""
+    raster = observation.raster(config.raster_size, config.raster_resolution)
+    if not config.agent_past:
+        return raster
+    past = observation.agent_boxes(config.agent_past, config.raster_size, config.raster_resolution)
+    return np.concatenate([raster, past[None]])
 
 
 def codes_from_positions(xy: np.ndarray) -> tuple[np.ndarray, int]:

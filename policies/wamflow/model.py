@@ -35,6 +35,7 @@ from policies.wamflow.embedding import NumericEmbedding
 from policies.wamflow.features import TorchInputs
 from policies.wamflow.path import categorical
 from policies.wamflow.tokenizer import NUM_CODES, Special
+from simbench import HISTORY_FRAMES
 
 OBJECTIVES = ("dfm", "ar")
 RASTER_CHANNELS = 5
@@ -58,10 +59,16 @@ class ModelConfig:
     raster_resolution: float = 1.0  # [m per cell]
     patch: int = 12  # cells per visual token side
     horizon: int = 8  # poses in the answer (2 * horizon numeric tokens)
+    # frames (0.1 s) before t0 of a sixth raster channel, the agents' boxes then: a single frame cannot tell a
+    # parked car from a moving one. 0 = no such channel (the checkpoints trained before it had none)
+    agent_past: int = 0
 
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:
             raise ValueError(f"ModelConfig.objective: expected one of {', '.join(OBJECTIVES)}, got {self.objective!r}")
+        if isinstance(self.agent_past, bool) or not isinstance(self.agent_past, int) or not 0 <= self.agent_past < HISTORY_FRAMES:
+            raise ValueError(f"ModelConfig.agent_past: expected an integer number of 0.1 s frames in [0, {HISTORY_FRAMES}) "
+                             f"(0 = no past-boxes channel), got {self.agent_past!r}")
         for name in ("d_model", "layers", "heads", "mlp_ratio", "embed_dim", "raster_size", "patch", "horizon"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -76,6 +83,11 @@ class ModelConfig:
                              f"got {self.raster_resolution!r}")
         if not (isinstance(self.dropout, (int, float)) and 0.0 <= self.dropout < 1.0):
             raise ValueError(f"ModelConfig.dropout: expected a number in [0, 1), got {self.dropout!r}")
+
+    @property
+    def raster_channels(self) -> int:
+        """The Observation raster's 5 channels, and the agents' past boxes when ``agent_past`` > 0."""
+        return RASTER_CHANNELS + (self.agent_past > 0)
 
     @property
     def visual_tokens(self) -> int:
@@ -160,7 +172,7 @@ class WamFlowModel(nn.Module):
     def __init__(self, config: ModelConfig):
         super().__init__()
         self.config = c = config
-        self.patchify = nn.Conv2d(RASTER_CHANNELS, c.d_model, kernel_size=c.patch, stride=c.patch)
+        self.patchify = nn.Conv2d(c.raster_channels, c.d_model, kernel_size=c.patch, stride=c.patch)
         self.special = nn.Embedding(len(Special), c.d_model)
         self.numeric = NumericEmbedding(c.embed_dim)
         self.numeric_in = nn.Linear(c.embed_dim, c.d_model)
@@ -181,8 +193,8 @@ class WamFlowModel(nn.Module):
         """(B, context_length, d) embedded context tokens, before position and type embeddings."""
         c = self.config
         raster = inputs.raster
-        if raster.ndim != 4 or raster.shape[1:] != (RASTER_CHANNELS, c.raster_size, c.raster_size):
-            raise ValueError(f"inputs.raster: expected (B, {RASTER_CHANNELS}, {c.raster_size}, {c.raster_size}) "
+        if raster.ndim != 4 or raster.shape[1:] != (c.raster_channels, c.raster_size, c.raster_size):
+            raise ValueError(f"inputs.raster: expected (B, {c.raster_channels}, {c.raster_size}, {c.raster_size}) "
                              f"(the model's raster_size), got {tuple(raster.shape)}")
         b = raster.shape[0]
         if tuple(inputs.command.shape) != (b,) or tuple(inputs.ego.shape) != (b, NUM_EGO):

@@ -78,8 +78,10 @@ from policies.wamflow.validation import Validator
 #: The flags that shape the weights: a --resume with any of them different is refused, naming it.
 WEIGHT_SETTINGS = ("objective", "embedding", "stage1_steps", "steps", "batch_size", "lr", "warmup", "num_weight",
                    "seed", "val_fraction", "d_model", "layers", "heads", "embed_dim", "raster_size",
-                   "raster_resolution", "patch", "init", "targets", "perturbed_copies")
-MODEL_SETTINGS = ("objective", "d_model", "layers", "heads", "embed_dim", "raster_size", "raster_resolution", "patch")
+                   "raster_resolution", "patch", "agent_past", "init", "targets", "perturbed_copies")
+MODEL_SETTINGS = ("objective", "d_model", "layers", "heads", "embed_dim", "raster_size", "raster_resolution", "patch",
+                  "agent_past")
+AGENT_PAST = 10  # frames: the past-boxes channel of a new training, 1 s before t0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -126,6 +128,9 @@ def build_parser() -> argparse.ArgumentParser:
     for name in ("d_model", "layers", "heads", "embed_dim", "raster_size", "patch"):
         p.add_argument("--" + name.replace("_", "-"), type=_positive, default=getattr(defaults, name))
     p.add_argument("--raster-resolution", type=_positive_float, default=defaults.raster_resolution, help="m per cell")
+    p.add_argument("--agent-past", type=_count, default=AGENT_PAST, metavar="FRAMES",
+                   help=f"a raster channel of the agents' boxes this many 0.1 s frames before t0 (0 = none; "
+                        f"default {AGENT_PAST}: 1 s, so that the model can tell a parked car from a moving one)")
     return p
 
 
@@ -320,7 +325,7 @@ def _model_config(args) -> ModelConfig:
     try:
         return ModelConfig(objective=args.objective, d_model=args.d_model, layers=args.layers, heads=args.heads,
                            embed_dim=args.embed_dim, raster_size=args.raster_size,
-                           raster_resolution=args.raster_resolution, patch=args.patch)
+                           raster_resolution=args.raster_resolution, patch=args.patch, agent_past=args.agent_past)
     except ValueError as e:
         raise UsageError(f"model size flags: {e}") from None
 

@@ -52,22 +52,13 @@ class Observation:
         Channels: drivable area, lane centrelines, route centreline, agent boxes (now), red lights.
         Cell (i, j) covers ego-frame x = (size/2 - i - 0.5) * resolution, y = (size/2 - j - 0.5) * resolution.
         """
-        half = size / 2
-        coords = (half - np.arange(size) - 0.5) * resolution
-        gx, gy = np.meshgrid(coords, coords, indexing="ij")  # ego frame
         pose = self.ego.pose
-        c, s = np.cos(pose[2]), np.sin(pose[2])
-        world = np.stack([pose[0] + c * gx - s * gy, pose[1] + s * gx + c * gy], axis=-1).reshape(-1, 2)
+        world = self._grid_world(size, resolution)
         out = np.zeros((len(RASTER_CHANNELS), size, size), dtype=np.float32)
         out[0] = PolygonIndex.build(self.areas.polygons).contains_any(world).reshape(size, size)
         out[1] = _rasterise_lines([self.lanes.centerlines[i] for i in range(len(self.lanes.ids))], pose, size, resolution)
         out[2] = _rasterise_lines([self.route_centerline], pose, size, resolution)
-        now = self.agents.valid[-1]
-        if now.any():
-            corners = box_corners(
-                self.agents.center[-1, now], self.agents.heading[-1, now], self.agents.length[now], self.agents.width[now]
-            )
-            out[3] = PolygonIndex.build(Ragged.from_rows(list(corners))).contains_any(world).reshape(size, size)
+        out[3] = self.agent_boxes(0, size, resolution, world)
         red = (
             [self.red_lights.polygons[k] for k in np.flatnonzero(self.red_lights.active[-1])]
             if self.red_lights.active.size
@@ -76,6 +67,32 @@ class Observation:
         if red:
             out[4] = PolygonIndex.build(Ragged.from_rows(red)).contains_any(world).reshape(size, size)
         return out
+
+    def agent_boxes(self, frames_ago: int = 0, size: int = 200, resolution: float = 0.5,
+                    world: np.ndarray | None = None) -> np.ndarray:
+        """``(size, size)`` float32 in {0, 1}: the agents' boxes ``frames_ago`` frames (0.1 s each) before t0, on the
+        grid of :meth:`raster` (ego frame at t0, x forward = up); ``raster()``'s agent channel is ``frames_ago`` 0.
+        An observation with a shorter past draws its oldest frame. ``world``: the grid's cell centres in the world
+        frame, ``(size * size, 2)``, when the caller has them."""
+        if isinstance(frames_ago, bool) or not isinstance(frames_ago, (int, np.integer)) or frames_ago < 0:
+            raise ValueError(f"Observation.agent_boxes: frames_ago: expected an integer >= 0, got {frames_ago!r}")
+        frame = max(self.agents.valid.shape[0] - 1 - int(frames_ago), 0)
+        valid = self.agents.valid[frame]
+        if not valid.any():
+            return np.zeros((size, size), dtype=np.float32)
+        if world is None:
+            world = self._grid_world(size, resolution)
+        a = self.agents
+        corners = box_corners(a.center[frame, valid], a.heading[frame, valid], a.length[valid], a.width[valid])
+        return PolygonIndex.build(Ragged.from_rows(list(corners))).contains_any(world).reshape(size, size).astype(np.float32)
+
+    def _grid_world(self, size: int, resolution: float) -> np.ndarray:
+        """The raster grid's cell centres in the world frame, ``(size * size, 2)``."""
+        coords = (size / 2 - np.arange(size) - 0.5) * resolution
+        gx, gy = np.meshgrid(coords, coords, indexing="ij")  # ego frame
+        pose = self.ego.pose
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        return np.stack([pose[0] + c * gx - s * gy, pose[1] + s * gx + c * gy], axis=-1).reshape(-1, 2)
 
 
 def _rasterise_lines(lines: list[np.ndarray], pose: np.ndarray, size: int, resolution: float) -> np.ndarray:

@@ -144,6 +144,29 @@ def test_the_past_boxes_channel_shows_where_the_agents_were_and_tells_parked_fro
         ModelConfig(agent_past=16)
 
 
+def test_a_margin_draws_agents_narrower_than_a_cell():
+    from dataclasses import replace as with_fields
+
+    from simbench import AgentType
+    from simbench.scene.builder import agent, agent_tracks
+    # a bicycle (1.75 m x 0.65 m) at y = -1 m, its centre 17.5 m ahead now (10 m 1.5 s before, at 5 m/s): at 1 m
+    # cells no cell centre (0.5 m to each side of y = -1) lies inside it
+    bicycle = agent("bicycle", 10.0, y=-1.0, speed=5.0, kind=AgentType.BICYCLE, length=1.75, width=0.65)
+    obs = with_fields(_observation(8.0), agents=agent_tracks([bicycle], num_frames=16))
+    assert obs.agent_boxes(0, 48, 1.0).sum() == 0 and obs.raster(48, 1.0)[3].sum() == 0
+    grown = obs.agent_boxes(0, 48, 1.0, margin=0.5)
+    assert np.argwhere(grown).tolist() == [[i, j] for i in (5, 6, 7) for j in (24, 25)]  # x 18.5 ... 16.5, y -0.5 / -1.5
+    np.testing.assert_array_equal(obs.raster(48, 1.0, agent_margin=0.5)[3], grown)
+    config = ModelConfig(**(TINY | dict(raster_size=48, raster_resolution=1.0, patch=12)), agent_past=10, agent_margin=0.5)
+    inputs, _ = inputs_from_observations([obs], config)
+    np.testing.assert_array_equal(inputs.raster[0, 3], grown)
+    np.testing.assert_array_equal(inputs.raster[0, 5], obs.agent_boxes(10, 48, 1.0, margin=0.5))
+    with pytest.raises(ValueError, match="margin: expected a finite number of metres >= 0, got -0.1"):
+        obs.agent_boxes(0, 48, 1.0, margin=-0.1)
+    with pytest.raises(ValueError, match=r"ModelConfig.agent_margin: expected metres in \[0, 2\], got 3.0"):
+        ModelConfig(agent_margin=3.0)
+
+
 def test_target_codes_are_the_human_future_in_order():
     codes, clipped = target_codes(_scene(4.0))
     assert clipped == 0

@@ -52,16 +52,20 @@ class FeatureConfig:
     tokenizer_version: str = TOKENIZER_VERSION
     features_version: str = FEATURES_VERSION
     agent_past: int = 0  # frames before t0 of the agents' past-boxes channel (ModelConfig.agent_past; 0 = none)
+    agent_margin: float = 0.0  # [m] agent boxes grown by this in the raster (ModelConfig.agent_margin)
 
     @staticmethod
     def of(config: ModelConfig) -> FeatureConfig:
-        return FeatureConfig(int(config.raster_size), float(config.raster_resolution), agent_past=int(config.agent_past))
+        return FeatureConfig(int(config.raster_size), float(config.raster_resolution), agent_past=int(config.agent_past),
+                             agent_margin=float(config.agent_margin))
 
     def hashed(self) -> dict:
-        """The fields the data hash covers; ``agent_past`` only when set, so the features stored before it keep their hash."""
+        """The fields the data hash covers; ``agent_past`` and ``agent_margin`` only when set, so that the features
+        stored before them keep their hash."""
         values = asdict(self)
-        if not values["agent_past"]:
-            del values["agent_past"]
+        for name in ("agent_past", "agent_margin"):
+            if not values[name]:
+                del values[name]
         return values
 
 
@@ -250,7 +254,7 @@ def _chunk_features(folder: Path, scene_ids: Sequence[str], config: FeatureConfi
     with ``perturbations``, of each scene's perturbed copies in its place (scene after scene, copy after copy)."""
     cache = SceneCache(folder)
     model_config = ModelConfig(raster_size=config.raster_size, raster_resolution=config.raster_resolution,
-                               agent_past=config.agent_past)
+                               agent_past=config.agent_past, agent_margin=config.agent_margin)
     scenes = [cache.load(s) for s in scene_ids]
     if perturbations is not None:
         scenes = [perturbed_copy(s, k, perturbations) for s in scenes for k in range(perturbations.copies)]

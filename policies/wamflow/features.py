@@ -94,11 +94,13 @@ def inputs_from_observations(observations: Sequence[Observation], config: ModelC
 
 
 def _raster(observation: Observation, config: ModelConfig) -> np.ndarray:
-    """(channels, H, W) {0, 1}: the Observation's raster, then the agents' boxes ``config.agent_past`` frames ago."""
-    raster = observation.raster(config.raster_size, config.raster_resolution)
+    """(channels, H, W) {0, 1}: the Observation's raster, then the agents' boxes ``config.agent_past`` frames ago (boxes
+    grown by ``config.agent_margin``)."""
+    raster = observation.raster(config.raster_size, config.raster_resolution, config.agent_margin)
     if not config.agent_past:
         return raster
-    past = observation.agent_boxes(config.agent_past, config.raster_size, config.raster_resolution)
+    past = observation.agent_boxes(config.agent_past, config.raster_size, config.raster_resolution,
+                                   margin=config.agent_margin)
     return np.concatenate([raster, past[None]])
 
 

@@ -62,6 +62,9 @@ class ModelConfig:
     # frames (0.1 s) before t0 of a sixth raster channel, the agents' boxes then: a single frame cannot tell a
     # parked car from a moving one. 0 = no such channel (the checkpoints trained before it had none)
     agent_past: int = 0
+    # [m] every agent box grown by this on each side in the raster (Observation.agent_boxes' margin): at 1 m a box
+    # narrower than a cell, a bicycle or a pedestrian, can draw no cell at all; 0.5 = every cell a box overlaps
+    agent_margin: float = 0.0
 
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:
@@ -69,6 +72,9 @@ class ModelConfig:
         if isinstance(self.agent_past, bool) or not isinstance(self.agent_past, int) or not 0 <= self.agent_past < HISTORY_FRAMES:
             raise ValueError(f"ModelConfig.agent_past: expected an integer number of 0.1 s frames in [0, {HISTORY_FRAMES}) "
                              f"(0 = no past-boxes channel), got {self.agent_past!r}")
+        m = self.agent_margin
+        if isinstance(m, bool) or not isinstance(m, (int, float)) or not (math.isfinite(m) and 0 <= m <= 2):
+            raise ValueError(f"ModelConfig.agent_margin: expected metres in [0, 2], got {m!r}")
         for name in ("d_model", "layers", "heads", "mlp_ratio", "embed_dim", "raster_size", "patch", "horizon"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:

@@ -78,9 +78,9 @@ from policies.wamflow.validation import Validator
 #: The flags that shape the weights: a --resume with any of them different is refused, naming it.
 WEIGHT_SETTINGS = ("objective", "embedding", "stage1_steps", "steps", "batch_size", "lr", "warmup", "num_weight",
                    "seed", "val_fraction", "d_model", "layers", "heads", "embed_dim", "raster_size",
-                   "raster_resolution", "patch", "agent_past", "init", "targets", "perturbed_copies")
+                   "raster_resolution", "patch", "agent_past", "agent_margin", "init", "targets", "perturbed_copies")
 MODEL_SETTINGS = ("objective", "d_model", "layers", "heads", "embed_dim", "raster_size", "raster_resolution", "patch",
-                  "agent_past")
+                  "agent_past", "agent_margin")
 AGENT_PAST = 10  # frames: the past-boxes channel of a new training, 1 s before t0
 
 
@@ -131,6 +131,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agent-past", type=_count, default=AGENT_PAST, metavar="FRAMES",
                    help=f"a raster channel of the agents' boxes this many 0.1 s frames before t0 (0 = none; "
                         f"default {AGENT_PAST}: 1 s, so that the model can tell a parked car from a moving one)")
+    p.add_argument("--agent-margin", type=_nonnegative_float, default=0.0, metavar="M",
+                   help="grow every agent box by M metres on each side in the raster (0.5 at 1 m cells: every cell a "
+                        "box overlaps, so that bicycles and pedestrians, narrower than a cell, are drawn; default 0, "
+                        "as the shipped checkpoints were trained)")
     return p
 
 
@@ -325,7 +329,8 @@ def _model_config(args) -> ModelConfig:
     try:
         return ModelConfig(objective=args.objective, d_model=args.d_model, layers=args.layers, heads=args.heads,
                            embed_dim=args.embed_dim, raster_size=args.raster_size,
-                           raster_resolution=args.raster_resolution, patch=args.patch, agent_past=args.agent_past)
+                           raster_resolution=args.raster_resolution, patch=args.patch, agent_past=args.agent_past,
+                           agent_margin=args.agent_margin)
     except ValueError as e:
         raise UsageError(f"model size flags: {e}") from None
 

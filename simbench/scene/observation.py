@@ -46,10 +46,11 @@ class Observation:
     red_lights: RedLights
     speed_limit: float  # [m/s] the highest limit among ``lanes`` (those within RADIUS; NaN if none is known)
 
-    def raster(self, size: int = 200, resolution: float = 0.5) -> np.ndarray:
+    def raster(self, size: int = 200, resolution: float = 0.5, agent_margin: float = 0.0) -> np.ndarray:
         """Ego-centred bird's-eye view ``(5, size, size)`` float32 in {0, 1}, ego frame, x forward = up.
 
-        Channels: drivable area, lane centrelines, route centreline, agent boxes (now), red lights.
+        Channels: drivable area, lane centrelines, route centreline, agent boxes (now, grown by ``agent_margin`` m on
+        every side: see :meth:`agent_boxes`), red lights. A cell is set when its centre lies inside a shape.
         Cell (i, j) covers ego-frame x = (size/2 - i - 0.5) * resolution, y = (size/2 - j - 0.5) * resolution.
         """
         pose = self.ego.pose
@@ -58,7 +59,7 @@ class Observation:
         out[0] = PolygonIndex.build(self.areas.polygons).contains_any(world).reshape(size, size)
         out[1] = _rasterise_lines([self.lanes.centerlines[i] for i in range(len(self.lanes.ids))], pose, size, resolution)
         out[2] = _rasterise_lines([self.route_centerline], pose, size, resolution)
-        out[3] = self.agent_boxes(0, size, resolution, world)
+        out[3] = self.agent_boxes(0, size, resolution, world, agent_margin)
         red = (
             [self.red_lights.polygons[k] for k in np.flatnonzero(self.red_lights.active[-1])]
             if self.red_lights.active.size
@@ -69,13 +70,18 @@ class Observation:
         return out
 
     def agent_boxes(self, frames_ago: int = 0, size: int = 200, resolution: float = 0.5,
-                    world: np.ndarray | None = None) -> np.ndarray:
+                    world: np.ndarray | None = None, margin: float = 0.0) -> np.ndarray:
         """``(size, size)`` float32 in {0, 1}: the agents' boxes ``frames_ago`` frames (0.1 s each) before t0, on the
         grid of :meth:`raster` (ego frame at t0, x forward = up); ``raster()``'s agent channel is ``frames_ago`` 0.
-        An observation with a shorter past draws its oldest frame. ``world``: the grid's cell centres in the world
-        frame, ``(size * size, 2)``, when the caller has them."""
+        An observation with a shorter past draws its oldest frame. ``margin`` [m] grows every box on each side: a
+        cell is set when its centre lies inside the box, so a box narrower than a cell (a bicycle is 0.65 m wide, a
+        pedestrian about 0.5 m) can fall between the centres and draw nothing; ``margin = resolution / 2`` sets
+        every cell the box overlaps (exactly so for a box aligned with the grid). ``world``: the grid's cell centres
+        in the world frame, ``(size * size, 2)``, when the caller has them."""
         if isinstance(frames_ago, bool) or not isinstance(frames_ago, (int, np.integer)) or frames_ago < 0:
             raise ValueError(f"Observation.agent_boxes: frames_ago: expected an integer >= 0, got {frames_ago!r}")
+        if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not (np.isfinite(margin) and margin >= 0):
+            raise ValueError(f"Observation.agent_boxes: margin: expected a finite number of metres >= 0, got {margin!r}")
         frame = max(self.agents.valid.shape[0] - 1 - int(frames_ago), 0)
         valid = self.agents.valid[frame]
         if not valid.any():
@@ -83,7 +89,8 @@ class Observation:
         if world is None:
             world = self._grid_world(size, resolution)
         a = self.agents
-        corners = box_corners(a.center[frame, valid], a.heading[frame, valid], a.length[valid], a.width[valid])
+        grow = 2.0 * float(margin)
+        corners = box_corners(a.center[frame, valid], a.heading[frame, valid], a.length[valid] + grow, a.width[valid] + grow)
         return PolygonIndex.build(Ragged.from_rows(list(corners))).contains_any(world).reshape(size, size).astype(np.float32)
 
     def _grid_world(self, size: int, resolution: float) -> np.ndarray:

@@ -167,6 +167,54 @@ def test_a_margin_draws_agents_narrower_than_a_cell():
         ModelConfig(agent_margin=3.0)
 
 
+def test_route_points_give_the_lateral_offset_and_heading_error_the_raster_rounds_away():
+    from dataclasses import replace as with_fields
+
+    from policies.wamflow.features import route_ahead
+    # the ego 0.4 m left of its lane's centre (the route, y = 0), turned 0.05 rad to the left: at 1 m cells the lane
+    # centreline still draws in the cell column just right of the ego's axis, as it does for an offset of 0.1 m
+    moved = observation_from_scene(make_scene(straight_road(lanes=2), ego_y=0.4, ego_heading=0.05, ego_speed=8.0))
+    barely = observation_from_scene(make_scene(straight_road(lanes=2), ego_y=0.1, ego_speed=8.0))
+    np.testing.assert_array_equal(moved.raster(96, 1.0)[2, 40:56], barely.raster(96, 1.0)[2, 40:56])
+    points = route_ahead(moved, 4, 6.0)
+    assert points.shape == (4, 2) and points.dtype == np.float32
+    c, s = np.cos(0.05), np.sin(0.05)
+    world = np.array([[6.0 * k, 0.0] for k in range(4)])  # from the ego's foot on the route, (0, 0), k * 6 m on
+    expected = np.column_stack([c * world[:, 0] + s * (world[:, 1] - 0.4), -s * world[:, 0] + c * (world[:, 1] - 0.4)])
+    np.testing.assert_allclose(points, expected, atol=1e-5)
+    assert points[0, 1] == pytest.approx(-0.4 * c, abs=1e-5) and points[3, 1] < points[0, 1]  # right, and turning away
+    # past the route's end the last segment goes on; a route of one point gives the points straight ahead
+    end = with_fields(moved, route_centerline=np.array([[-5.0, 0.0], [6.0, 0.0]]))
+    np.testing.assert_allclose(route_ahead(end, 4, 6.0), expected, atol=1e-5)
+    np.testing.assert_allclose(route_ahead(with_fields(moved, route_centerline=np.zeros((1, 2))), 3, 6.0),
+                               [[0, 0], [6, 0], [12, 0]])
+    # a route that comes back past the ego (its return leg 1 m to the right, nearer) is met on the leg it drives
+    loop = np.array([[-20.0, 0.0], [40.0, 0.0], [40.0, -1.0], [-20.0, -1.0]])
+    looped = observation_from_scene(make_scene(straight_road(lanes=2), ego_y=-0.6, ego_speed=8.0))
+    np.testing.assert_allclose(route_ahead(with_fields(looped, route_centerline=loop), 2, 6.0), [[0, 0.6], [6, 0.6]],
+                               atol=1e-6)
+    # in the model: R tokens after the ego's, and they change its answer
+    config = ModelConfig(**TINY, route_points=4)
+    inputs, _ = inputs_from_observations([moved, barely], config)
+    np.testing.assert_array_equal(inputs.route[0], points)
+    torch.manual_seed(0)
+    model = WamFlowModel(config).eval()
+    assert model.config.context_length == _tiny("dfm").config.context_length + 4
+    x = torch.zeros(2, 16, dtype=torch.long)
+    with torch.inference_mode():
+        logits = model(inputs.to_torch(), x)
+        # the first observation's raster, command and ego with the second's route points, then with its own
+        swapped = model(ModelInputs(inputs.raster[[0, 0]], inputs.command[[0, 0]], inputs.ego[[0, 0]],
+                                    inputs.route[[1, 0]]).to_torch(), x)
+    assert not torch.allclose(swapped[0], logits[0]) and torch.allclose(swapped[1], logits[0], atol=1e-5)
+    with pytest.raises(ValueError, match=r"inputs.route: expected \(2, 4, 2\)"):
+        model(ModelInputs(inputs.raster, inputs.command, inputs.ego).to_torch(), x)
+    with pytest.raises(ValueError, match=r"ModelConfig.route_points: expected an integer in \[0, 32\]"):
+        ModelConfig(route_points=-1)
+    with pytest.raises(ValueError, match=r"ModelConfig.route_spacing: expected metres in \(0, 50\]"):
+        ModelConfig(route_spacing=0.0)
+
+
 def test_target_codes_are_the_human_future_in_order():
     codes, clipped = target_codes(_scene(4.0))
     assert clipped == 0

@@ -53,26 +53,32 @@ class FeatureConfig:
     features_version: str = FEATURES_VERSION
     agent_past: int = 0  # frames before t0 of the agents' past-boxes channel (ModelConfig.agent_past; 0 = none)
     agent_margin: float = 0.0  # [m] agent boxes grown by this in the raster (ModelConfig.agent_margin)
+    route_points: int = 0  # route centreline points ahead (ModelConfig.route_points; 0 = none)
+    route_spacing: float = 6.0  # [m] between them (ModelConfig.route_spacing)
 
     @staticmethod
     def of(config: ModelConfig) -> FeatureConfig:
         return FeatureConfig(int(config.raster_size), float(config.raster_resolution), agent_past=int(config.agent_past),
-                             agent_margin=float(config.agent_margin))
+                             agent_margin=float(config.agent_margin), route_points=int(config.route_points),
+                             route_spacing=float(config.route_spacing))
 
     def hashed(self) -> dict:
-        """The fields the data hash covers; ``agent_past`` and ``agent_margin`` only when set, so that the features
-        stored before them keep their hash."""
+        """The fields the data hash covers; ``agent_past``, ``agent_margin`` and the route points only when set, so
+        that the features stored before them keep their hash."""
         values = asdict(self)
-        for name in ("agent_past", "agent_margin"):
+        for name in ("agent_past", "agent_margin", "route_points"):
             if not values[name]:
                 del values[name]
+        if "route_points" not in values:
+            del values["route_spacing"]
         return values
 
 
 @dataclass(frozen=True)
 class TrainingSet:
     """N scenes' features. ``raster_bits`` (N, P) uint8: each scene's (C, H, W) raster (C = 5, or 6 with past
-    boxes), flattened and bit-packed; ``command`` (N,) int64; ``ego`` (N, 4) int64 codes; ``target`` (N, 16) int64
+    boxes), flattened and bit-packed; ``command`` (N,) int64; ``ego`` (N, 4) int64 codes; ``route`` (N, R, 2)
+    float32 ego-frame route points [m] (R = 0 without route points); ``target`` (N, 16) int64
     codes (x1, y1, ..., x8, y8, ego frame); ``target_clipped`` (N,) how many target values were clipped to
     [-100, 100] m; ``input_clipped`` the ego values clipped over all scenes. Rows are sorted by scene id."""
 
@@ -86,6 +92,11 @@ class TrainingSet:
     target: np.ndarray
     target_clipped: np.ndarray
     input_clipped: int
+    route: np.ndarray | None = None  # None: (N, 0, 2)
+
+    def __post_init__(self) -> None:
+        if self.route is None:
+            object.__setattr__(self, "route", np.zeros((len(self.scene_ids), 0, 2), dtype=np.float32))
 
     def __len__(self) -> int:
         return len(self.scene_ids)
@@ -95,7 +106,7 @@ class TrainingSet:
         rows = np.asarray(rows, dtype=np.int64)
         cells = int(np.prod(self.raster_shape))
         raster = np.unpackbits(self.raster_bits[rows], axis=1, count=cells).reshape(len(rows), *self.raster_shape)
-        return ModelInputs(raster, self.command[rows], self.ego[rows])
+        return ModelInputs(raster, self.command[rows], self.ego[rows], self.route[rows])
 
     def clip_report(self) -> str:
         scenes = int((self.target_clipped > 0).sum())
@@ -175,6 +186,7 @@ def load_training_set(
         raster_bits=np.concatenate([p["raster_bits"] for p in parts]),
         command=np.concatenate([p["command"] for p in parts]),
         ego=np.concatenate([p["ego"] for p in parts]),
+        route=np.concatenate([p["route"] for p in parts]),
         target=np.concatenate([p["target"] for p in parts]),
         target_clipped=np.concatenate([p["target_clipped"] for p in parts]),
         input_clipped=sum(p["input_clipped"] for p in parts),
@@ -254,7 +266,8 @@ def _chunk_features(folder: Path, scene_ids: Sequence[str], config: FeatureConfi
     with ``perturbations``, of each scene's perturbed copies in its place (scene after scene, copy after copy)."""
     cache = SceneCache(folder)
     model_config = ModelConfig(raster_size=config.raster_size, raster_resolution=config.raster_resolution,
-                               agent_past=config.agent_past, agent_margin=config.agent_margin)
+                               agent_past=config.agent_past, agent_margin=config.agent_margin,
+                               route_points=config.route_points, route_spacing=config.route_spacing)
     scenes = [cache.load(s) for s in scene_ids]
     if perturbations is not None:
         scenes = [perturbed_copy(s, k, perturbations) for s in scenes for k in range(perturbations.copies)]
@@ -274,13 +287,15 @@ def _chunk_features(folder: Path, scene_ids: Sequence[str], config: FeatureConfi
         "raster_bits": np.packbits(raster, axis=1),
         "command": inputs.command,
         "ego": inputs.ego,
+        "route": inputs.route,
         "target": np.stack(targets).astype(np.int64),
         "target_clipped": np.array(clipped, dtype=np.int32),
         "input_clipped": int(input_clipped),
     }
 
 
-_ARRAYS = ("scene_ids", "scenario_ids", "raster_bits", "command", "ego", "target", "target_clipped")
+_ARRAYS = ("scene_ids", "scenario_ids", "raster_bits", "command", "ego", "route", "target", "target_clipped")
+_OPTIONAL = ("route",)  # absent from the stores written before it (their sets have no route points)
 
 
 def _write_store(path: Path, data: TrainingSet) -> None:
@@ -300,7 +315,7 @@ def _read_store(path: Path, digest: str) -> TrainingSet:
     try:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
-            arrays = {k: z[k] for k in _ARRAYS}
+            arrays = {k: z[k] for k in _ARRAYS if k in z.files or k not in _OPTIONAL}
     except (OSError, ValueError, KeyError) as e:
         raise DataError(f"{path}: corrupt features file ({e}); delete it to recompute") from None
     if meta.get("data_hash") != digest:

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from policies.wamflow.tokenizer import command_token, decode, encode
-from simbench import Observation, Scene, Trajectory, resample_plan, waypoint_headings
+from simbench import Observation, Scene, Trajectory, resample_plan, to_local, waypoint_headings
 
 if TYPE_CHECKING:
     from policies.wamflow.model import ModelConfig
@@ -36,6 +36,12 @@ class TorchInputs:
     raster: torch.Tensor  # (B, C, H, W) uint8, C = 5 or 6
     command: torch.Tensor  # (B,) int64
     ego: torch.Tensor  # (B, 4) int64
+    route: torch.Tensor | None = None  # (B, R, 2) float32, R = 0 for a model without route points; None: (B, 0, 2)
+
+    def __post_init__(self) -> None:
+        if self.route is None:
+            empty = torch.zeros((self.command.shape[0], 0, 2), dtype=torch.float32, device=self.command.device)
+            object.__setattr__(self, "route", empty)
 
     def __len__(self) -> int:
         return self.command.shape[0]
@@ -48,12 +54,14 @@ class ModelInputs:
     ``raster`` (B, C, H, W) uint8 in {0, 1}: the 5 channels of ``Observation.raster`` (drivable, lanes, route,
     agents, red lights), then, for a model with ``agent_past`` > 0, the agents' boxes that many frames before t0
     (C = 6); ``command`` (B,) int64 ``Special`` ids; ``ego`` (B, 4) int64 numeric codes of vx, vy [m/s], ax, ay
-    [m/s^2] in the ego frame at 0.01.
+    [m/s^2] in the ego frame at 0.01; ``route`` (B, R, 2) float32 [m], ego frame: the route centreline's points
+    ahead of the ego (:func:`route_ahead`) for a model with ``route_points`` R > 0, else (B, 0, 2).
     """
 
     raster: np.ndarray
     command: np.ndarray
     ego: np.ndarray
+    route: np.ndarray | None = None  # None: (B, 0, 2)
 
     def __post_init__(self) -> None:
         b = len(self.command)
@@ -64,6 +72,10 @@ class ModelInputs:
             raise ValueError(f"ModelInputs.command: expected ({b},) int64, got {self.command.shape} {self.command.dtype}")
         if self.ego.shape != (b, 4) or self.ego.dtype != np.int64:
             raise ValueError(f"ModelInputs.ego: expected ({b}, 4) int64, got {self.ego.shape} {self.ego.dtype}")
+        if self.route is None:
+            object.__setattr__(self, "route", np.zeros((b, 0, 2), dtype=np.float32))
+        if self.route.ndim != 3 or self.route.shape[0] != b or self.route.shape[2] != 2 or self.route.dtype != np.float32:
+            raise ValueError(f"ModelInputs.route: expected ({b}, R, 2) float32, got {self.route.shape} {self.route.dtype}")
 
     def __len__(self) -> int:
         return len(self.command)
@@ -71,14 +83,17 @@ class ModelInputs:
     def take(self, index) -> ModelInputs:
         """Rows ``index`` (a slice or an integer array) as ModelInputs."""
         index = np.arange(len(self))[index] if isinstance(index, slice) else np.asarray(index, dtype=np.int64)
-        return ModelInputs(self.raster[index], self.command[index], self.ego[index])
+        return ModelInputs(self.raster[index], self.command[index], self.ego[index], self.route[index])
 
     @staticmethod
     def concatenate(parts: Sequence[ModelInputs]) -> ModelInputs:
-        return ModelInputs(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("raster", "command", "ego")))
+        return ModelInputs(*(np.concatenate([getattr(p, f) for p in parts]) for f in _INPUT_FIELDS))
 
     def to_torch(self, device: str | torch.device = "cpu") -> TorchInputs:
-        return TorchInputs(*(torch.from_numpy(np.ascontiguousarray(a)).to(device) for a in (self.raster, self.command, self.ego)))
+        return TorchInputs(*(torch.from_numpy(np.ascontiguousarray(getattr(self, f))).to(device) for f in _INPUT_FIELDS))
+
+
+_INPUT_FIELDS = ("raster", "command", "ego", "route")
 
 
 def inputs_from_observations(observations: Sequence[Observation], config: ModelConfig) -> tuple[ModelInputs, int]:
@@ -90,7 +105,43 @@ def inputs_from_observations(observations: Sequence[Observation], config: ModelC
     command = np.array([command_token(int(o.command)) for o in observations], dtype=np.int64)
     ego = np.stack([np.concatenate([o.ego.velocity, o.ego.acceleration]) for o in observations]).astype(np.float64)
     encoded = encode(ego, name="ego velocity and acceleration")
-    return ModelInputs(raster, command, np.asarray(encoded.codes, dtype=np.int64)), int(encoded.clipped)
+    route = np.stack([route_ahead(o, config.route_points, config.route_spacing) for o in observations])
+    return ModelInputs(raster, command, np.asarray(encoded.codes, dtype=np.int64), route), int(encoded.clipped)
+
+
+#: A route segment pointing against the ego's heading counts this much farther [m] when the ego is placed on the
+#: route: a route that comes back past itself (a roundabout, a U-turn) must not pull the ego onto its return leg.
+ROUTE_BACKWARD_PENALTY = 5.0
+
+
+def route_ahead(observation: Observation, count: int, spacing: float) -> np.ndarray:
+    """(count, 2) float32 ego-frame points [m] of the route centreline at arc lengths 0, spacing, ... ahead of the
+    ego's rear axle, measured from its projection on the route (so point 0 is the ego's lateral offset from the
+    route, and the rest its heading error and the curvature ahead), at full precision: the 1-m raster shows the
+    route only to the cell, and a car 0.5 m off its lane centre looks centred. Past the route's end the last
+    segment is extended; a route of fewer than two points gives the points straight ahead."""
+    if count == 0:
+        return np.zeros((0, 2), dtype=np.float32)
+    pose = observation.ego.pose
+    s_ahead = spacing * np.arange(count)
+    line = np.asarray(observation.route_centerline, dtype=np.float64)
+    if len(line) >= 2:
+        seg = np.diff(line, axis=0)
+        length = np.linalg.norm(seg, axis=1)
+        keep = length > 1e-9
+        line, seg, length = np.concatenate([line[:1], line[1:][keep]]), seg[keep], length[keep]
+    if len(line) < 2:
+        return np.column_stack([s_ahead, np.zeros(count)]).astype(np.float32)
+    u = np.clip(np.einsum("ij,ij->i", pose[:2] - line[:-1], seg) / length**2, 0.0, 1.0)
+    foot = line[:-1] + u[:, None] * seg
+    backward = seg @ np.array([np.cos(pose[2]), np.sin(pose[2])]) < 0
+    k = int(np.argmin(np.linalg.norm(foot - pose[:2], axis=1) + ROUTE_BACKWARD_PENALTY * backward))
+    cumulative = np.concatenate([[0.0], np.cumsum(length)])
+    s = cumulative[k] + u[k] * length[k] + s_ahead
+    points = np.column_stack([np.interp(s, cumulative, line[:, 0]), np.interp(s, cumulative, line[:, 1])])
+    beyond = s > cumulative[-1]
+    points[beyond] = line[-1] + (s[beyond] - cumulative[-1])[:, None] * (seg[-1] / length[-1])
+    return to_local(np.column_stack([points, np.zeros(count)]), pose)[:, :2].astype(np.float32)
 
 
 def _raster(observation: Observation, config: ModelConfig) -> np.ndarray:

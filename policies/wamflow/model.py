@@ -2,9 +2,11 @@
 
 Sequence (``ModelConfig.context_length`` context tokens, then the answer)::
 
-    [ visual (raster_size/patch)^2 ] [ command ] [ vx vy ax ay ] [ x1 y1 ... x8 y8 ]
+    [ visual (raster_size/patch)^2 ] [ command ] [ vx vy ax ay ] [ route points (route_points) ] [ x1 y1 ... x8 y8 ]
 
-- visual tokens: a patchify convolution (kernel = stride = ``patch``) over the 5-channel raster;
+- visual tokens: a patchify convolution (kernel = stride = ``patch``) over the 5- or 6-channel raster;
+- route points (a model with ``route_points`` > 0): one token per ego-frame point of the route ahead, its (x, y) in
+  metres through a small MLP (continuous, not numeric codes: one token per point, not two);
 - the command is a special token, the ego state and the answer are numeric codes that enter through the
   shared :class:`~policies.wamflow.embedding.NumericEmbedding` (the metric space) and a linear map to d_model;
 - learned position and token-type embeddings; pre-norm blocks of our own (so the causal twin can keep a KV cache).
@@ -40,8 +42,11 @@ from simbench import HISTORY_FRAMES
 OBJECTIVES = ("dfm", "ar")
 RASTER_CHANNELS = 5
 NUM_EGO = 4  # vx, vy, ax, ay
-TOKEN_TYPES = ("visual", "command", "ego", "answer")
+TOKEN_TYPES = ("visual", "command", "ego", "answer", "route")  # "route" only in a model with route points
 BOS = Special.SEP  # the AR answer's first input token
+# [m] route points enter the MLP as (x / 10, y / 2): about 1 over the points' span ahead, and a lateral offset of
+# a few tenths of a metre, the error that matters for staying in the lane, not lost beside it
+ROUTE_SCALE = (10.0, 2.0)
 
 
 @dataclass(frozen=True)
@@ -65,6 +70,11 @@ class ModelConfig:
     # [m] every agent box grown by this on each side in the raster (Observation.agent_boxes' margin): at 1 m a box
     # narrower than a cell, a bicycle or a pedestrian, can draw no cell at all; 0.5 = every cell a box overlaps
     agent_margin: float = 0.0
+    # points of the route centreline ahead of the ego, ``route_spacing`` m apart from the ego's projection on it, as
+    # context tokens (features.route_ahead): the raster shows the lane to the cell, so a car 0.5 m off its lane
+    # centre looks centred to the model. 0 = none (the checkpoints trained before them had none)
+    route_points: int = 0
+    route_spacing: float = 6.0  # [m]
 
     def __post_init__(self) -> None:
         if self.objective not in OBJECTIVES:
@@ -72,6 +82,12 @@ class ModelConfig:
         if isinstance(self.agent_past, bool) or not isinstance(self.agent_past, int) or not 0 <= self.agent_past < HISTORY_FRAMES:
             raise ValueError(f"ModelConfig.agent_past: expected an integer number of 0.1 s frames in [0, {HISTORY_FRAMES}) "
                              f"(0 = no past-boxes channel), got {self.agent_past!r}")
+        if isinstance(self.route_points, bool) or not isinstance(self.route_points, int) or not 0 <= self.route_points <= 32:
+            raise ValueError(f"ModelConfig.route_points: expected an integer in [0, 32] (0 = no route tokens), "
+                             f"got {self.route_points!r}")
+        r = self.route_spacing
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not (math.isfinite(r) and 0 < r <= 50):
+            raise ValueError(f"ModelConfig.route_spacing: expected metres in (0, 50], got {r!r}")
         m = self.agent_margin
         if isinstance(m, bool) or not isinstance(m, (int, float)) or not (math.isfinite(m) and 0 <= m <= 2):
             raise ValueError(f"ModelConfig.agent_margin: expected metres in [0, 2], got {m!r}")
@@ -101,7 +117,7 @@ class ModelConfig:
 
     @property
     def context_length(self) -> int:
-        return self.visual_tokens + 1 + NUM_EGO
+        return self.visual_tokens + 1 + NUM_EGO + self.route_points
 
     @property
     def answer_length(self) -> int:
@@ -182,11 +198,15 @@ class WamFlowModel(nn.Module):
         self.special = nn.Embedding(len(Special), c.d_model)
         self.numeric = NumericEmbedding(c.embed_dim)
         self.numeric_in = nn.Linear(c.embed_dim, c.d_model)
+        if c.route_points:  # only then: a model without route points keeps the state dict it always had
+            self.route_in = nn.Sequential(nn.Linear(2, c.d_model), nn.GELU(), nn.Linear(c.d_model, c.d_model))
         length = c.context_length + c.answer_length
         self.position = nn.Parameter(torch.randn(length, c.d_model) * 0.02)
-        self.token_type = nn.Embedding(len(TOKEN_TYPES), c.d_model)
-        counts = (c.visual_tokens, 1, NUM_EGO, c.answer_length)
-        self.register_buffer("type_ids", torch.repeat_interleave(torch.arange(4), torch.tensor(counts)), persistent=False)
+        self.token_type = nn.Embedding(len(TOKEN_TYPES) - (c.route_points == 0), c.d_model)
+        types = (0, 1, 2) + ((4,) if c.route_points else ()) + (3,)  # in sequence order
+        counts = (c.visual_tokens, 1, NUM_EGO) + ((c.route_points,) if c.route_points else ()) + (c.answer_length,)
+        self.register_buffer("type_ids", torch.repeat_interleave(torch.tensor(types), torch.tensor(counts)),
+                             persistent=False)
         self.blocks = nn.ModuleList(Block(c.d_model, c.heads, c.mlp_ratio, c.dropout) for _ in range(c.layers))
         self.norm = nn.LayerNorm(c.d_model)
         self.head = nn.Linear(c.d_model, c.embed_dim, bias=False)
@@ -209,7 +229,14 @@ class WamFlowModel(nn.Module):
         visual = self.patchify(raster.to(self.position.dtype)).flatten(2).transpose(1, 2)
         command = self.special(inputs.command - NUM_CODES)[:, None]
         ego = self.numeric_in(self.numeric(inputs.ego))
-        return torch.cat([visual, command, ego], dim=1)
+        if tuple(inputs.route.shape) != (b, c.route_points, 2):
+            raise ValueError(f"inputs.route: expected ({b}, {c.route_points}, 2) (the model's route_points), "
+                             f"got {tuple(inputs.route.shape)}")
+        if not c.route_points:
+            return torch.cat([visual, command, ego], dim=1)
+        scale = inputs.route.new_tensor(ROUTE_SCALE, dtype=self.position.dtype)
+        route = self.route_in(inputs.route.to(self.position.dtype) / scale)
+        return torch.cat([visual, command, ego, route], dim=1)
 
     def _answer(self, x: torch.Tensor) -> torch.Tensor:
         """(B, L, d) embedded answer inputs: x itself (dfm) or the BOS-shifted x (ar)."""
@@ -275,7 +302,7 @@ class WamFlowModel(nn.Module):
         return self._logits(h[:, self.config.context_length:])
 
     def context(self, inputs: TorchInputs) -> torch.Tensor:
-        """(B, context_length, d_model) embedded context tokens (raster patches, command, ego), for ``forward``."""
+        """(B, context_length, d_model) embedded context tokens (raster patches, command, ego, route), for ``forward``."""
         return self._context(inputs)
 
     def posterior(self, inputs: TorchInputs):

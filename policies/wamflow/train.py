@@ -78,9 +78,10 @@ from policies.wamflow.validation import Validator
 #: The flags that shape the weights: a --resume with any of them different is refused, naming it.
 WEIGHT_SETTINGS = ("objective", "embedding", "stage1_steps", "steps", "batch_size", "lr", "warmup", "num_weight",
                    "seed", "val_fraction", "d_model", "layers", "heads", "embed_dim", "raster_size",
-                   "raster_resolution", "patch", "agent_past", "agent_margin", "init", "targets", "perturbed_copies")
+                   "raster_resolution", "patch", "agent_past", "agent_margin", "route_points", "route_spacing", "init",
+                   "targets", "perturbed_copies")
 MODEL_SETTINGS = ("objective", "d_model", "layers", "heads", "embed_dim", "raster_size", "raster_resolution", "patch",
-                  "agent_past", "agent_margin")
+                  "agent_past", "agent_margin", "route_points", "route_spacing")
 AGENT_PAST = 10  # frames: the past-boxes channel of a new training, 1 s before t0
 
 
@@ -135,6 +136,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="grow every agent box by M metres on each side in the raster (0.5 at 1 m cells: every cell a "
                         "box overlaps, so that bicycles and pedestrians, narrower than a cell, are drawn; default 0, "
                         "as the shipped checkpoints were trained)")
+    p.add_argument("--route-points", type=_count, default=0, metavar="R",
+                   help="R points of the route centreline ahead of the ego as context tokens, at full precision "
+                        "(the 1-m raster shows the lane only to the cell); 0 = none")
+    p.add_argument("--route-spacing", type=_positive_float, default=defaults.route_spacing, metavar="M",
+                   help="metres between the route points, from the ego's projection on the route")
     return p
 
 
@@ -235,6 +241,8 @@ def _setup(args, config: ModelConfig, data: TrainingSet, cache, primary_rows: in
     out, recipe = Path(args.out), _recipe(args)
     settings = {k: getattr(args, k) for k in WEIGHT_SETTINGS}
     settings |= {k: getattr(config, k) for k in MODEL_SETTINGS}  # with --init, the checkpoint's, not the flags'
+    if not settings["route_points"]:  # as the runs before route points recorded them: --resume still matches
+        del settings["route_points"], settings["route_spacing"]
     # None for the defaults, so that a run recorded before these flags existed still resumes
     settings["init"] = str(args.init) if args.init else None
     settings["targets"] = None if args.targets == "log" else args.targets
@@ -330,7 +338,8 @@ def _model_config(args) -> ModelConfig:
         return ModelConfig(objective=args.objective, d_model=args.d_model, layers=args.layers, heads=args.heads,
                            embed_dim=args.embed_dim, raster_size=args.raster_size,
                            raster_resolution=args.raster_resolution, patch=args.patch, agent_past=args.agent_past,
-                           agent_margin=args.agent_margin)
+                           agent_margin=args.agent_margin, route_points=args.route_points,
+                           route_spacing=args.route_spacing)
     except ValueError as e:
         raise UsageError(f"model size flags: {e}") from None
 

@@ -28,10 +28,11 @@ from pathlib import Path
 
 import numpy as np
 
+from policies.wamflow.features import INTERVAL as HORIZON_INTERVAL
 from policies.wamflow.features import TARGET_SOURCES, ModelInputs, inputs_from_observations, target_codes
 from policies.wamflow.model import ModelConfig
 from policies.wamflow.perturbation import Perturbations, perturbed_copy
-from policies.wamflow.tokenizer import TOKENIZER_VERSION
+from policies.wamflow.tokenizer import TOKENIZER_VERSION, decode
 from simbench import SceneCache, exit_with_parent, observation_from_scene
 
 FEATURES_VERSION = "1"  # bump when what is stored per scene changes
@@ -216,6 +217,22 @@ def combine(sets: Sequence[TrainingSet]) -> TrainingSet:
     return TrainingSet(digest, raster_shape=sets[0].raster_shape, input_clipped=sum(s.input_clipped for s in sets), **joined)
 
 
+#: A scene "slows" when its human future covers less than this share of the constant-speed distance in its 4 s...
+SLOWING_SHARE = 0.75
+#: ... from above this speed [m/s] (a crawling ego's distance is all rounding).
+SLOWING_FROM = 2.0
+
+
+def slowing_rows(data: TrainingSet) -> np.ndarray:
+    """(N,) bool: the rows whose target (the human future, or a recovery) slows down: its last waypoint's x lies
+    below :data:`SLOWING_SHARE` of the distance at the current speed vx, from vx above :data:`SLOWING_FROM`. On the
+    `train` suite about a fifth of the scenes (none in stationary_lead, whose expert always overtakes)."""
+    vx = np.asarray(decode(data.ego[:, 0], name="ego vx"), dtype=np.float64)
+    horizon = data.target.shape[1] // 2 * HORIZON_INTERVAL
+    last_x = np.asarray(decode(data.target[:, -2], name="target x"), dtype=np.float64)
+    return (vx > SLOWING_FROM) & (last_x < SLOWING_SHARE * horizon * vx)
+
+
 def validation_mask(scenario_ids: np.ndarray, fraction: float) -> np.ndarray:
     """(N,) bool: the rows whose scenario is held out. A scenario is held out when a stable hash of its id (sha256,
     as a number in [0, 1)) is below ``fraction``, so the draw does not depend on the cache's order or size; with
@@ -333,6 +350,7 @@ __all__ = [
     "data_hash",
     "load_training_set",
     "open_cache",
+    "slowing_rows",
     "target_source",
     "validation_mask",
 ]

@@ -59,6 +59,7 @@ from policies.wamflow.data import (
     combine,
     load_training_set,
     open_cache,
+    slowing_rows,
     validation_mask,
 )
 from policies.wamflow.model import ModelConfig, WamFlowModel, num_parameters
@@ -79,7 +80,7 @@ from policies.wamflow.validation import Validator
 WEIGHT_SETTINGS = ("objective", "embedding", "stage1_steps", "steps", "batch_size", "lr", "warmup", "num_weight",
                    "seed", "val_fraction", "d_model", "layers", "heads", "embed_dim", "raster_size",
                    "raster_resolution", "patch", "agent_past", "agent_margin", "route_points", "route_spacing", "init",
-                   "targets", "perturbed_copies")
+                   "targets", "perturbed_copies", "slowing_weight")
 MODEL_SETTINGS = ("objective", "d_model", "layers", "heads", "embed_dim", "raster_size", "raster_resolution", "patch",
                   "agent_past", "agent_margin", "route_points", "route_spacing")
 AGENT_PAST = 10  # frames: the past-boxes channel of a new training, 1 s before t0
@@ -136,6 +137,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="grow every agent box by M metres on each side in the raster (0.5 at 1 m cells: every cell a "
                         "box overlaps, so that bicycles and pedestrians, narrower than a cell, are drawn; default 0, "
                         "as the shipped checkpoints were trained)")
+    p.add_argument("--slowing-weight", type=_positive, default=1, metavar="K",
+                   help="train on every scene whose human future slows down (policies/wamflow/data.py: slowing_rows) K "
+                        "times per epoch: most scenes cruise, and the closed loop fails where the ego must brake")
     p.add_argument("--route-points", type=_count, default=0, metavar="R",
                    help="R points of the route centreline ahead of the ego as context tokens, at full precision "
                         "(the 1-m raster shows the lane only to the cell); 0 = none")
@@ -247,6 +251,7 @@ def _setup(args, config: ModelConfig, data: TrainingSet, cache, primary_rows: in
     settings["init"] = str(args.init) if args.init else None
     settings["targets"] = None if args.targets == "log" else args.targets
     settings["perturbed_copies"] = args.perturbed_copies or None
+    settings["slowing_weight"] = None if args.slowing_weight == 1 else args.slowing_weight
     state = None
     if args.resume:
         state, tensors, groups = read_state(out)
@@ -255,6 +260,9 @@ def _setup(args, config: ModelConfig, data: TrainingSet, cache, primary_rows: in
     train_rows = np.flatnonzero(~held)
     if not len(train_rows):
         raise DataError(f"{cache.folder}: no training scenes left after holding out --val-fraction {args.val_fraction}")
+    if args.slowing_weight > 1:  # each slowing scene k times in every epoch's permutation
+        slow = train_rows[slowing_rows(data)[train_rows]]
+        train_rows = np.sort(np.concatenate([train_rows] + [slow] * (args.slowing_weight - 1)))
     torch.manual_seed(args.seed)
     model = WamFlowModel(config)
     if init is not None:

@@ -12,7 +12,7 @@ from safetensors.numpy import load_file
 
 from policies.wamflow import curves, train
 from policies.wamflow.checkpoint import load_checkpoint
-from policies.wamflow.data import DataError, FeatureConfig, load_training_set, validation_mask
+from policies.wamflow.data import DataError, FeatureConfig, load_training_set, slowing_rows, validation_mask
 from policies.wamflow.optimization import batch_rows, lr_at
 from policies.wamflow.train import main
 from simbench import SceneMeta, Trajectory, load_scene
@@ -39,12 +39,15 @@ def _scene(scenario: int, k: int):
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory) -> Path:
     """6 scenarios x 3 scenes: a cache as ``simbench cache build`` lays it out."""
-    folder = tmp_path_factory.mktemp("tiny-cache")
+    return _build_cache(tmp_path_factory.mktemp("tiny-cache"), _scene)
+
+
+def _build_cache(folder: Path, make_scene) -> Path:
     init_cache(folder, CacheOptions(reference_policy="given", reference_preset=""), resume=False)
     for scenario in range(6):
         entries = []
         for k in range(3):
-            scene = _scene(scenario, k)
+            scene = make_scene(scenario, k)
             relative = f"scenes/s{scenario}/{5 * k:04d}.bin"
             save_scene_binary(scene.validate(), folder / relative)
             entry = CacheEntry(scene.meta.scene_id, f"s{scenario}", "straight", scenario, "train", 5 * k, relative)
@@ -287,3 +290,30 @@ def test_perturbed_copies_train_beside_the_scenes_they_copy(straight, cache, on_
     assert not np.array_equal(copies.raster_bits[0], copies.raster_bits[1])  # drawn from the moved ego
     with pytest.raises(DataError, match="perturbed copies recover to the human future"):
         load_training_set(on_policy_cache, FeatureConfig(24, 4.0), tmp_path, perturbations=train.Perturbations())
+
+
+def test_a_slowing_weight_repeats_the_scenes_whose_human_future_slows_down(cache, tmp_path):
+    def braking(scenario: int, k: int):
+        """Scenarios 0 and 3 brake: the human covers 60 % of the constant-speed distance (below the 75 % bar)."""
+        scene = _scene(scenario, k)
+        if scenario % 3:
+            return scene
+        human = scene.human.poses.copy()
+        human[0, :, 0] *= 0.6
+        return replace(scene, human=Trajectory(human, 0.5))
+
+    folder = _build_cache(tmp_path / "braking-cache", braking)
+    data = load_training_set(folder, FeatureConfig(24, 4.0), tmp_path / "features")
+    expected = np.array([s.split("@")[0] in ("s0", "s3") for s in data.scene_ids])
+    np.testing.assert_array_equal(slowing_rows(data), expected)
+    # (its own features folder: the data hash covers the cache's index, which the two caches share, not its scenes)
+    assert not slowing_rows(load_training_set(cache, FeatureConfig(24, 4.0), tmp_path / "cruising")).any()
+    plain, weighted = tmp_path / "plain", tmp_path / "weighted"
+    assert _train(folder, plain) == 0 and _train(folder, weighted, "--slowing-weight", "3") == 0
+    record = json.loads((weighted / "config.json").read_text())["trained"]
+    held = validation_mask(data.scenario_ids, 0.2)
+    assert record["data"]["train_scenes"] == int((~held).sum())
+    assert record["data"]["train_rows_per_epoch"] == int((~held).sum() + 2 * (expected & ~held).sum())
+    assert record["settings"]["slowing_weight"] == 3
+    assert json.loads((plain / "config.json").read_text())["trained"]["settings"]["slowing_weight"] is None
+    assert any(not np.array_equal(a, b) for a, b in zip(_weights(plain).values(), _weights(weighted).values()))

@@ -378,7 +378,8 @@ def _checkpoint(run: Run, session_s: float) -> None:
 
 def _meta(run: Run, wall_s: float) -> dict:
     a, data = run.args, run.train
-    held = len(data) - len(run.train_rows)
+    scenes = len(np.unique(run.train_rows))  # --slowing-weight repeats rows
+    held = len(data) - scenes
     return {
         "data_hash": data.data_hash,
         "git_revision": git_revision(),
@@ -394,7 +395,7 @@ def _meta(run: Run, wall_s: float) -> dict:
             "parameters": num_parameters(run.model),
             "init": run.init_record,
             "data": {"cache": str(a.cache), "extra_caches": [str(c) for c in a.extra_cache], "scenes": len(data),
-                     "train_scenes": len(run.train_rows), "val_scenes": held,
+                     "train_scenes": scenes, "val_scenes": held, "train_rows_per_epoch": len(run.train_rows),
                      "target_values_clipped": int(data.target_clipped.sum()),
                      "scenes_with_clipped_targets": int((data.target_clipped > 0).sum()),
                      "ego_values_clipped": data.input_clipped},
@@ -433,10 +434,11 @@ def _flags(args) -> list[str]:
 
 
 def _describe(run: Run) -> str:
-    data, n_val = run.train, len(run.train) - len(run.train_rows)
-    val = f"{n_val} scenes held out by scenario" + (f", {len(run.validator)} scored every {run.args.val_every} steps"
-                                                     if run.validator else "")
-    return (f"wamflow {run.args.objective}: {num_parameters(run.model):,} parameters; {len(run.train_rows)} training scenes, "
+    data, scenes = run.train, len(np.unique(run.train_rows))
+    val = f"{len(data) - scenes} scenes held out by scenario" + (
+        f", {len(run.validator)} scored every {run.args.val_every} steps" if run.validator else "")
+    repeats = f" ({len(run.train_rows)} rows an epoch with --slowing-weight)" if len(run.train_rows) > scenes else ""
+    return (f"wamflow {run.args.objective}: {num_parameters(run.model):,} parameters; {scenes} training scenes{repeats}, "
             f"{val}; {data.clip_report()}; step {run.step} of {run.total}")
 
 

@@ -6,15 +6,19 @@ different scenario (or scene) sets, both are cut to the ids they share before an
 out are counted in one sentence (``scope``) and listed under ``scenarios``. Every metric is in [0, 1] and
 higher is better, so a positive delta is an improvement. A metric present in only one run is reported
 with a ``None`` delta, not dropped. ``failed`` counts the scored records with a multiplier below 1,
-``errors`` the records that raised; a failure (:func:`simbench.records.is_failure`) is either.
+``errors`` the records that raised; a failure (:func:`simbench.records.is_failure`) is either. The score's
+delta comes with its paired bootstrap interval (:mod:`simbench.report.interval`), overall and per family, so
+that a difference within what the choice of scenarios explains is read as such.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 from simbench.records import is_failure
 from simbench.report.folder import Group, ResultsFolder, columns, groups, load_results_folder, ordered, restricted
+from simbench.report.interval import paired_difference
 
 
 def compare_runs(run_a: Path, run_b: Path) -> dict:
@@ -25,8 +29,10 @@ def compare_runs(run_a: Path, run_b: Path) -> dict:
     and ``only_a``/``only_b`` (the ids left out); ``metrics`` (the union, in column order); ``families`` and
     ``overall``, over the shared ids: per group ``scenarios`` and ``failed_a``/``failed_b``/``errors_a``/
     ``errors_b`` (None where the group is absent from one run) and ``metrics``: metric -> ``{"a", "b", "delta"}``
-    (delta = b − a, None unless both are present); ``only_in``: per run the ``families`` with no shared id
-    and the ``metrics`` the other run lacks; ``new_failures`` (failed in B, not in A) and ``fixed`` (the reverse).
+    (delta = b − a, None unless both are present) and ``interval``: the score's
+    :class:`~simbench.report.interval.PairedDifference` as a dict (None where no record is scored in both);
+    ``only_in``: per run the ``families`` with no shared id and the ``metrics`` the other run lacks;
+    ``new_failures`` (failed in B, not in A) and ``fixed`` (the reverse).
     Raises ValueError where the kinds or presets differ or the runs share no id.
     """
     full_a, full_b = load_results_folder(Path(run_a)), load_results_folder(Path(run_b))
@@ -60,9 +66,11 @@ def compare_runs(run_a: Path, run_b: Path) -> dict:
         "scenarios": {"shared": len(shared), "only_a": only_a, "only_b": only_b},
         "metrics": metrics,
         "families": {
-            name: _compare_group(fam_a.get(name), fam_b.get(name), metrics) for name in sorted(fam_a.keys() | fam_b.keys())
+            name: _compare_group(fam_a.get(name), fam_b.get(name), metrics)
+            | {"interval": _interval(records_a, records_b, family=name)}
+            for name in sorted(fam_a.keys() | fam_b.keys())
         },
-        "overall": _compare_group(groups_a[-1], groups_b[-1], metrics),
+        "overall": _compare_group(groups_a[-1], groups_b[-1], metrics) | {"interval": _interval(records_a, records_b)},
         "only_in": {
             "a": {"families": _families_left_out(full_a, fam_a), "metrics": [m for m in columns(a) if m not in columns(b)]},
             "b": {"families": _families_left_out(full_b, fam_b), "metrics": [m for m in columns(b) if m not in columns(a)]},
@@ -100,6 +108,14 @@ def _describe(run: ResultsFolder) -> dict:
         where: run.setting(where),
         "preset": run.preset if run.kind == "eval" else run.setting("presets"),
     }
+
+
+def _interval(records_a: dict, records_b: dict, family: str | None = None) -> dict | None:
+    """The score's paired bootstrap interval (:func:`simbench.report.interval.paired_difference`), as a dict."""
+    if family is not None:
+        records_a = {i: r for i, r in records_a.items() if r["family"] == family}
+    difference = paired_difference(records_a, records_b)
+    return None if difference is None else dataclasses.asdict(difference)
 
 
 def _compare_group(a: Group | None, b: Group | None, metrics: list[str]) -> dict:

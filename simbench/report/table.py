@@ -13,6 +13,7 @@ from rich.text import Text
 
 from simbench.records import METRIC_ORDER
 from simbench.report.folder import counts_note, label
+from simbench.report.interval import PairedDifference, describe
 
 _UNBOUNDED = 100_000  # [characters] a console width no table reaches
 _FAMILY_MIN_WIDTH = 6  # [characters] the narrowest the family column is folded to
@@ -115,6 +116,7 @@ def compare_table(comparison: dict, console: Console | None = None) -> None:
     partial = comparison["scenarios"]["only_a"] or comparison["scenarios"]["only_b"]
     console.print(Text(comparison["scope"], style="yellow" if partial else ""))
     _print_fitted(console, build, [name for name, _ in rows])
+    _print_intervals(console, comparison, label(metrics[0]) if metrics else "score")
     for key, heading, style in (
         ("new_failures", "new failures (failed in B, not in A)", "red"),
         ("fixed", "fixed (failed in A, not in B)", "green"),
@@ -131,6 +133,21 @@ def compare_table(comparison: dict, console: Console | None = None) -> None:
                 console.print(
                     Text(f"{what} only in {side.upper()} (not in {other}): {', '.join(map(str, names))}", style="yellow")
                 )
+
+
+def _print_intervals(console: Console, comparison: dict, metric: str) -> None:
+    """The overall score delta's paired bootstrap interval, then the families whose interval excludes 0."""
+    overall = comparison["overall"].get("interval")
+    if overall is None:
+        return
+    difference = PairedDifference(**overall)
+    console.print(Text(describe(difference, metric), style=("green" if difference.delta > 0 else "red")
+                       if difference.excludes_zero else ""))
+    clear = [(name, PairedDifference(**row["interval"])) for name, row in comparison["families"].items()
+             if row.get("interval") and PairedDifference(**row["interval"]).excludes_zero]
+    if clear:
+        console.print(Text(f"families whose {metric} interval excludes 0: " + ", ".join(
+            f"{name} {d.delta:+.3f} [{d.low:+.3f}, {d.high:+.3f}]" for name, d in clear)))
 
 
 def _family_column(table: Table, width: int) -> None:

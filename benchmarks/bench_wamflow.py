@@ -83,7 +83,7 @@ class Row:
     steps: int | None = None
     checkpoint: Path | None = None
     missing: str = ""
-    decode: str | None = None  # the DFM's last-step decoding (None: the policy's default, the paper's argmax)
+    decode: str | None = None  # the DFM's last-step decoding (None: the policy's default; the paper's rows say argmax)
 
     @property
     def options(self) -> dict:
@@ -110,14 +110,15 @@ def study_rows(args) -> list[Row]:
     """Every row the study knows, in table order."""
     dfm = Path(args.checkpoint) if args.checkpoint else DEFAULT_CHECKPOINTS["dfm"]
     ar = Path(args.ar_checkpoint) if args.ar_checkpoint else DEFAULT_CHECKPOINTS["ar"]
-    rows = [_checkpoint_row(f"dfm-{n}", "WAM-Flow DFM", "wamflow", n, dfm, "--checkpoint") for n in DFM_STEPS]
+    # The paper's rows decode by the argmax (the policy's default is "smooth"); --decodes adds rows of the others.
+    rows = [_checkpoint_row(f"dfm-{n}", "WAM-Flow DFM", "wamflow", n, dfm, "--checkpoint", "argmax") for n in DFM_STEPS]
     for decode in (d.strip() for d in args.decodes.split(",") if d.strip()):
         rows += [_checkpoint_row(f"dfm-{n}-{decode}", f"WAM-Flow DFM, {decode} decode", "wamflow", n, dfm, "--checkpoint",
                                  decode) for n in DFM_STEPS]
     rows.append(_checkpoint_row("ar", "WAM-Flow AR twin", "wamflow_ar", None, ar, "--ar-checkpoint"))
     for kind, flag in (("metric", args.ablation_metric), ("plain", args.ablation_plain)):
         rows.append(_checkpoint_row(f"ablation-{kind}", f"DFM, {kind} embedding (ablation)", "wamflow", args.ablation_steps,
-                                    Path(flag) if flag else None, f"--ablation-{kind}"))
+                                    Path(flag) if flag else None, f"--ablation-{kind}", "argmax"))
     rows += [Row("constant_velocity", "constant velocity", "constant_velocity"), Row("idm", "IDM", "idm"),
              Row("pdm_closed", "PDM-Closed (reference)", "pdm_closed")]
     return rows

@@ -474,7 +474,8 @@ def test_decode_option_reaches_the_plan(trained_dfm):
     assert options == WamFlowOptions(checkpoint=str(trained_dfm[0]), steps=2, decode="window", window=20)
     obs = _observation(5.0)
     plans = {}
-    for decode in ("argmax", "window", "mean"):
+    assert WamFlowOptions().decode == "smooth"  # the default (docs/wamflow.md: it drives better than the argmax)
+    for decode in ("argmax", "window", "mean", "smooth"):
         policy = make_policy("wamflow", options={"checkpoint": str(trained_dfm[0]), "steps": 2, "decode": decode,
                                                  "window": 20})
         policy.reset(ScenarioInfo("hand-built", "straight", 0, 0.5))
@@ -486,3 +487,7 @@ def test_decode_option_reaches_the_plan(trained_dfm):
                                               decode=decode, window=20).codes
         np.testing.assert_array_equal(plans[decode], poses_from_codes(expected))
     assert not np.array_equal(plans["argmax"], plans["mean"])
+    assert not np.array_equal(plans["argmax"], plans["smooth"])
+    default = make_policy("wamflow", options={"checkpoint": str(trained_dfm[0]), "steps": 2, "window": 20})
+    default.reset(ScenarioInfo("hand-built", "straight", 0, 0.5))
+    np.testing.assert_array_equal(default.plan(obs).poses, plans["smooth"])

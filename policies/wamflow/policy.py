@@ -59,10 +59,10 @@ class WamFlowOptions:
     """``checkpoint``: a checkpoint folder ('' = the shipped default); ``steps``: Euler steps 1..10 (NFEs);
     ``temperature``: 0 = greedy x1 (the paper's evaluation), > 0 samples x1 from softmax(logits / T);
     ``device``: torch device; ``batch_size``: observations per forward pass; ``threads``: torch threads (0 = see
-    the module doc); ``decode``: the last step's output, "argmax" (the paper's), "mean" (each position's posterior
-    mean value, rounded to the 0.01 grid) or "window" (that mean over the codes within ``window`` codes of the
-    argmax), "smooth" (experimental: a cubic fit of those window means); see policies/wamflow/sampler.py and
-    docs/wamflow.md."""
+    the module doc); ``decode``: the last step's output, "smooth" (the default: x by a cubic fit of the window
+    means, y by the argmax), "argmax" (the paper's), "mean" (each position's posterior mean value, rounded to the
+    0.01 grid) or "window" (that mean over the codes within ``window`` codes of the argmax); see
+    policies/wamflow/sampler.py and docs/wamflow.md."""
 
     checkpoint: str = ""
     steps: int = 5  # the paper's; the best closed loop of n = 1..10 for the shipped checkpoint (docs/wamflow.md)
@@ -70,7 +70,9 @@ class WamFlowOptions:
     device: str = "cpu"
     batch_size: int = 32
     threads: int = 0
-    decode: str = "argmax"
+    # Not the paper's argmax: with the shipped checkpoint, closed-loop EPDMS on `test` 0.536 -> 0.636 (95 % paired
+    # bootstrap interval of the gain [+0.044, +0.162]), on `smoke` 0.534 -> 0.564 (docs/wamflow.md, "Decoding").
+    decode: str = "smooth"
     window: int = 50  # codes either side of the argmax for decode=window (50 = 0.5 m)
 
     def __post_init__(self) -> None:

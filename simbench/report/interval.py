@@ -3,8 +3,8 @@
 Two runs of one suite score the same scenarios, so the difference is taken scenario by scenario (paired) and the
 scenarios are resampled with replacement (scipy's BCa bootstrap, a fixed seed: the same runs give the same interval).
 A closed-loop record is one scenario. An eval's scenes are resampled by the scenario they were cut from (a cluster
-bootstrap): the 26 scenes of one episode are not 26 independent draws, and resampling scenes would make the interval
-several times too narrow. The statistic is the mean of B − A over the records scored in both runs, which is the delta
+bootstrap): the 26 or so scenes of one episode are not as many independent draws, and resampling scenes would make
+the interval too narrow. The statistic is the mean of B − A over the records scored in both runs, which is the delta
 of the two means whenever neither run has an error record.
 """
 

@@ -378,7 +378,7 @@ def _checkpoint(run: Run, session_s: float) -> None:
 
 def _meta(run: Run, wall_s: float) -> dict:
     a, data = run.args, run.train
-    scenes = len(np.unique(run.train_rows))  # --slowing-weight repeats rows
+    scenes = _train_scenes(run)
     held = len(data) - scenes
     return {
         "data_hash": data.data_hash,
@@ -433,8 +433,13 @@ def _flags(args) -> list[str]:
     return out
 
 
+def _train_scenes(run: Run) -> int:
+    """How many distinct scenes are trained on (``--slowing-weight`` repeats rows in ``train_rows``)."""
+    return len(np.unique(run.train_rows))
+
+
 def _describe(run: Run) -> str:
-    data, scenes = run.train, len(np.unique(run.train_rows))
+    data, scenes = run.train, _train_scenes(run)
     val = f"{len(data) - scenes} scenes held out by scenario" + (
         f", {len(run.validator)} scored every {run.args.val_every} steps" if run.validator else "")
     repeats = f" ({len(run.train_rows)} rows an epoch with --slowing-weight)" if len(run.train_rows) > scenes else ""

@@ -143,8 +143,8 @@ def _print_intervals(console: Console, comparison: dict, metric: str) -> None:
     difference = PairedDifference(**overall)
     console.print(Text(describe(difference, metric), style=("green" if difference.delta > 0 else "red")
                        if difference.excludes_zero else ""))
-    clear = [(name, PairedDifference(**row["interval"])) for name, row in comparison["families"].items()
-             if row.get("interval") and PairedDifference(**row["interval"]).excludes_zero]
+    family = [(name, PairedDifference(**row["interval"])) for name, row in comparison["families"].items() if row.get("interval")]
+    clear = [(name, d) for name, d in family if d.excludes_zero]
     if clear:
         console.print(Text(f"families whose {metric} interval excludes 0: " + ", ".join(
             f"{name} {d.delta:+.3f} [{d.low:+.3f}, {d.high:+.3f}]" for name, d in clear)))

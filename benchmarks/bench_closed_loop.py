@@ -6,8 +6,9 @@ DRT map (``tools/game/DRT/osm.net.xml``, 2.6 x 3.3 km, 21 traffic lights) filled
 vehicles. For each: SUMO ms per step, the snapshot (recording agents and lights), the observation and the scoring
 (the run's metrics and every plan's NAVSIM score with its PDM-Closed references), the ratio (snapshot + scoring) /
 SUMO step and the real-time factor with scoring. PDM-Closed's plan cost is timed on the runs' own observations,
-against the numpy leader search it replaced (benchmarks/legacy_pdm_closed.py), in the same run: machines here are
-shared and noisy, so the ratios are what to read.
+against the numpy leader search it replaced (benchmarks/legacy_pdm_closed.py), and the runs' plans scored in batches
+against one at a time (benchmarks/legacy_episode_scoring.py), in the same run: machines here are shared and noisy, so
+the ratios are what to read.
 """
 
 from __future__ import annotations
@@ -24,16 +25,18 @@ sys.path.insert(0, os.path.dirname(__file__))
 
 import libsumo  # noqa: E402
 import sumolib  # noqa: E402
+from legacy_episode_scoring import score_plans_one_at_a_time  # noqa: E402
 from legacy_pdm_closed import legacy_proposals  # noqa: E402
 
 import policies.pdm_closed as pdm_closed  # noqa: E402
+from policies.pdm_closed import PDMClosed  # noqa: E402
 from policies.pdm_closed.proposals import clear_route_caches  # noqa: E402
 from simbench.policy import make_policy  # noqa: E402
 from simbench.scene.index import SceneIndex  # noqa: E402
 from simbench.scene.observation import observation_from_scene  # noqa: E402
 from simbench.sim import episode as episode_module  # noqa: E402
 from simbench.sim.episode import run_episode  # noqa: E402
-from simbench.sim.episode_scoring import scene_at, score_episode  # noqa: E402
+from simbench.sim.episode_scoring import episode_metrics, scene_at, score_episode, score_episode_plans  # noqa: E402
 from simbench.sim.scenario import Background, Ego, GridNetwork, NetworkSpec, RandomTrips, ScenarioSpec  # noqa: E402
 from simbench.sim.suites import load_scenario, load_suite  # noqa: E402
 from simbench.sim.sumo_build import build, sumo_home  # noqa: E402
@@ -177,6 +180,28 @@ def pdm_plan_cost(logs: list, limit: int = 40, repeat: int = 3) -> tuple[float, 
     return t_now * 1e3, t_before * 1e3
 
 
+def plan_scoring_cost(logs: list, repeat: int = 3) -> tuple[float, float]:
+    """ms per plan of scoring ``logs``' plans (both presets, PDM-Closed references): batched, and one at a time as
+    before (benchmarks/legacy_episode_scoring.py), each the best of ``repeat`` passes; the scores must agree bit for
+    bit. The episode's own index is built once, outside the timing, as score_episode builds it for its metrics."""
+    indexes = [episode_metrics(log).index for log in logs]
+    plans = sum(len(log.plans) for log in logs)
+
+    def timed(score) -> tuple[float, list]:
+        t0 = time.perf_counter()
+        out = [score(log, index) for log, index in zip(logs, indexes)]
+        return (time.perf_counter() - t0) / plans * 1e3, out
+
+    batched = min((timed(lambda log, index: score_episode_plans(log, same_map=index)) for _ in range(repeat)),
+                  key=lambda r: r[0])
+    alone = min((timed(lambda log, index: score_plans_one_at_a_time(log, index, PDMClosed())) for _ in range(repeat)),
+                key=lambda r: r[0])
+    for a, b in zip(batched[1], alone[1]):
+        if any(a[k].tobytes() != b[k].tobytes() for k in a):
+            raise AssertionError("the batched plan scores differ from the plans scored one at a time")
+    return batched[0], alone[0]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--scenarios", type=int, default=12, help="first N test scenarios (0: all; 12: a family each)")
@@ -202,6 +227,12 @@ def main() -> None:
     for label, logs in (("test suite", suite), ("DRT network", drt)):
         now, before = pdm_plan_cost(logs)
         print(f"  {label:12} {now:6.2f} ms/plan (before: {before:6.2f} ms, {before / now:.1f}x faster; plans identical)")
+    print("\nScoring an episode's plans (both presets, each against PDM-Closed from its observation; best of 3),"
+          " batched vs one plan at a time:")
+    for label, logs in (("test suite", suite), ("DRT network", drt)):
+        batched, alone = plan_scoring_cost(logs)
+        print(f"  {label:12} {batched:6.2f} ms/plan (one at a time: {alone:6.2f} ms, {alone / batched:.2f}x faster; "
+              "scores identical)")
 
 
 if __name__ == "__main__":

@@ -47,7 +47,7 @@ from simbench.scene import (
     write_scene_cache,
 )
 from simbench.scene.observation_json import observation_to_json, trajectory_from_json
-from simbench.scoring import PreparedScene, Scores, combine, score_prepared, score_trajectories
+from simbench.scoring import PreparedScene, Scores, combine, score_prepared, score_scenes, score_trajectories
 from simbench.states import PACIFICA, STEP, StateIndex, VehicleParameters, rear_axle_to_center
 from simbench.tracking import Tracker, initial_state
 from simbench.trajectory import DEFAULT_INTERVAL, NUM_STATES, Trajectory, resample_plan
@@ -113,6 +113,7 @@ __all__ = [
     "resample_plan",
     "save_scene",
     "score_prepared",
+    "score_scenes",
     "score_trajectories",
     "to_local",
     "to_world",

@@ -68,6 +68,12 @@ class Scores:
             out.update(zip(names, kept))
         return out
 
+    def of_scene(self, b: int) -> "Scores":
+        """Scene ``b``'s plans ``(G,)`` of a batch's ``(B, G)`` scores (:func:`score_prepared`, :func:`score_scenes`)."""
+        pick = lambda d: {k: v[b] for k, v in d.items()}  # noqa: E731
+        return Scores(self.preset, pick(self.raw), pick(self.filtered), pick(self.first_step), self.score[b],
+                      self.progress[b], self.states[b])
+
     def rows(self) -> list[dict]:
         """One plain dict per plan: ``score``, every filtered sub-score, and ``raw_<name>`` where filtering changed it."""
         out = []
@@ -249,6 +255,102 @@ def score_prepared(
         human = np.array([s.human_row(names) for s in scenes]).T[:, :, None]  # (F, B, 1)
         filtered.update(zip(names, np.where(human == 0.0, 1.0, np.array([raw[n] for n in names]))))  # _human_filter's rule
     return Scores(p.name, raw, filtered, first, combine(filtered, p), progress, np.array([r.states for r in rows]))
+
+
+def score_scenes(
+    scenes: Sequence[SceneIndex],
+    trajectories: Sequence[Trajectory],
+    preset: Preset | str | None = None,
+    *,
+    previous_states: np.ndarray | None = None,
+    previous_shift: int = EC_SHIFT,
+    ep_normalisation: str = "reference",
+) -> Scores:
+    """Score each scene's plans ``trajectories[b]`` (G plans each, rear axle, that scene's ego frame at t0) on ``B``
+    indexed scenes under ``preset`` (default ``"navsim-v1.1"``), each scene's reference and human rows included.
+
+    Returns a :class:`Scores` with a leading batch axis, ``(B, G)`` (states ``(B, G, 41, 11)``), each row
+    bit-identical to ``score_trajectories(scenes[b], trajectories[b], preset, previous_states=previous_states[b],
+    ...)``: every row of every scene (plans, references, humans) is simulated in one tracker call per wheel base,
+    C and HC and the box geometry are computed for the whole batch where the scenes have as many rows each, and EP,
+    EC, the human filter and the total for the batch at once; the map and agent metrics stay per scene. For the
+    many small groups of one run (an episode's plans, PDM-Closed's proposals at each replan), the per-call costs
+    this shares are as large as the metrics. ``previous_states`` ``(B, G, 41, 11)`` or ``(B, 1, 41, 11)``: EC's
+    earlier plans, for every scene or none. ``ep_normalisation="batch"`` takes each scene's best over its own rows.
+    """
+    if ep_normalisation not in ("reference", "batch"):
+        raise ValueError(f"ep_normalisation: expected 'reference' or 'batch', got {ep_normalisation!r}")
+    if len(scenes) != len(trajectories):
+        raise ValueError(f"trajectories: expected one Trajectory per scene ({len(scenes)}), got {len(trajectories)}")
+    if not scenes:
+        raise ValueError("scenes: expected at least one SceneIndex")
+    g_count = trajectories[0].num_trajectories
+    if any(t.num_trajectories != g_count for t in trajectories):
+        counts = [t.num_trajectories for t in trajectories]
+        raise ValueError(f"trajectories: expected {g_count} plans for every scene (as the first), got {counts}")
+    p = get_preset("navsim-v1.1" if preset is None else preset)
+    extras = [[t for t in (i.scene.reference, i.scene.human if _uses_human(p, i.scene) else None) if t is not None]
+              for i in scenes]
+    groups = [[t] + e for t, e in zip(trajectories, extras)]
+    states = _simulate_scenes(scenes, groups)
+    names = p.metric_names
+    uniform = len({len(s) for s in states}) == 1  # as many rows in every scene: one array for the batched parts
+    batched, geometry = {}, [None] * len(scenes)
+    if uniform:
+        block = np.stack(states)
+        batched = {n: SCENE_BATCH_METRICS[n](block, scenes, p) for n in names if n in SCENE_BATCH_METRICS}
+        geometry = _geometry_of_scenes(block, scenes)
+    full = [_score_rows(index, p, states[b], names, {n: r.row(b) for n, r in batched.items()}, geometry[b])
+            for b, index in enumerate(scenes)]
+    reference = np.full((len(scenes), 1), -np.inf)  # no reference: each row against itself (see score_prepared)
+    human_rows = []
+    for b, (index, rows) in enumerate(zip(scenes, full)):
+        if index.scene.reference is not None:
+            reference[b, 0] = rows.progress[g_count] * rows.multiplier[g_count]
+        if _uses_human(p, index.scene):
+            raw = {n: v[-1:] for n, v in rows.raw.items()}
+            raw["ep"] = _normalised_progress(rows.progress[-1:], rows.multiplier[-1:], None, p)
+            human_rows.append([float(raw[n][0]) for n in p.filterable if n in raw])
+        else:
+            human_rows.append(None)
+    plan_rows = [rows.take(slice(0, g_count)) for rows in full]
+    raw, first = _stacked(plan_rows, "raw"), _stacked(plan_rows, "first")
+    progress = np.array([r.progress for r in plan_rows])
+    multiplier = np.array([r.multiplier for r in plan_rows])
+    plan_states = np.array([r.states for r in plan_rows])
+    if ep_normalisation == "batch":  # each scene's best over its own plans and its reference
+        reference = np.maximum(reference, (progress * multiplier).max(axis=1, keepdims=True))
+    raw["ep"] = _normalised_progress(progress, multiplier, reference, p)
+    if previous_states is not None and "ec" in dict(p.weights):
+        ec = extended_comfort(plan_states.reshape((-1,) + plan_states.shape[2:]),
+                              np.broadcast_to(previous_states, plan_states.shape).reshape((-1,) + plan_states.shape[2:]),
+                              previous_shift)
+        raw["ec"], first["ec"] = ec.value.reshape(progress.shape), ec.first_step.reshape(progress.shape)
+    filtered = dict(raw)
+    kept = tuple(n for n in p.filterable if n in raw)
+    if kept and any(h is not None for h in human_rows):  # NaN (no human row) is never 0: nothing filtered
+        human = np.array([[np.nan] * len(kept) if h is None else h for h in human_rows]).T[:, :, None]  # (F, B, 1)
+        filtered.update(zip(kept, np.where(human == 0.0, 1.0, np.array([raw[n] for n in kept]))))
+    return Scores(p.name, raw, filtered, first, combine(filtered, p), progress, plan_states)
+
+
+def _simulate_scenes(scenes: Sequence[SceneIndex], groups: list[list[Trajectory]]) -> list[np.ndarray]:
+    """Each scene's states ``(R_b, 41, 11)`` of its trajectories ``groups[b]`` (rows in order), as :func:`_simulate`
+    gives them scene by scene, with every row of the scenes whose ego shares a wheel base in one tracker call."""
+    out: list[np.ndarray] = [np.empty(0)] * len(scenes)
+    by_wheel_base: dict[float, list[int]] = {}
+    for b, index in enumerate(scenes):
+        by_wheel_base.setdefault(float(index.scene.ego.vehicle.wheel_base), []).append(b)
+    for wheel_base, members in by_wheel_base.items():
+        tracker = _tracker_for(wheel_base)
+        worlds = [np.concatenate([resample_plan(t, scenes[b].scene.ego.pose, NUM_STATES, tracker.step) for t in groups[b]])
+                  for b in members]
+        counts = [len(w) for w in worlds]
+        starts = np.repeat(np.array([_start_state_of(scenes[b]) for b in members]), counts, axis=0)
+        states = tracker.simulate(np.concatenate(worlds), starts)
+        for b, rows in zip(members, np.split(states, np.cumsum(counts)[:-1])):
+            out[b] = rows
+    return out
 
 
 def _stacked(rows: list[_Rows], field: str) -> dict[str, np.ndarray]:

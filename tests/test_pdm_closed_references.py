@@ -13,13 +13,13 @@ from fixture_scenarios import built
 
 import scenarios
 from policies.pdm_closed import PDMClosed
-from simbench import observation_from_scene, score_trajectories
+from simbench import Trajectory, observation_from_scene, score_trajectories
 from simbench.eval.open_loop import evaluate
 from simbench.policy import make_policy
 from simbench.scene import load_scene
 from simbench.scene.cache import CacheError, SceneCache, write_scene_cache
 from simbench.sim.episode import run_episode
-from simbench.sim.episode_scoring import score_episode
+from simbench.sim.episode_scoring import PLAN_PRESETS, scene_at, score_episode, score_episode_plans
 
 EXAMPLE = Path(scenarios.__file__).parent / "examples" / "lead_vehicle.json"
 
@@ -87,3 +87,26 @@ def test_closed_loop_plans_are_scored_against_pdm_closed_from_their_own_observat
         ours, theirs = np.array(with_refs["plan_scores"][name]), np.array(without["plan_scores"][name])
         assert np.all(ours <= theirs + 1e-12) and ours.mean() < theirs.mean() - 0.1, name
     assert with_refs["scores"] == without["scores"]  # the run-level scores do not depend on it
+
+
+def test_an_episodes_plans_scored_in_one_batch_score_what_each_scores_alone(stop_episode):
+    # score_episode_plans scores every plan and plans every reference in batches; each plan's score must be what
+    # scoring it alone gives: its own scene, PDM-Closed planned from that scene's observation, EC against the plan
+    # before it.
+    log = stop_episode
+    batched = score_episode_plans(log)
+    planner = PDMClosed()
+    scenes = [scene_at(log, plan.step) for plan in log.plans]
+    references = [planner.plan_under(observation_from_scene(s), PLAN_PRESETS) for s in scenes]
+    for one, many in zip(references, PDMClosed().plan_under_batch([observation_from_scene(s) for s in scenes], PLAN_PRESETS)):
+        for preset in PLAN_PRESETS:
+            assert np.array_equal(one[preset].poses, many[preset].poses) and np.array_equal(one[preset].start, many[preset].start)
+    for preset in PLAN_PRESETS:
+        alone = []
+        for k, (plan, scene) in enumerate(zip(log.plans, scenes)):
+            previous = log.plans[k - 1].states[None] if k else None
+            scored = score_trajectories(replace(scene, reference=references[k][preset]), Trajectory(plan.poses, plan.interval),
+                                        preset, previous_states=previous, previous_shift=log.replan_steps)
+            alone.append(float(scored.score[0]))
+        assert batched[preset].tolist() == alone, preset
+    assert len(set(batched["navsim-v2.2"].tolist())) > 1  # the plans score differently: the comparison can fail

@@ -13,7 +13,7 @@ from test_metrics_scenes import _plans as busy_plans
 
 from simbench import NAVSIM_V1_1, NAVSIM_V2_2, PreparedScene, SceneIndex, Trajectory, score_trajectories
 from simbench.scene.builder import agent, constant_speed_plan, make_scene, straight_road
-from simbench.scoring import score_prepared
+from simbench.scoring import score_prepared, score_scenes
 
 PRESETS = ("navsim-v1.1", "navsim-v2.2")
 
@@ -169,3 +169,46 @@ def test_score_prepared_names_the_bad_plan_element():
         score_prepared(prepared, plans)
     with pytest.raises(ValueError, match=r"plans: expected shape \(B, G, K, 3\), got \(2, 3, 8\)"):
         score_prepared(prepared, plans[..., 0])
+
+
+def _pdm_like_plans(g: int, shift: float) -> Trajectory:
+    """``g`` plans of 40 poses at 0.1 s, each with its own t0 pose (``start``), as PDM-Closed's proposals are."""
+    t = np.arange(1, 41) * 0.1
+    poses = np.zeros((g, 40, 3))
+    poses[..., 0] = (4.0 + np.arange(g))[:, None] * t
+    poses[..., 1] = shift * np.arange(g)[:, None] * t / 4.0
+    start = np.column_stack([np.zeros(g), shift * np.arange(g) * 0.1, np.zeros(g)])
+    return Trajectory(poses, 0.1, start=start)
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+@pytest.mark.parametrize("ep_normalisation", ["reference", "batch"])
+@pytest.mark.parametrize("with_previous", [False, True])
+@pytest.mark.parametrize("names", [["busy", "human_off_road", "slow_reference", "no_reference"], ["busy", "grid64", "busy"]])
+def test_score_scenes_rows_match_each_scene_scored_alone(preset, ep_normalisation, with_previous, names):
+    # The first batch mixes scenes with and without reference and human rows (as many rows each or not: both code
+    # paths); plans with their own t0 poses in one scene, plain ones in the others.
+    indexes = [SceneIndex.build(SCENES[n][0]()) for n in names]
+    trajectories = [_pdm_like_plans(3, 0.5) if b == 1 else busy_plans()[[b, b + 2, (b + 5) % 8]] for b in range(len(names))]
+    previous = None
+    if with_previous:
+        before = make_scene(straight_road(lanes=2, oncoming_lanes=1), ego_x=-4.0, ego_speed=8.0)
+        earlier = score_trajectories(before, busy_plans())
+        previous = np.stack([earlier.states[[b, b + 1, b + 3]] for b in range(len(names))])
+    batch = score_scenes(indexes, trajectories, preset, previous_states=previous, ep_normalisation=ep_normalisation)
+    assert batch.score.shape == (len(names), 3) and batch.states.shape == (len(names), 3, 41, 11)
+    assert ("ec" in batch.raw) == (with_previous and preset == "navsim-v2.2")
+    for b, index in enumerate(indexes):
+        alone = score_trajectories(index, trajectories[b], preset, ep_normalisation=ep_normalisation,
+                                   previous_states=None if previous is None else previous[b])
+        assert_identical(batch.of_scene(b), alone)
+
+
+def test_score_scenes_refuses_unlike_groups():
+    indexes = [SceneIndex.build(busy_scene()) for _ in range(2)]
+    with pytest.raises(ValueError, match=r"trajectories: expected one Trajectory per scene \(2\), got 1"):
+        score_scenes(indexes, [busy_plans()])
+    with pytest.raises(ValueError, match=r"expected 8 plans for every scene \(as the first\), got \[8, 3\]"):
+        score_scenes(indexes, [busy_plans(), busy_plans()[[0, 1, 2]]])
+    with pytest.raises(ValueError, match="ep_normalisation: expected 'reference' or 'batch'"):
+        score_scenes(indexes, [busy_plans()] * 2, ep_normalisation="max")

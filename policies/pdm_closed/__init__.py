@@ -15,7 +15,7 @@ import numpy as np
 from policies.pdm_closed.forecast import forecast_scene
 from policies.pdm_closed.map_cache import MapIndexCache
 from policies.pdm_closed.proposals import CORRECTED, LATERAL_OFFSETS, NAVSIM, SPEED_FRACTIONS, Quirks, proposals
-from simbench import PRESETS, STEP, Observation, ScenarioInfo, Trajectory, polyline_project, score_trajectories
+from simbench import PRESETS, STEP, Observation, ScenarioInfo, Trajectory, polyline_project, score_scenes
 
 __all__ = ["LATERAL_OFFSETS", "PDMClosed", "PDMClosedCorrected", "PDMClosedOptions", "SPEED_FRACTIONS", "current_speed_limit"]
 
@@ -80,15 +80,30 @@ class PDMClosed:
     def plan_under(self, observation: Observation, presets: tuple[str, ...]) -> dict[str, Trajectory]:
         """The plan each preset's scorer picks among the same 15 proposals (they do not depend on the preset), so
         that references for several presets cost one proposal generation."""
-        scene = forecast_scene(observation)
-        local = proposals(scene, current_speed_limit(observation), self.num_poses, self.quirks).in_ego_frame(scene.ego.pose)
-        candidates = Trajectory(local[:, 1:], STEP, start=local[:, 0])
-        index = self._maps.index(scene)  # once for every preset's scoring
-        out = {}
+        return self.plan_under_batch([observation], presets)[0]
+
+    def plan_batch(self, observations: list[Observation]) -> list[Trajectory]:
+        """:meth:`plan` of each observation (in order: the map index of one is reused by the next, as in a run)."""
+        return [plans[self.preset] for plans in self.plan_under_batch(observations, (self.preset,))]
+
+    def plan_under_batch(self, observations: list[Observation], presets: tuple[str, ...]) -> list[dict[str, Trajectory]]:
+        """:meth:`plan_under` of each observation, bit-identical to it, with every observation's proposals scored in
+        one :func:`~simbench.scoring.score_scenes` call per preset (the tracker and the per-call bookkeeping once)."""
+        if not observations:
+            return []
+        locals_, candidates, indexes = [], [], []
+        for observation in observations:
+            scene = forecast_scene(observation)
+            local = proposals(scene, current_speed_limit(observation), self.num_poses, self.quirks).in_ego_frame(scene.ego.pose)
+            locals_.append(local)
+            candidates.append(Trajectory(local[:, 1:], STEP, start=local[:, 0]))
+            indexes.append(self._maps.index(scene))  # once for every preset's scoring
+        out: list[dict[str, Trajectory]] = [{} for _ in observations]
         for preset in presets:
-            self.last_scores = score_trajectories(index, candidates, preset, ep_normalisation="batch")
-            best = int(np.argmax(self.last_scores.score))
-            out[preset] = Trajectory(local[best, 1:], STEP, start=local[best, :1])
+            scores = score_scenes(indexes, candidates, preset, ep_normalisation="batch")
+            for b, best in enumerate(np.argmax(scores.score, axis=1)):
+                out[b][preset] = Trajectory(locals_[b][best, 1:], STEP, start=locals_[b][best, :1])
+            self.last_scores = scores.of_scene(len(observations) - 1)  # the latest observation's
         return out
 
 

@@ -57,23 +57,10 @@ class PolygonIndex:
         if len(triangles) == 0:
             empty = np.zeros(2, np.int64)
             return PolygonIndex(triangles, boundary, edges, owner, len(polygons), np.zeros(2), cell, (1, 1), empty[:2], empty[:0])
-        lo = triangles.min(axis=(0, 1)) - cell
-        hi = triangles.max(axis=(0, 1)) + cell
-        shape = tuple(int(v) for v in np.ceil((hi - lo) / cell).astype(np.int64) + 1)
-        t_lo = np.floor((triangles.min(axis=1) - lo) / cell).astype(np.int64)
-        t_hi = np.floor((triangles.max(axis=1) - lo) / cell).astype(np.int64)
-        span = t_hi - t_lo + 1
-        counts = span[:, 0] * span[:, 1]
-        tri = np.repeat(np.arange(len(triangles)), counts)
-        local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-        cx = t_lo[tri, 0] + local // span[tri, 1]
-        cy = t_lo[tri, 1] + local % span[tri, 1]
-        cell_id = cx * shape[1] + cy
-        order = np.argsort(cell_id, kind="stable")
-        cell_start = np.zeros(shape[0] * shape[1] + 1, dtype=np.int64)
-        np.add.at(cell_start, cell_id + 1, 1)
+        lo, shape, cell_start, cell_triangles = _grid_buckets(triangles, float(cell))
         return PolygonIndex(
-            triangles, boundary, edges, owner, len(polygons), lo, float(cell), shape, np.cumsum(cell_start), tri[order]
+            triangles, boundary, edges, owner, len(polygons), lo, float(cell), (int(shape[0]), int(shape[1])), cell_start,
+            cell_triangles,
         )
 
     def contains(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -375,23 +362,69 @@ def _half_planes(triangles: np.ndarray) -> np.ndarray:
     return np.stack([normal_x, normal_y, -(normal_x * a[..., 0] + normal_y * a[..., 1])], axis=-1)
 
 
+@njit(cache=True, error_model="numpy")
+def _grid_buckets(triangles, cell):
+    """The grid of ``cell``-metre squares over ``triangles`` ``(F, 3, 2)`` (one cell of margin): its lower-left corner
+    ``(2,)``, shape ``(2,)`` and, in CSR layout, the triangles whose bounding box reaches each cell (row-major cells,
+    triangles in index order within a cell). A counting sort: the numpy form (a stable argsort of every (triangle,
+    cell) pair's cell id, ``np.add.at`` for the counts) was half of a city map's index build."""
+    f_count = triangles.shape[0]
+    lo = np.empty(2)
+    shape = np.empty(2, np.int64)
+    for j in range(2):
+        low, high = np.inf, -np.inf
+        for f in range(f_count):
+            for k in range(3):
+                low = min(low, triangles[f, k, j])
+                high = max(high, triangles[f, k, j])
+        lo[j] = low - cell
+        shape[j] = np.int64(np.ceil(((high + cell) - lo[j]) / cell)) + 1
+    t_lo = np.empty((f_count, 2), np.int64)
+    t_hi = np.empty((f_count, 2), np.int64)
+    for f in range(f_count):
+        for j in range(2):
+            low = min(triangles[f, 0, j], triangles[f, 1, j], triangles[f, 2, j])
+            high = max(triangles[f, 0, j], triangles[f, 1, j], triangles[f, 2, j])
+            t_lo[f, j] = np.int64(np.floor((low - lo[j]) / cell))
+            t_hi[f, j] = np.int64(np.floor((high - lo[j]) / cell))
+    cell_start = np.zeros(shape[0] * shape[1] + 1, np.int64)
+    for f in range(f_count):
+        for cx in range(t_lo[f, 0], t_hi[f, 0] + 1):
+            for cy in range(t_lo[f, 1], t_hi[f, 1] + 1):
+                cell_start[cx * shape[1] + cy + 1] += 1
+    for c in range(1, len(cell_start)):
+        cell_start[c] += cell_start[c - 1]
+    fill = cell_start[:-1].copy()
+    cell_triangles = np.empty(cell_start[-1], np.int64)
+    for f in range(f_count):
+        for cx in range(t_lo[f, 0], t_hi[f, 0] + 1):
+            for cy in range(t_lo[f, 1], t_hi[f, 1] + 1):
+                c = cx * shape[1] + cy
+                cell_triangles[fill[c]] = f
+                fill[c] += 1
+    return lo, shape, cell_start, cell_triangles
+
+
 def triangulate(polygons: Ragged) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    tris, bounds, owners = [], [], []
-    for k in range(len(polygons)):
-        ring = np.array(polygons[k], dtype=np.float64)  # a writable copy: earcut refuses read-only (memory-mapped) arrays
-        if len(ring) > 3 and np.array_equal(ring[0], ring[-1]):
-            ring = ring[:-1]
-        if len(ring) < 3:
-            continue
-        faces, boundary = _ring_faces(ring.tobytes())
-        if len(faces) == 0:
-            continue
-        tris.append(ring[faces])
-        bounds.append(boundary)
-        owners.append(np.full(len(faces), k, dtype=np.int64))
-    if not tris:
+    """Triangles ``(F, 3, 2)`` of every ring of ``polygons`` (a closing vertex equal to the first dropped; rings of fewer
+    than 3 vertices skipped), which of their edges lie on the outline ``(F, 3)``, and each one's ring ``(F,)``."""
+    values = np.ascontiguousarray(polygons.values, dtype=np.float64).reshape(-1, 2)
+    starts, ends = polygons.offsets[:-1], polygons.offsets[1:].copy()
+    long = np.flatnonzero(ends - starts > 3)
+    closed = np.all(values[ends[long] - 1] == values[starts[long]], axis=1)  # NaN never equal, as np.array_equal
+    ends[long[closed]] -= 1
+    faces, bounds, owners = [], [], []
+    for k in np.flatnonzero(ends - starts >= 3).tolist():
+        start = int(starts[k])
+        ring_faces, boundary = _ring_faces(values[start:ends[k]].tobytes())  # one bytes key per ring, no copies
+        if len(ring_faces):
+            faces.append(ring_faces + start)
+            bounds.append(boundary)
+            owners.append(k)
+    if not faces:
         return np.zeros((0, 3, 2)), np.zeros((0, 3), bool), np.zeros(0, np.int64)
-    return np.concatenate(tris), np.concatenate(bounds), np.concatenate(owners)
+    counts = [len(f) for f in faces]
+    return values[np.concatenate(faces)], np.concatenate(bounds), np.repeat(np.array(owners, dtype=np.int64), counts)
 
 
 @functools.lru_cache(maxsize=1 << 16)
@@ -405,21 +438,34 @@ def _ring_faces(ring_bytes: bytes) -> tuple[np.ndarray, np.ndarray]:
     faces = faces.reshape(-1, 3)
     if len(faces) == 0:
         return faces, np.zeros((0, 3), bool)
-    corners = ring[faces]  # (f, 3, 2)
-    # Orient every triangle counter-clockwise so "inside" is the left of each edge.
-    cross = _cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    flip = cross < 0
-    faces[flip] = faces[flip][:, ::-1]
-    faces = delaunay_flips(ring, faces)
-    gap = (np.roll(faces, -1, axis=1) - faces) % n
-    boundary = (gap == 1) | (gap == n - 1)
+    faces = delaunay_flips(ring, _counter_clockwise(ring, faces))
+    boundary = _outline(faces, n)
     faces.flags.writeable = False
     boundary.flags.writeable = False
     return faces, boundary
 
 
-def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+@njit(cache=True, error_model="numpy")
+def _counter_clockwise(ring, faces):
+    """``faces`` ``(f, 3)`` of ``ring`` ``(n, 2)`` with each clockwise face's vertices reversed (in place)."""
+    for f in range(faces.shape[0]):
+        a, b, c = ring[faces[f, 0]], ring[faces[f, 1]], ring[faces[f, 2]]
+        if (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) < 0:  # (b - a) x (c - a)
+            first = faces[f, 0]
+            faces[f, 0] = faces[f, 2]
+            faces[f, 2] = first
+    return faces
+
+
+@njit(cache=True)
+def _outline(faces, n):
+    """Which edges (vertex k -> k + 1) of ``faces`` ``(f, 3)`` join consecutive vertices of an ``n``-vertex ring."""
+    boundary = np.empty(faces.shape, np.bool_)
+    for f in range(faces.shape[0]):
+        for k in range(3):
+            gap = (faces[f, (k + 1) % 3] - faces[f, k]) % n
+            boundary[f, k] = gap == 1 or gap == n - 1
+    return boundary
 
 
 @njit(cache=True, inline="always")

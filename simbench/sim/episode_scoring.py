@@ -35,7 +35,7 @@ from simbench.presets import preset as get_preset
 from simbench.scene.index import SceneIndex
 from simbench.scene.observation import observation_from_scene
 from simbench.scene.record import EgoHistory, EgoState, Scene, SceneMeta
-from simbench.scoring import combine, score_trajectories
+from simbench.scoring import combine, score_scenes
 from simbench.sim.episode import EpisodeLog
 from simbench.sim.log_scenes import scene_from_log
 from simbench.states import PACIFICA
@@ -139,7 +139,13 @@ def _reference_planner():
 def plan_references(scene: Scene, presets: tuple[str, ...] = PLAN_PRESETS) -> dict[str, Trajectory]:
     """PDM-Closed's plan from ``scene``'s own observation (what the policy saw), picked by each preset's scorer as
     NAVSIM's metric cache builds each version's references; its 15 proposals are made once for all presets."""
-    return _reference_planner().plan_under(observation_from_scene(scene), presets)
+    return plan_references_batch([scene], presets)[0]
+
+
+def plan_references_batch(scenes: list[Scene], presets: tuple[str, ...] = PLAN_PRESETS) -> list[dict[str, Trajectory]]:
+    """:func:`plan_references` of each scene (in replan order, so that PDM-Closed's map index carries over), with
+    every scene's proposals scored in one call per preset."""
+    return _reference_planner().plan_under_batch([observation_from_scene(s) for s in scenes], presets)
 
 
 def score_episode_plans(log: EpisodeLog, same_map: SceneIndex | None = None, references: bool = True) -> dict[str, np.ndarray]:
@@ -148,22 +154,28 @@ def score_episode_plans(log: EpisodeLog, same_map: SceneIndex | None = None, ref
     ``references``: EP of each plan against PDM-Closed planned from the same observation under the same preset,
     as NAVSIM's metric cache does (two PDM-Closed plans per plan); False: against the plan's own progress (EP = 1),
     much faster. ``same_map``: an index of a scene of ``log`` (the episode's own) whose map polygon indexes every
-    plan's scene reuses: the map is the same for the whole episode.
+    plan's scene reuses: the map is the same for the whole episode. All plans of the episode are scored in one
+    :func:`~simbench.scoring.score_scenes` call per preset (the first, which has no previous plan for EC, in its
+    own), each plan's score bit-identical to scoring it alone.
     """
-    totals = {name: [] for name in PLAN_PRESETS}
     if not log.plans:
         return {}
-    previous = None
-    for plan in log.plans:
-        scene = scene_at(log, plan.step)
-        index = SceneIndex.build(scene, same_map=same_map)
-        same_map = same_map or index
-        refs = plan_references(scene) if references else {}
-        trajectory = Trajectory(plan.poses, plan.interval)
-        for preset in totals:
-            prev = previous[None] if previous is not None else None  # only presets weighting EC use it
-            scored = dataclasses.replace(index, scene=dataclasses.replace(scene, reference=refs[preset])) if references else index
-            scores = score_trajectories(scored, trajectory, preset, previous_states=prev, previous_shift=log.replan_steps)
-            totals[preset].append(float(scores.score[0]))
-        previous = plan.states
-    return {k: np.array(v) for k, v in totals.items()}
+    scenes = [scene_at(log, plan.step) for plan in log.plans]
+    indexes = []
+    for scene in scenes:
+        indexes.append(SceneIndex.build(scene, same_map=same_map))
+        same_map = same_map or indexes[-1]
+    refs = plan_references_batch(scenes) if references else None
+    trajectories = [Trajectory(plan.poses, plan.interval) for plan in log.plans]
+    previous = np.array([plan.states for plan in log.plans[:-1]])[:, None] if len(log.plans) > 1 else None
+    totals = {}
+    for preset in PLAN_PRESETS:
+        scored = indexes if refs is None else [
+            dataclasses.replace(index, scene=dataclasses.replace(scene, reference=r[preset]))
+            for index, scene, r in zip(indexes, scenes, refs)
+        ]
+        first = score_scenes(scored[:1], trajectories[:1], preset).score[:, 0]
+        rest = (score_scenes(scored[1:], trajectories[1:], preset, previous_states=previous, previous_shift=log.replan_steps)
+                .score[:, 0] if previous is not None else np.empty(0))
+        totals[preset] = np.concatenate([first, rest])
+    return totals

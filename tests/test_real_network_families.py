@@ -16,7 +16,7 @@ import yaml
 from simbench.policy import make_policy
 from simbench.sim.episode import run_episode
 from simbench.sim.episode_scoring import episode_metrics
-from simbench.sim.route_draw import RouteDrawError, draw_route, junction_nodes, route_facts, route_rng
+from simbench.sim.route_draw import RouteDrawError, draw_route, junction_nodes, revisits_a_node, route_facts, route_rng
 from simbench.sim.scenario import RouteDraw, load_spec
 from simbench.sim.scenario_facts import scenario_facts
 from simbench.sim.suites import builtin_root, family_files, load_scenario, load_suite
@@ -172,3 +172,20 @@ def test_after_the_warm_up_the_network_is_full_and_the_expert_stays_on_the_road(
     areas = log.map.areas.polygons
     outside = [areas.distances(c, closed=True).min() for c in corners if not metrics.index.drivable.contains_any(c[None])[0]]
     assert max(outside, default=0.0) < 0.05, outside
+
+
+def test_a_drawn_route_never_passes_a_node_twice(tmp_path, monkeypatch):
+    # Berlin's seed 1001 was drawn a route around a block that crosses a junction twice: its centreline crosses itself,
+    # and PDM-Closed, projected onto the later pass, planned at 90 degrees to the road (DAC 0 in the scenes there).
+    # The route is drawn again; the seeds whose first pick never looped keep their routes.
+    built = build(*load_scenario("real_berlin_adlershof-1001"), tmp_path)
+    net = sumolib.net.readNet(str(built.net_file), withInternal=True)
+    spec, _ = load_scenario("real_berlin_adlershof-1001")
+    route = built.spec.ego.route
+    assert not revisits_a_node(net, route)
+    drawn = {seed: draw_route(net, spec.ego.draw_route, route_rng(spec.family, seed), spec.ego.position) for seed in (1000, 1001)}
+    assert drawn[1001] == route
+    monkeypatch.setattr("simbench.sim.route_draw.revisits_a_node", lambda net, route: False)
+    looping = draw_route(net, spec.ego.draw_route, route_rng(spec.family, 1001), spec.ego.position)
+    assert revisits_a_node(net, looping) and looping != route
+    assert draw_route(net, spec.ego.draw_route, route_rng(spec.family, 1000), spec.ego.position) == drawn[1000]

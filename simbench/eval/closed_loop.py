@@ -14,7 +14,7 @@ from simbench.report.summary import summarise
 from simbench.sim.episode import run_episode
 from simbench.sim.episode_scoring import PLAN_PRESETS, REFERENCE_POLICY, episode_metrics, score_episode
 from simbench.sim.suites import load_scenario, parse_scenario_id
-from simbench.sim.sumo_build import build, default_cache_dir
+from simbench.sim.sumo_build import BUILD_VERSION, build, default_cache_dir
 from simbench.util.atomic_files import write_json_atomic
 from simbench.util.jsonl import append_record, drop_torn_tail, read_records
 from simbench.util.provenance import provenance, read_recorded_settings, refuse_other_run, scenario_set, setting_differences
@@ -41,11 +41,13 @@ class RunConfig:
 
 
 def reference_progress(scenario_id: str, cache_dir: Path) -> float:
-    """Route progress [m] of the scenario's reference policy run, cached by scenario content hash and the reference
-    policy's name and version (a new PDM-Closed never reuses an old one's runs)."""
+    """Route progress [m] of the scenario's reference policy run, cached by scenario content hash, the build version
+    (which a change to the drawn routes bumps) and the reference policy's name and version (a new PDM-Closed never
+    reuses an old one's runs)."""
     spec, spec_dir = load_scenario(scenario_id)
     version = load_policy(spec.reference_policy).version
-    path = cache_dir / "reference" / f"{scenario_id}-{spec.content_hash()}-{spec.reference_policy}-v{version}.json"
+    name = f"{scenario_id}-{spec.content_hash()}-b{BUILD_VERSION}-{spec.reference_policy}-v{version}.json"
+    path = cache_dir / "reference" / name
     if path.exists():
         return json.loads(path.read_text())["progress_m"]
     log = run_episode(build(spec, spec_dir, cache_dir), make_policy(spec.reference_policy))

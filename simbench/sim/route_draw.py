@@ -1,9 +1,10 @@
 """The ego's route on a real network, drawn per seed, and the facts ``simbench scenarios show`` reports.
 
 A route runs from an edge where passenger traffic enters the network to one where it leaves, along the
-shortest path between them (the route a navigation system would give). It qualifies when it crosses
-enough junctions (nodes where three or more roads meet; an OpenStreetMap import splits roads at many
-two-road nodes, which are not junctions) and, where asked, turns left or right at one of them.
+shortest path between them (the route a navigation system would give), never through a node twice. It
+qualifies when it crosses enough junctions (nodes where three or more roads meet; an OpenStreetMap import
+splits roads at many two-road nodes, which are not junctions) and, where asked, turns left or right at one
+of them.
 """
 
 from __future__ import annotations
@@ -109,6 +110,14 @@ def route_facts(net, route: tuple[str, ...], position: float = 0.0, goal: float 
     return RouteFacts(round(float(length), 3), tuple(crossed), tuple(turns))
 
 
+def revisits_a_node(net, route: tuple[str, ...]) -> bool:
+    """Whether ``route`` passes a node twice: around a block where a turn is banned (a navigation system's route, but
+    one whose centreline crosses itself, so that projecting onto it, as progress, EP, LK and PDM-Closed's path do,
+    can land on the other pass; NAVSIM's centrelines, a few hundred metres of nuPlan's map, never cross)."""
+    nodes = [net.getEdge(e).getFromNode().getID() for e in route] + [net.getEdge(route[-1]).getToNode().getID()]
+    return len(set(nodes)) < len(nodes)
+
+
 def _entering_and_leaving(net) -> tuple[list, set[str]]:
     edges = [e for e in net.getEdges() if not e.getFunction() and e.allows(VEHICLE_CLASS)]
     has_predecessor = {t.getID() for e in edges for t in _successors(e)}
@@ -161,8 +170,10 @@ def draw_route(net, draw: RouteDraw, rng: np.random.Generator, position: float) 
             if (draw.junctions[0] <= len(facts.junctions) <= draw.junctions[1]
                     and draw.length[0] <= facts.length <= draw.length[1] and (facts.turns or not draw.turn)):
                 candidates.append(path)
-        if candidates:
-            return candidates[int(rng.integers(len(candidates)))]
+        while candidates:  # a route that comes back to a node is drawn again (same draws where the first pick stands)
+            route = candidates.pop(int(rng.integers(len(candidates))))
+            if not revisits_a_node(net, route):
+                return route
     raise RouteDrawError(
         f"no route of the network from an entering to a leaving edge crosses {draw.junctions[0]}-{draw.junctions[1]} "
         f"junctions over {draw.length[0]:g}-{draw.length[1]:g} m{' with a turn' if draw.turn else ''} "

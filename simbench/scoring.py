@@ -70,7 +70,12 @@ class Scores:
 
     def of_scene(self, b: int) -> "Scores":
         """Scene ``b``'s plans ``(G,)`` of a batch's ``(B, G)`` scores (:func:`score_prepared`, :func:`score_scenes`)."""
-        pick = lambda d: {k: v[b] for k, v in d.items()}  # noqa: E731
+        if self.score.ndim != 2:
+            raise ValueError(f"Scores.of_scene: expected a batch's (B, G) scores, got shape {self.score.shape}")
+
+        def pick(values: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+            return {k: v[b] for k, v in values.items()}
+
         return Scores(self.preset, pick(self.raw), pick(self.filtered), pick(self.first_step), self.score[b],
                       self.progress[b], self.states[b])
 
@@ -137,9 +142,7 @@ class PreparedScene:
             reference = float(rows.progress[0] * rows.multiplier[0])
         human = None
         if _uses_human(p, s):
-            raw = dict(rows.raw)
-            raw["ep"] = _normalised_progress(rows.progress[-1:], rows.multiplier[-1:], None, p)
-            human = {n: float(v[-1]) for n, v in raw.items()}
+            human = _human_raw(rows, p)
         return PreparedScene(index, p, reference, human)
 
     def human_row(self, names: tuple[str, ...]) -> np.ndarray:
@@ -242,19 +245,11 @@ def score_prepared(
     geometry = _geometry_of_scenes(states, indexes)
     rows = [_score_rows(index, p, states[b], p.metric_names, {n: r.row(b) for n, r in batched.items()}, geometry[b])
             for b, index in enumerate(indexes)]
-    raw, first = _stacked(rows, "raw"), _stacked(rows, "first")
-    # np.array, not np.stack, on these short lists of equal shapes: the same result for a third of the cost.
-    progress = np.array([r.progress for r in rows])
-    multiplier = np.array([r.multiplier for r in rows])
     # No reference: each row against itself, as -inf leaves np.maximum(masked, reference) at masked.
     reference = np.array([[-np.inf if s.reference_progress is None else s.reference_progress] for s in scenes])
-    raw["ep"] = _normalised_progress(progress, multiplier, reference, p)
-    filtered = dict(raw)
-    names = tuple(n for n in p.filterable if n in raw)
-    if names and any(s.human is not None for s in scenes):  # NaN (no human row) is never 0: nothing filtered
-        human = np.array([s.human_row(names) for s in scenes]).T[:, :, None]  # (F, B, 1)
-        filtered.update(zip(names, np.where(human == 0.0, 1.0, np.array([raw[n] for n in names]))))  # _human_filter's rule
-    return Scores(p.name, raw, filtered, first, combine(filtered, p), progress, np.array([r.states for r in rows]))
+    names = tuple(n for n in p.filterable if n in rows[0].raw)
+    human = np.array([s.human_row(names) for s in scenes]) if names and any(s.human is not None for s in scenes) else None
+    return _batch_scores(p, rows, reference, human)
 
 
 def score_scenes(
@@ -272,11 +267,11 @@ def score_scenes(
     Returns a :class:`Scores` with a leading batch axis, ``(B, G)`` (states ``(B, G, 41, 11)``), each row
     bit-identical to ``score_trajectories(scenes[b], trajectories[b], preset, previous_states=previous_states[b],
     ...)``: every row of every scene (plans, references, humans) is simulated in one tracker call per wheel base,
-    C and HC and the box geometry are computed for the whole batch where the scenes have as many rows each, and EP,
-    EC, the human filter and the total for the batch at once; the map and agent metrics stay per scene. For the
-    many small groups of one run (an episode's plans, PDM-Closed's proposals at each replan), the per-call costs
-    this shares are as large as the metrics. ``previous_states`` ``(B, G, 41, 11)`` or ``(B, 1, 41, 11)``: EC's
-    earlier plans, for every scene or none. ``ep_normalisation="batch"`` takes each scene's best over its own rows.
+    C, HC and the box geometry are computed in one call per group of scenes with as many rows, and EP, EC, the
+    human filter and the total for the batch at once; the map and agent metrics stay per scene. For the many small
+    groups of one run (an episode's plans, PDM-Closed's proposals at each replan), the per-call costs this shares
+    are as large as the metrics. ``previous_states`` ``(B, G, 41, 11)`` or ``(B, 1, 41, 11)``: EC's earlier plans,
+    for every scene or none. ``ep_normalisation="batch"`` takes each scene's best over its own plans.
     """
     if ep_normalisation not in ("reference", "batch"):
         raise ValueError(f"ep_normalisation: expected 'reference' or 'batch', got {ep_normalisation!r}")
@@ -288,60 +283,85 @@ def score_scenes(
     if any(t.num_trajectories != g_count for t in trajectories):
         counts = [t.num_trajectories for t in trajectories]
         raise ValueError(f"trajectories: expected {g_count} plans for every scene (as the first), got {counts}")
+    if previous_states is not None:
+        shape = np.shape(previous_states)
+        if len(shape) != 4 or shape[0] != len(scenes) or shape[1] not in (1, g_count) or shape[2:] != (NUM_STATES, STATE_SIZE):
+            raise ValueError(f"previous_states: expected shape ({len(scenes)}, {g_count} or 1, {NUM_STATES}, {STATE_SIZE}), "
+                             f"got {shape}")
     p = get_preset("navsim-v1.1" if preset is None else preset)
     extras = [[t for t in (i.scene.reference, i.scene.human if _uses_human(p, i.scene) else None) if t is not None]
               for i in scenes]
-    groups = [[t] + e for t, e in zip(trajectories, extras)]
-    states = _simulate_scenes(scenes, groups)
-    names = p.metric_names
-    uniform = len({len(s) for s in states}) == 1  # as many rows in every scene: one array for the batched parts
-    batched, geometry = {}, [None] * len(scenes)
-    if uniform:
-        block = np.stack(states)
-        batched = {n: SCENE_BATCH_METRICS[n](block, scenes, p) for n in names if n in SCENE_BATCH_METRICS}
-        geometry = _geometry_of_scenes(block, scenes)
-    full = [_score_rows(index, p, states[b], names, {n: r.row(b) for n, r in batched.items()}, geometry[b])
-            for b, index in enumerate(scenes)]
+    states = _simulate_scenes(scenes, [[t] + e for t, e in zip(trajectories, extras)])
+    given: list[dict] = [{} for _ in scenes]
+    geometry: list[tuple | None] = [None] * len(scenes)
+    by_rows: dict[int, list[int]] = {}
+    for b, rows in enumerate(states):  # scenes with as many rows (v2.2: a scene near the log's end has no human row)
+        by_rows.setdefault(len(rows), []).append(b)
+    for members in by_rows.values():
+        block, group = np.stack([states[b] for b in members]), [scenes[b] for b in members]
+        batched = {n: SCENE_BATCH_METRICS[n](block, group, p) for n in p.metric_names if n in SCENE_BATCH_METRICS}
+        for k, (b, parts) in enumerate(zip(members, _geometry_of_scenes(block, group))):
+            given[b], geometry[b] = {n: r.row(k) for n, r in batched.items()}, parts
+    full = [_score_rows(index, p, states[b], p.metric_names, given[b], geometry[b]) for b, index in enumerate(scenes)]
     reference = np.full((len(scenes), 1), -np.inf)  # no reference: each row against itself (see score_prepared)
-    human_rows = []
+    human = []
     for b, (index, rows) in enumerate(zip(scenes, full)):
         if index.scene.reference is not None:
             reference[b, 0] = rows.progress[g_count] * rows.multiplier[g_count]
-        if _uses_human(p, index.scene):
-            raw = {n: v[-1:] for n, v in rows.raw.items()}
-            raw["ep"] = _normalised_progress(rows.progress[-1:], rows.multiplier[-1:], None, p)
-            human_rows.append([float(raw[n][0]) for n in p.filterable if n in raw])
-        else:
-            human_rows.append(None)
+        human.append(_human_raw(rows, p) if _uses_human(p, index.scene) else None)
     plan_rows = [rows.take(slice(0, g_count)) for rows in full]
-    raw, first = _stacked(plan_rows, "raw"), _stacked(plan_rows, "first")
-    progress = np.array([r.progress for r in plan_rows])
-    multiplier = np.array([r.multiplier for r in plan_rows])
-    plan_states = np.array([r.states for r in plan_rows])
     if ep_normalisation == "batch":  # each scene's best over its own plans and its reference
-        reference = np.maximum(reference, (progress * multiplier).max(axis=1, keepdims=True))
+        masked = np.array([r.progress * r.multiplier for r in plan_rows])
+        reference = np.maximum(reference, masked.max(axis=1, keepdims=True))
+    names = tuple(n for n in p.filterable if n in plan_rows[0].raw)
+    human_rows = None
+    if names and any(h is not None for h in human):
+        human_rows = np.array([[np.nan] * len(names) if h is None else [h[n] for n in names] for h in human])
+    return _batch_scores(p, plan_rows, reference, human_rows, previous_states, previous_shift)
+
+
+def _batch_scores(p: Preset, rows: list[_Rows], reference: np.ndarray, human: np.ndarray | None,
+                  previous_states: np.ndarray | None = None, previous_shift: int = EC_SHIFT) -> Scores:
+    """Steps 3-5 for B scenes' plan rows at once: EP against each scene's ``reference`` ``(B, 1)`` (masked progress,
+    -inf: none), EC against ``previous_states``, the human filter with each scene's raw sub-scores ``human``
+    ``(B, F)`` of ``p.filterable``'s names present (NaN: no human row; None: none anywhere), the total."""
+    raw, first = _stacked(rows, "raw"), _stacked(rows, "first")
+    # np.array, not np.stack, on these short lists of equal shapes: the same result for a third of the cost.
+    progress = np.array([r.progress for r in rows])
+    multiplier = np.array([r.multiplier for r in rows])
+    states = np.array([r.states for r in rows])
     raw["ep"] = _normalised_progress(progress, multiplier, reference, p)
     if previous_states is not None and "ec" in dict(p.weights):
-        ec = extended_comfort(plan_states.reshape((-1,) + plan_states.shape[2:]),
-                              np.broadcast_to(previous_states, plan_states.shape).reshape((-1,) + plan_states.shape[2:]),
-                              previous_shift)
+        flat = (-1,) + states.shape[2:]
+        ec = extended_comfort(states.reshape(flat), np.broadcast_to(previous_states, states.shape).reshape(flat), previous_shift)
         raw["ec"], first["ec"] = ec.value.reshape(progress.shape), ec.first_step.reshape(progress.shape)
     filtered = dict(raw)
-    kept = tuple(n for n in p.filterable if n in raw)
-    if kept and any(h is not None for h in human_rows):  # NaN (no human row) is never 0: nothing filtered
-        human = np.array([[np.nan] * len(kept) if h is None else h for h in human_rows]).T[:, :, None]  # (F, B, 1)
-        filtered.update(zip(kept, np.where(human == 0.0, 1.0, np.array([raw[n] for n in kept]))))
-    return Scores(p.name, raw, filtered, first, combine(filtered, p), progress, plan_states)
+    if human is not None:  # NaN (no human row) is never 0: nothing filtered
+        names = tuple(n for n in p.filterable if n in raw)
+        filtered.update(zip(names, np.where(human.T[:, :, None] == 0.0, 1.0, np.array([raw[n] for n in names]))))
+    return Scores(p.name, raw, filtered, first, combine(filtered, p), progress, states)
+
+
+def _human_raw(rows: _Rows, p: Preset) -> dict[str, float]:
+    """The human row's (the last of ``rows``) raw sub-scores, EP against its own progress: the human filter's input."""
+    raw = {n: float(v[-1]) for n, v in rows.raw.items()}
+    raw["ep"] = float(_normalised_progress(rows.progress[-1:], rows.multiplier[-1:], None, p)[0])
+    return raw
+
+
+def _by_wheel_base(indexes: Sequence[SceneIndex]) -> dict[float, list[int]]:
+    """The positions of ``indexes`` grouped by their ego's wheel base (one tracker per wheel base), in order."""
+    out: dict[float, list[int]] = {}
+    for b, index in enumerate(indexes):
+        out.setdefault(float(index.scene.ego.vehicle.wheel_base), []).append(b)
+    return out
 
 
 def _simulate_scenes(scenes: Sequence[SceneIndex], groups: list[list[Trajectory]]) -> list[np.ndarray]:
     """Each scene's states ``(R_b, 41, 11)`` of its trajectories ``groups[b]`` (rows in order), as :func:`_simulate`
     gives them scene by scene, with every row of the scenes whose ego shares a wheel base in one tracker call."""
     out: list[np.ndarray] = [np.empty(0)] * len(scenes)
-    by_wheel_base: dict[float, list[int]] = {}
-    for b, index in enumerate(scenes):
-        by_wheel_base.setdefault(float(index.scene.ego.vehicle.wheel_base), []).append(b)
-    for wheel_base, members in by_wheel_base.items():
+    for wheel_base, members in _by_wheel_base(scenes).items():
         tracker = _tracker_for(wheel_base)
         worlds = [np.concatenate([resample_plan(t, scenes[b].scene.ego.pose, NUM_STATES, tracker.step) for t in groups[b]])
                   for b in members]
@@ -391,9 +411,7 @@ def _score_with_extras(index: SceneIndex, p: Preset, plans: Trajectory) -> tuple
     reference = float(rows.progress[g] * rows.multiplier[g]) if s.reference is not None else None
     human = None
     if use_human:
-        raw = dict(rows.raw)
-        raw["ep"] = _normalised_progress(rows.progress[-1:], rows.multiplier[-1:], None, p)
-        human = {n: float(v[-1]) for n, v in raw.items()}
+        human = _human_raw(rows, p)
     return rows.take(slice(0, g)), reference, human
 
 
@@ -412,10 +430,7 @@ def _simulate_groups(indexes: Sequence[SceneIndex], groups: np.ndarray, interval
     would give them one scene at a time (both kernels' rows are independent)."""
     b_count, g_count = groups.shape[:2]
     out = np.empty((b_count, g_count, NUM_STATES, STATE_SIZE))
-    by_wheel_base: dict[float, list[int]] = {}
-    for b, index in enumerate(indexes):
-        by_wheel_base.setdefault(float(index.scene.ego.vehicle.wheel_base), []).append(b)
-    for wheel_base, members in by_wheel_base.items():
+    for wheel_base, members in _by_wheel_base(indexes).items():
         tracker = _tracker_for(wheel_base)
         starts = np.repeat([_start_state_of(indexes[b]) for b in members], g_count, axis=0)  # per row
         rows = groups[members].reshape((-1,) + groups.shape[2:])

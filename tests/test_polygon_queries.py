@@ -121,3 +121,87 @@ def test_cells_the_raster_decides_hold_what_it_says(which):
     held[point[count[point] == 1]] = polygon[count[point] == 1]
     held[count > 1] = polygon_index.HELD_BY_SEVERAL
     assert np.array_equal(held, code[cell])
+
+
+def _numpy_ring_faces(ring: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The numpy form of ``_ring_faces`` that the compiled helpers replaced (orientation, flips, outline edges)."""
+    n = len(ring)
+    faces = np.asarray(polygon_index.mapbox_earcut.triangulate_float64(ring, np.array([n], dtype=np.uint32)), np.int64)
+    faces = faces.reshape(-1, 3)
+    if len(faces) == 0:
+        return faces, np.zeros((0, 3), bool)
+    corners = ring[faces]
+    u, v = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
+    flip = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0] < 0
+    faces[flip] = faces[flip][:, ::-1]
+    faces = polygon_index.delaunay_flips(ring, faces)
+    gap = (np.roll(faces, -1, axis=1) - faces) % n
+    return faces, (gap == 1) | (gap == n - 1)
+
+
+def _numpy_index(polygons: Ragged, cell: float) -> dict[str, np.ndarray]:
+    """PolygonIndex.build's arrays as the per-ring loop and the argsort bucketing made them."""
+    tris, bounds, owners = [], [], []
+    for k in range(len(polygons)):
+        ring = np.array(polygons[k], dtype=np.float64)
+        if len(ring) > 3 and np.array_equal(ring[0], ring[-1]):
+            ring = ring[:-1]
+        if len(ring) < 3:
+            continue
+        faces, boundary = _numpy_ring_faces(ring)
+        if len(faces):
+            tris.append(ring[faces])
+            bounds.append(boundary)
+            owners.append(np.full(len(faces), k, dtype=np.int64))
+    triangles = np.concatenate(tris)
+    lo = triangles.min(axis=(0, 1)) - cell
+    shape = tuple(int(v) for v in np.ceil((triangles.max(axis=(0, 1)) + cell - lo) / cell).astype(np.int64) + 1)
+    t_lo = np.floor((triangles.min(axis=1) - lo) / cell).astype(np.int64)
+    span = np.floor((triangles.max(axis=1) - lo) / cell).astype(np.int64) - t_lo + 1
+    counts = span[:, 0] * span[:, 1]
+    tri = np.repeat(np.arange(len(triangles)), counts)
+    local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    cell_id = (t_lo[tri, 0] + local // span[tri, 1]) * shape[1] + t_lo[tri, 1] + local % span[tri, 1]
+    cell_start = np.zeros(shape[0] * shape[1] + 1, dtype=np.int64)
+    np.add.at(cell_start, cell_id + 1, 1)
+    order = np.argsort(cell_id, kind="stable")
+    return {"triangles": triangles, "boundary": np.concatenate(bounds), "polygon": np.concatenate(owners), "origin": lo,
+            "shape": np.array(shape), "cell_start": np.cumsum(cell_start), "cell_triangles": tri[order]}
+
+
+def _random_rings(seed: int) -> Ragged:
+    """Rings of 0-11 vertices, closed (first vertex repeated) or not, either winding, some degenerate."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for _ in range(40):
+        n = int(rng.integers(0, 12))
+        angles = np.sort(rng.uniform(0, 2 * np.pi, n)) * (1 if rng.random() < 0.5 else -1)
+        radius = rng.uniform(0.5, 6.0, n)
+        ring = np.column_stack([radius * np.cos(angles), radius * np.sin(angles)]) + rng.uniform(-40, 40, 2)
+        if n > 3 and rng.random() < 0.5:
+            ring = np.vstack([ring, ring[:1]])
+        rows.append(ring.reshape(-1, 2))
+    rows.append(np.zeros((3, 2)))  # every vertex the same: no triangle
+    return Ragged.from_rows(rows)
+
+
+@pytest.mark.parametrize("rings", ["lanes", "areas", 0, 1, 2])
+@pytest.mark.parametrize("cell", [2.0, 0.7])
+def test_the_compiled_index_build_is_the_numpy_one_bit_for_bit(rings, cell):
+    # triangulate without per-ring copies, the compiled orientation and outline, the counting-sort grid: the same
+    # arrays, byte for byte, as the numpy code they replaced (so every query answers exactly as before).
+    polygons = _indexes(rings)[2] if isinstance(rings, str) else _random_rings(rings)
+    polygon_index._ring_faces.cache_clear()  # built here, not served from another test's cache
+    index = PolygonIndex.build(polygons, cell)
+    want = _numpy_index(polygons, cell)
+    got = {name: getattr(index, name) for name in want if name != "shape"} | {"shape": np.array(index.shape)}
+    for name, value in want.items():
+        assert got[name].dtype == value.dtype and got[name].shape == value.shape, name
+        assert got[name].tobytes() == value.tobytes(), name
+    assert isinstance(index.shape[0], int) and index.num_polygons == len(polygons)
+
+
+def test_an_infinite_vertex_is_a_clear_error():
+    rings = Ragged.from_rows([np.zeros((3, 2)), [[0.0, 0.0], [1.0, np.inf], [1.0, 1.0]]])
+    with pytest.raises(ValueError, match=r"polygons\[1\]: expected finite vertices, got \[\[0.0, 0.0\], \[1.0, inf\]"):
+        PolygonIndex.build(rings)

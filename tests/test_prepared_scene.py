@@ -184,7 +184,11 @@ def _pdm_like_plans(g: int, shift: float) -> Trajectory:
 @pytest.mark.parametrize("preset", PRESETS)
 @pytest.mark.parametrize("ep_normalisation", ["reference", "batch"])
 @pytest.mark.parametrize("with_previous", [False, True])
-@pytest.mark.parametrize("names", [["busy", "human_off_road", "slow_reference", "no_reference"], ["busy", "grid64", "busy"]])
+@pytest.mark.parametrize("names", [
+    ["busy", "human_off_road", "slow_reference", "no_reference"],  # scenes with 1-2 extra rows: grouped by row count
+    ["busy", "grid64", "busy"],
+    ["busy", "human_off_road", "busy"],  # a reference and a human row each (v2.2): one group
+])
 def test_score_scenes_rows_match_each_scene_scored_alone(preset, ep_normalisation, with_previous, names):
     # The first batch mixes scenes with and without reference and human rows (as many rows each or not: both code
     # paths); plans with their own t0 poses in one scene, plain ones in the others.
@@ -212,3 +216,10 @@ def test_score_scenes_refuses_unlike_groups():
         score_scenes(indexes, [busy_plans(), busy_plans()[[0, 1, 2]]])
     with pytest.raises(ValueError, match="ep_normalisation: expected 'reference' or 'batch'"):
         score_scenes(indexes, [busy_plans()] * 2, ep_normalisation="max")
+    states = score_trajectories(indexes[0], busy_plans()).states
+    with pytest.raises(ValueError, match=r"previous_states: expected shape \(2, 8 or 1, 41, 11\), got \(8, 41, 11\)"):
+        score_scenes(indexes, [busy_plans()] * 2, previous_states=states)  # one scene's: it would broadcast to both
+    with pytest.raises(ValueError, match=r"previous_states: expected shape \(2, 8 or 1, 41, 11\), got \(1, 8, 41, 11\)"):
+        score_scenes(indexes, [busy_plans()] * 2, previous_states=states[None])
+    with pytest.raises(ValueError, match=r"Scores.of_scene: expected a batch's \(B, G\) scores, got shape \(8,\)"):
+        score_trajectories(indexes[0], busy_plans()).of_scene(0)

@@ -15,7 +15,7 @@ import numpy as np
 from policies.pdm_closed.forecast import forecast_scene
 from policies.pdm_closed.map_cache import MapIndexCache
 from policies.pdm_closed.proposals import CORRECTED, LATERAL_OFFSETS, NAVSIM, SPEED_FRACTIONS, Quirks, proposals
-from simbench import PRESETS, STEP, Observation, ScenarioInfo, Trajectory, polyline_project, score_scenes
+from simbench import PRESETS, STEP, Observation, ScenarioInfo, Scene, Trajectory, polyline_project, score_scenes
 
 __all__ = ["LATERAL_OFFSETS", "PDMClosed", "PDMClosedCorrected", "PDMClosedOptions", "SPEED_FRACTIONS", "current_speed_limit"]
 
@@ -70,9 +70,14 @@ class PDMClosed:
     def candidates(self, observation: Observation) -> Trajectory:
         """All 15 proposals ``(15, num_poses, 3)`` at 0.1 s, each with its own t0 pose (``Trajectory.start``):
         path-major (offsets 0, -1, +1 m) x speed fractions."""
+        local = self._proposals(observation)[1]
+        return Trajectory(local[:, 1:], STEP, start=local[:, 0])
+
+    def _proposals(self, observation: Observation) -> tuple[Scene, np.ndarray]:
+        """The forecast scene and the 15 proposals' poses ``(15, num_poses + 1, 3)`` in the ego frame (t0 first)."""
         scene = forecast_scene(observation)
         local = proposals(scene, current_speed_limit(observation), self.num_poses, self.quirks).in_ego_frame(scene.ego.pose)
-        return Trajectory(local[:, 1:], STEP, start=local[:, 0])
+        return scene, local
 
     def plan(self, observation: Observation) -> Trajectory:
         return self.plan_under(observation, (self.preset,))[self.preset]
@@ -83,7 +88,8 @@ class PDMClosed:
         return self.plan_under_batch([observation], presets)[0]
 
     def plan_batch(self, observations: list[Observation]) -> list[Trajectory]:
-        """:meth:`plan` of each observation (in order: the map index of one is reused by the next, as in a run)."""
+        """:meth:`plan` of each observation (in order: the map index of one is reused by the next, as in a run); what
+        ``simbench eval`` plans a scenario's scenes with."""
         return [plans[self.preset] for plans in self.plan_under_batch(observations, (self.preset,))]
 
     def plan_under_batch(self, observations: list[Observation], presets: tuple[str, ...]) -> list[dict[str, Trajectory]]:
@@ -93,8 +99,7 @@ class PDMClosed:
             return []
         locals_, candidates, indexes = [], [], []
         for observation in observations:
-            scene = forecast_scene(observation)
-            local = proposals(scene, current_speed_limit(observation), self.num_poses, self.quirks).in_ego_frame(scene.ego.pose)
+            scene, local = self._proposals(observation)
             locals_.append(local)
             candidates.append(Trajectory(local[:, 1:], STEP, start=local[:, 0]))
             indexes.append(self._maps.index(scene))  # once for every preset's scoring

@@ -52,6 +52,9 @@ class PolygonIndex:
 
     @staticmethod
     def build(polygons: Ragged, cell: float = 2.0) -> "PolygonIndex":
+        if np.isinf(polygons.values).any():  # (a NaN ring gives earcut no triangle: it is skipped, as before)
+            row = int(np.searchsorted(polygons.offsets, np.argwhere(np.isinf(polygons.values))[0, 0], side="right") - 1)
+            raise ValueError(f"PolygonIndex.build: polygons[{row}]: expected finite vertices, got {polygons[row].tolist()}")
         triangles, boundary, owner = triangulate(polygons)
         edges = _half_planes(triangles)
         if len(triangles) == 0:

@@ -155,8 +155,8 @@ def score_episode_plans(log: EpisodeLog, same_map: SceneIndex | None = None, ref
     as NAVSIM's metric cache does (two PDM-Closed plans per plan); False: against the plan's own progress (EP = 1),
     much faster. ``same_map``: an index of a scene of ``log`` (the episode's own) whose map polygon indexes every
     plan's scene reuses: the map is the same for the whole episode. All plans of the episode are scored in one
-    :func:`~simbench.scoring.score_scenes` call per preset (the first, which has no previous plan for EC, in its
-    own), each plan's score bit-identical to scoring it alone.
+    :func:`~simbench.scoring.score_scenes` call per preset (under a preset weighting EC, the first, which has no plan
+    before it, in its own), each plan's score bit-identical to scoring it alone.
     """
     if not log.plans:
         return {}
@@ -174,8 +174,10 @@ def score_episode_plans(log: EpisodeLog, same_map: SceneIndex | None = None, ref
             dataclasses.replace(index, scene=dataclasses.replace(scene, reference=r[preset]))
             for index, scene, r in zip(indexes, scenes, refs)
         ]
-        first = score_scenes(scored[:1], trajectories[:1], preset).score[:, 0]
-        rest = (score_scenes(scored[1:], trajectories[1:], preset, previous_states=previous, previous_shift=log.replan_steps)
-                .score[:, 0] if previous is not None else np.empty(0))
-        totals[preset] = np.concatenate([first, rest])
+        if previous is None or "ec" not in dict(get_preset(preset).weights):
+            totals[preset] = score_scenes(scored, trajectories, preset).score[:, 0]
+            continue
+        first = score_scenes(scored[:1], trajectories[:1], preset).score[:, 0]  # no plan before it: no EC
+        rest = score_scenes(scored[1:], trajectories[1:], preset, previous_states=previous, previous_shift=log.replan_steps)
+        totals[preset] = np.concatenate([first, rest.score[:, 0]])
     return totals

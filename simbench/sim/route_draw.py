@@ -177,7 +177,7 @@ def draw_route(net, draw: RouteDraw, rng: np.random.Generator, position: float) 
     raise RouteDrawError(
         f"no route of the network from an entering to a leaving edge crosses {draw.junctions[0]}-{draw.junctions[1]} "
         f"junctions over {draw.length[0]:g}-{draw.length[1]:g} m{' with a turn' if draw.turn else ''} "
-        f"({len(entering)} entering edges tried)"
+        f"without passing a node twice ({len(entering)} entering edges tried)"
     )
 
 

@@ -1,14 +1,16 @@
 """Closed-loop speed: SUMO's step cost, what the loop and its scoring add to it, and PDM-Closed's plan cost.
 
-Run: ``python benchmarks/bench_closed_loop.py [--scenarios N] [--period S]``. Two traffic settings, each in one run:
+Run: ``python benchmarks/bench_closed_loop.py [--scenarios N] [--period S] [--passes K]``. Two traffic settings:
 the test suite's first N scenarios (one per family by default: its own light traffic) and a real network, SUMO's
 DRT map (``tools/game/DRT/osm.net.xml``, 2.6 x 3.3 km, 21 traffic lights) filled by randomTrips to about 100
 vehicles. For each: SUMO ms per step, the snapshot (recording agents and lights), the observation and the scoring
 (the run's metrics and every plan's NAVSIM score with its PDM-Closed references), the ratio (snapshot + scoring) /
-SUMO step and the real-time factor with scoring. PDM-Closed's plan cost is timed on the runs' own observations,
-against the numpy leader search it replaced (benchmarks/legacy_pdm_closed.py), and the runs' plans scored in batches
-against one at a time (benchmarks/legacy_episode_scoring.py), in the same run: machines here are shared and noisy, so
-the ratios are what to read.
+SUMO step and the real-time factor with scoring (of the loop, and counting each run's start-up: loading the
+network and SUMO's warm-up, 300 s simulated on DRT); the DRT run is made K times (3) from a cold start and each part's
+least cost is reported, as another process on the host only ever slows a part down. PDM-Closed's plan cost is timed
+on the runs' own observations, against the numpy leader search it replaced (benchmarks/legacy_pdm_closed.py), and the
+runs' plans scored in batches against one at a time (benchmarks/legacy_episode_scoring.py), in the same run: machines
+here are shared and noisy, so the ratios are what to read.
 """
 
 from __future__ import annotations
@@ -24,11 +26,13 @@ from pathlib import Path
 sys.path.insert(0, os.path.dirname(__file__))
 
 import libsumo  # noqa: E402
+import numpy as np  # noqa: E402
 import sumolib  # noqa: E402
 from legacy_episode_scoring import score_plans_one_at_a_time  # noqa: E402
 from legacy_pdm_closed import legacy_proposals  # noqa: E402
 
 import policies.pdm_closed as pdm_closed  # noqa: E402
+import simbench.scene.polygon_index as polygon_index  # noqa: E402
 from policies.pdm_closed import PDMClosed  # noqa: E402
 from policies.pdm_closed.proposals import clear_route_caches  # noqa: E402
 from simbench.policy import make_policy  # noqa: E402
@@ -108,10 +112,11 @@ def instrument(timers: Timers) -> None:
     enter = world.__enter__
 
     def entered(self):  # SUMO's steps while the world starts (the warm-up) are not the loop's steps
-        before = timers.total["simulation"]
+        before, t0 = timers.total["simulation"], time.perf_counter()
         out = enter(self)
         timers.total["warm-up"] += timers.total["simulation"] - before
         timers.total["simulation"] = before
+        timers.total["start"] += time.perf_counter() - t0  # loading the network and the warm-up, once per run
         return out
 
     world.__enter__ = entered
@@ -121,35 +126,47 @@ def instrument(timers: Timers) -> None:
     Tracker.simulate_plan = timers.wrap("tracker", Tracker.simulate_plan)
 
 
-def closed_loop(label: str, scenarios: list, timers: Timers, cache: Path) -> list:
-    """Run and score each ``(spec, folder)`` with constant_velocity; print the per-step costs; return the logs."""
-    timers.total.clear()
+def closed_loop(label: str, scenarios: list, timers: Timers, cache: Path, passes: int = 1) -> list:
+    """Run and score each ``(spec, folder)`` with constant_velocity, ``passes`` times, each pass starting as a process
+    does (no triangulations or route paths kept); print each part's per-step cost, the least over the passes (the host
+    is shared: another process slows a pass, never speeds it up); return the last pass's logs."""
     policy = make_policy("constant_velocity")
-    simulated = wall_episodes = wall_scoring = 0.0
-    vehicles, logs = [], []
-    for spec, folder in scenarios:
-        built = build(spec, folder, cache)
-        t0 = time.perf_counter()
-        log = run_episode(built, policy)
-        t1 = time.perf_counter()
-        score_episode(log, reference_progress=100.0)
-        wall_scoring += time.perf_counter() - t1
-        simulated, wall_episodes = simulated + log.duration, wall_episodes + t1 - t0
-        vehicles.append(log.agents.valid.sum(axis=1).mean())
-        logs.append(log)
-    steps = simulated / 0.1
-    snapshot = timers.total["snapshot"]
-    sumo = timers.total["simulation"]
-    world = timers.total["step"] - snapshot - sumo  # step() includes the recording and SUMO's own step
-    per_step = {k: v / steps * 1e3 for k, v in (("sumo", sumo), ("world", world), ("snapshot", snapshot),
-                                                ("scoring", wall_scoring), ("observation", timers.total["observation"]))}
-    print(f"\n{label}: {len(logs)} runs, {simulated:.0f} s simulated, {sum(vehicles) / len(vehicles):.0f} agents on average")
-    print(f"  per step: SUMO simulationStep {per_step['sumo']:.3f} ms, the world's own work (moveToXY, shadow, events) "
-          f"{per_step['world']:.3f} ms, snapshot {per_step['snapshot']:.3f} ms, observation {per_step['observation']:.3f} ms, "
-          f"scoring {per_step['scoring']:.3f} ms")
-    print(f"  (snapshot + scoring) / SUMO step = {(snapshot + wall_scoring) / sumo:.2f}")
-    with_scoring = simulated / (wall_episodes + wall_scoring)
-    print(f"  real-time factor {simulated / wall_episodes:.0f}x without scoring, {with_scoring:.0f}x with scoring")
+    best: dict[str, float] = {}
+    for _ in range(passes):
+        polygon_index._ring_faces.cache_clear()
+        clear_route_caches()
+        timers.total.clear()
+        simulated = wall_episodes = wall_scoring = 0.0
+        vehicles, logs = [], []
+        for spec, folder in scenarios:
+            built = build(spec, folder, cache)
+            t0 = time.perf_counter()
+            log = run_episode(built, policy)
+            t1 = time.perf_counter()
+            score_episode(log, reference_progress=100.0)
+            wall_scoring += time.perf_counter() - t1
+            simulated, wall_episodes = simulated + log.duration, wall_episodes + t1 - t0
+            vehicles.append(log.agents.valid.sum(axis=1).mean())
+            logs.append(log)
+        steps = simulated / 0.1
+        snapshot, sumo = timers.total["snapshot"], timers.total["simulation"]
+        sample = {  # [ms] per step
+            "sumo": sumo, "snapshot": snapshot, "observation": timers.total["observation"], "scoring": wall_scoring,
+            "world": timers.total["step"] - snapshot - sumo,  # step() includes the recording and SUMO's own step
+            "loop": wall_episodes - timers.total["start"], "start": timers.total["start"],
+        }
+        sample = {k: v / steps * 1e3 for k, v in sample.items()}
+        best = {k: min(v, best.get(k, np.inf)) for k, v in sample.items()}
+    print(f"\n{label}: {len(logs)} runs, {simulated:.0f} s simulated, {sum(vehicles) / len(vehicles):.0f} agents on average"
+          f" (per step, the least of {passes} pass{'es' if passes > 1 else ''})")
+    print(f"  per step: SUMO simulationStep {best['sumo']:.3f} ms, the world's own work (moveToXY, shadow, events) "
+          f"{best['world']:.3f} ms, snapshot {best['snapshot']:.3f} ms, observation {best['observation']:.3f} ms, "
+          f"scoring {best['scoring']:.3f} ms")
+    print(f"  (snapshot + scoring) / SUMO step = {(best['snapshot'] + best['scoring']) / best['sumo']:.2f}")
+    loop, scored, started = best["loop"], best["loop"] + best["scoring"], best["loop"] + best["scoring"] + best["start"]
+    print(f"  real-time factor {100.0 / loop:.0f}x without scoring, {100.0 / scored:.0f}x with scoring; "  # 100 ms a step
+          f"{100.0 / started:.0f}x counting each run's start-up (loading the network, SUMO's warm-up: "
+          f"{best['start'] * steps / len(logs) / 1e3:.2f} s a run)")
     return logs
 
 
@@ -207,6 +224,7 @@ def main() -> None:
     parser.add_argument("--scenarios", type=int, default=12, help="first N test scenarios (0: all; 12: a family each)")
     parser.add_argument("--period", type=float, default=1.2, help="[s] between random trips on the DRT network (~100 vehicles)")
     parser.add_argument("--duration", type=float, default=40.0, help="[s] of the DRT run")
+    parser.add_argument("--passes", type=int, default=3, help="DRT runs, each part's least cost reported")
     args = parser.parse_args()
     cache = Path(tempfile.mkdtemp(prefix="simbench-bench-"))
 
@@ -221,7 +239,7 @@ def main() -> None:
     ids = ids[: args.scenarios] if args.scenarios else ids
     suite = closed_loop(f"test suite, constant_velocity ({len(ids)} scenarios)", [load_scenario(i) for i in ids], timers, cache)
     drt = closed_loop(f"DRT network (randomTrips every {args.period:g} s), constant_velocity",
-                      [(drt_spec(args.period, args.duration), DRT.parent)], timers, cache)
+                      [(drt_spec(args.period, args.duration), DRT.parent)], timers, cache, passes=args.passes)
     print("\nPDM-Closed plan (15 proposals scored, from the runs' observations; best of 3 passes, each as a run starts),"
           " now vs the numpy leader search:")
     for label, logs in (("test suite", suite), ("DRT network", drt)):

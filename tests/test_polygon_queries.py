@@ -91,7 +91,7 @@ def test_queries_answer_alike_before_and_after_the_raster_is_filled_in(which):
     mask = np.arange(index.num_polygons) % 2 == 0
     before = index.contains_any(points), index.contains_any(points, mask), index.straddles(quads)
     assert index._raster_state[1] is polygon_index.NO_RASTER  # not built for an index queried a few times
-    for _ in range(polygon_index.RASTER_AFTER):
+    for _ in range(index.raster_after):
         after = index.contains_any(points), index.contains_any(points, mask), index.straddles(quads)
     assert (index._raster_state[1] >= 0).sum() > 100
     for b, a in zip(before, after):
@@ -101,7 +101,7 @@ def test_queries_answer_alike_before_and_after_the_raster_is_filled_in(which):
 @pytest.mark.parametrize("which", ["lanes", "areas"])
 def test_cells_the_raster_decides_hold_what_it_says(which):
     new, _, _ = _indexes(which)
-    for _ in range(polygon_index.RASTER_AFTER):
+    for _ in range(new.raster_after):
         new.contains_any(np.zeros((1, 2)))
     ny = 2 * new.shape[1]
     code = new._raster_state[1]
@@ -205,3 +205,17 @@ def test_an_infinite_vertex_is_a_clear_error():
     rings = Ragged.from_rows([np.zeros((3, 2)), [[0.0, 0.0], [1.0, np.inf], [1.0, 1.0]]])
     with pytest.raises(ValueError, match=r"polygons\[1\]: expected finite vertices, got \[\[0.0, 0.0\], \[1.0, inf\]"):
         PolygonIndex.build(rings)
+
+
+def test_a_large_grid_waits_longer_for_its_raster():
+    # A city map's whole-route index is queried a few hundred times by an episode's scoring: its raster (0.1-0.2 s to
+    # build) waits for proportionally more queries; a scene-sized grid keeps RASTER_AFTER.
+    small = Ragged.from_rows([[[0.0, 0.0], [40.0, 0.0], [40.0, 40.0], [0.0, 40.0]]])
+    road, far = [[0.0, 0.0], [2000.0, 0.0], [2000.0, 3.0], [0.0, 3.0]], [[0.0, 1000.0], [3.0, 1000.0], [3.0, 1003.0]]
+    large = Ragged.from_rows([road, far])  # a 2 km x 1 km grid
+    assert PolygonIndex.build(small).raster_after == polygon_index.RASTER_AFTER
+    index = PolygonIndex.build(large)
+    assert index.raster_after == 4 * index.shape[0] * index.shape[1] // polygon_index.RASTER_CELLS_PER_QUERY > 1000
+    for _ in range(polygon_index.RASTER_AFTER):
+        index.contains_any(np.array([[5.0, 1.5]]))
+    assert index._raster_state[1] is polygon_index.NO_RASTER

@@ -111,14 +111,22 @@ class PolygonIndex:
             self._inputs_memo[id(given)] = (given, inputs)
         return inputs
 
+    @property
+    def raster_after(self) -> int:
+        """The query on which the raster is built: the ``RASTER_AFTER``-th, later for a grid of more than
+        ``RASTER_CELLS_PER_QUERY`` half-size cells a query (a city map's whole-route index: its raster costs 40-70 ns
+        a cell, 0.1-0.2 s, and on real networks' narrow lanes saves nothing per point; a closed-loop episode queries
+        it a few hundred times)."""
+        return max(RASTER_AFTER, 4 * self.shape[0] * self.shape[1] // RASTER_CELLS_PER_QUERY)
+
     def _raster(self) -> np.ndarray:
-        """The raster of cells wholly inside one polygon, built on this index's ``RASTER_AFTER``-th query (before:
+        """The raster of cells wholly inside one polygon, built on this index's :attr:`raster_after`-th query (before:
         ``NO_RASTER``, which the queries read as "test the triangles"): an index queried a few times (a scene scored
         once) does not pay for it, one queried thousands of times (a reward service's scene) skips most of its
         triangle tests. Built whole, then published with one assignment: safe under threads."""
         state = self._raster_state
         queries = state[0] = state[0] + 1  # a count two threads race on may miss one: at worst one builds it twice
-        if queries == RASTER_AFTER:
+        if queries == self.raster_after:
             raster = _inside_cells(self)
             raster.setflags(write=False)  # read-only as NO_RASTER is: one array type for the compiled queries
             state[1] = raster
@@ -300,6 +308,7 @@ def _straddles(quads, cell_inside, origin, cell, nx, ny, cell_start, cell_triang
 
 OUTLINE_MARGIN = 1e-6  # [m] an outline edge this close to a cell (far above rounding) counts as in it
 RASTER_AFTER = 4  # queries of an index before its raster is built (one scoring call makes 1-3 per index)
+RASTER_CELLS_PER_QUERY = 2_000  # half-size cells of a grid per query it waits for (a NAVSIM-sized scene: 4 queries)
 # the raster's codes besides a polygon index
 UNKNOWN, HELD_BY_SEVERAL, HELD_BY_NONE = -1, -2, -3
 

@@ -150,9 +150,12 @@ class SceneIndex:
         hit = self._frames_memo.get(key)
         if hit is not None:
             return hit
-        center, _, valid, box, _, _ = self.agents_at(frames, agent_mask)
-        f = np.ascontiguousarray(np.minimum(frames, self.scene.agents.num_frames - 1))
-        f.setflags(write=False)
+        agents = self.scene.agents
+        f = np.ascontiguousarray(np.minimum(frames, agents.num_frames - 1))
+        mask = np.ones(agents.num_agents, bool) if agent_mask is None else np.ascontiguousarray(agent_mask, dtype=bool)
+        valid, box = _slot_validity_and_boxes(agents.center, agents.valid, f, frames < agents.num_frames, mask)
+        for a in (f, valid, box):
+            a.setflags(write=False)
         hit = (f, valid, box)
         if len(self._frames_memo) < 32:
             self._frames_memo[key] = hit
@@ -277,6 +280,28 @@ def _clipped_frames(num_slots: int, num_frames: int) -> np.ndarray:
     frames = np.minimum(np.arange(num_slots), num_frames - 1)
     frames.setflags(write=False)
     return frames
+
+
+@njit(cache=True, error_model="numpy")
+def _slot_validity_and_boxes(center, valid, frames, in_range, mask):
+    """:meth:`SceneIndex.agent_slots`' validity ``(S, N)`` (the frame's, none past the last frame, only ``mask``'s
+    agents) and each agent's box around its valid centres ``(N, 4)`` (:func:`agent_boxes`), read from the scene's own
+    per-frame arrays ``center`` ``(F, N, 2)`` and ``valid`` ``(F, N)`` without copying them per slot."""
+    s_count, n_count = frames.shape[0], valid.shape[1]
+    out = np.zeros((s_count, n_count), np.bool_)
+    box = np.empty((n_count, 4))
+    box[:, :2], box[:, 2:] = np.inf, -np.inf
+    for s in range(s_count):
+        if not in_range[s]:
+            continue
+        f = frames[s]
+        for n in range(n_count):
+            if valid[f, n] and mask[n]:
+                out[s, n] = True
+                x, y = center[f, n, 0], center[f, n, 1]
+                box[n, 0], box[n, 1] = min(box[n, 0], x), min(box[n, 1], y)
+                box[n, 2], box[n, 3] = max(box[n, 2], x), max(box[n, 3], y)
+    return out, box
 
 
 @njit(cache=True, error_model="numpy")

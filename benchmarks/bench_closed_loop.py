@@ -5,12 +5,13 @@ the test suite's first N scenarios (one per family by default: its own light tra
 DRT map (``tools/game/DRT/osm.net.xml``, 2.6 x 3.3 km, 21 traffic lights) filled by randomTrips to about 100
 vehicles. For each: SUMO ms per step, the snapshot (recording agents and lights), the observation and the scoring
 (the run's metrics and every plan's NAVSIM score with its PDM-Closed references), the ratio (snapshot + scoring) /
-SUMO step and the real-time factor with scoring (of the loop, and counting each run's start-up: loading the
-network and SUMO's warm-up, 300 s simulated on DRT); the DRT run is made K times (3) from a cold start and each part's
-least cost is reported, as another process on the host only ever slows a part down. PDM-Closed's plan cost is timed
-on the runs' own observations, against the numpy leader search it replaced (benchmarks/legacy_pdm_closed.py), and the
-runs' plans scored in batches against one at a time (benchmarks/legacy_episode_scoring.py), in the same run: machines
-here are shared and noisy, so the ratios are what to read.
+SUMO step and the real-time factor with scoring, each also without the plans' PDM-Closed references (``simbench run
+--no-plan-references``), the factor also counting each run's start-up (loading the network and SUMO's warm-up, 300 s
+simulated on DRT); the DRT run is made K times (3) from a cold start and each part's least cost is reported, as
+another process on the host only ever slows a part down. PDM-Closed's plan cost is timed on the runs' own
+observations, against the numpy leader search it replaced (benchmarks/legacy_pdm_closed.py), and the runs' plans
+scored in batches against one at a time (benchmarks/legacy_episode_scoring.py), in the same run: machines here are
+shared and noisy, so the ratios are what to read.
 """
 
 from __future__ import annotations
@@ -136,7 +137,7 @@ def closed_loop(label: str, scenarios: list, timers: Timers, cache: Path, passes
         polygon_index._ring_faces.cache_clear()
         clear_route_caches()
         timers.total.clear()
-        simulated = wall_episodes = wall_scoring = 0.0
+        simulated = wall_episodes = wall_scoring = wall_unreferenced = 0.0
         vehicles, logs = [], []
         for spec, folder in scenarios:
             built = build(spec, folder, cache)
@@ -144,7 +145,10 @@ def closed_loop(label: str, scenarios: list, timers: Timers, cache: Path, passes
             log = run_episode(built, policy)
             t1 = time.perf_counter()
             score_episode(log, reference_progress=100.0)
-            wall_scoring += time.perf_counter() - t1
+            t2 = time.perf_counter()
+            score_episode(log, reference_progress=100.0, plan_references=False)  # simbench run --no-plan-references
+            wall_scoring += t2 - t1
+            wall_unreferenced += time.perf_counter() - t2
             simulated, wall_episodes = simulated + log.duration, wall_episodes + t1 - t0
             vehicles.append(log.agents.valid.sum(axis=1).mean())
             logs.append(log)
@@ -152,6 +156,7 @@ def closed_loop(label: str, scenarios: list, timers: Timers, cache: Path, passes
         snapshot, sumo = timers.total["snapshot"], timers.total["simulation"]
         sample = {  # [ms] per step
             "sumo": sumo, "snapshot": snapshot, "observation": timers.total["observation"], "scoring": wall_scoring,
+            "unreferenced": wall_unreferenced,
             "world": timers.total["step"] - snapshot - sumo,  # step() includes the recording and SUMO's own step
             "loop": wall_episodes - timers.total["start"], "start": timers.total["start"],
         }
@@ -162,11 +167,13 @@ def closed_loop(label: str, scenarios: list, timers: Timers, cache: Path, passes
     print(f"  per step: SUMO simulationStep {best['sumo']:.3f} ms, the world's own work (moveToXY, shadow, events) "
           f"{best['world']:.3f} ms, snapshot {best['snapshot']:.3f} ms, observation {best['observation']:.3f} ms, "
           f"scoring {best['scoring']:.3f} ms")
-    print(f"  (snapshot + scoring) / SUMO step = {(best['snapshot'] + best['scoring']) / best['sumo']:.2f}")
+    print(f"  (snapshot + scoring) / SUMO step = {(best['snapshot'] + best['scoring']) / best['sumo']:.2f}; without the plans' "
+          f"PDM-Closed references (--no-plan-references: scoring {best['unreferenced']:.3f} ms) "
+          f"{(best['snapshot'] + best['unreferenced']) / best['sumo']:.2f}")
     loop, scored, started = best["loop"], best["loop"] + best["scoring"], best["loop"] + best["scoring"] + best["start"]
-    print(f"  real-time factor {100.0 / loop:.0f}x without scoring, {100.0 / scored:.0f}x with scoring; "  # 100 ms a step
-          f"{100.0 / started:.0f}x counting each run's start-up (loading the network, SUMO's warm-up: "
-          f"{best['start'] * steps / len(logs) / 1e3:.2f} s a run)")
+    print(f"  real-time factor {100.0 / loop:.0f}x without scoring, {100.0 / scored:.0f}x with scoring "  # 100 ms a step
+          f"({100.0 / (loop + best['unreferenced']):.0f}x without the references); {100.0 / started:.0f}x counting each "
+          f"run's start-up (loading the network, SUMO's warm-up: {best['start'] * steps / len(logs) / 1e3:.2f} s a run)")
     return logs
 
 

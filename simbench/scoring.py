@@ -289,8 +289,8 @@ def score_scenes(
             raise ValueError(f"previous_states: expected shape ({len(scenes)}, {g_count} or 1, {NUM_STATES}, {STATE_SIZE}), "
                              f"got {shape}")
     p = get_preset("navsim-v1.1" if preset is None else preset)
-    extras = [[t for t in (i.scene.reference, i.scene.human if _uses_human(p, i.scene) else None) if t is not None]
-              for i in scenes]
+    humans = [_uses_human(p, i.scene) for i in scenes]
+    extras = [[t for t in (i.scene.reference, i.scene.human if h else None) if t is not None] for i, h in zip(scenes, humans)]
     states = _simulate_scenes(scenes, [[t] + e for t, e in zip(trajectories, extras)])
     given: list[dict] = [{} for _ in scenes]
     geometry: list[tuple | None] = [None] * len(scenes)
@@ -308,7 +308,7 @@ def score_scenes(
     for b, (index, rows) in enumerate(zip(scenes, full)):
         if index.scene.reference is not None:
             reference[b, 0] = rows.progress[g_count] * rows.multiplier[g_count]
-        human.append(_human_raw(rows, p) if _uses_human(p, index.scene) else None)
+        human.append(_human_raw(rows, p) if humans[b] else None)
     plan_rows = [rows.take(slice(0, g_count)) for rows in full]
     if ep_normalisation == "batch":  # each scene's best over its own plans and its reference
         masked = np.array([r.progress * r.multiplier for r in plan_rows])

@@ -216,6 +216,11 @@ def test_a_large_grid_waits_longer_for_its_raster():
     assert PolygonIndex.build(small).raster_after == polygon_index.RASTER_AFTER
     index = PolygonIndex.build(large)
     assert index.raster_after == 4 * index.shape[0] * index.shape[1] // polygon_index.RASTER_CELLS_PER_QUERY > 1000
+    point = np.array([[5.0, 1.5]])
     for _ in range(polygon_index.RASTER_AFTER):
-        index.contains_any(np.array([[5.0, 1.5]]))
+        index.contains_any(point)
     assert index._raster_state[1] is polygon_index.NO_RASTER
+    for _ in range(index.raster_after - polygon_index.RASTER_AFTER):
+        assert index.contains_any(point).tolist() == [True]
+    assert (index._raster_state[1] >= 0).any()  # built on the raster_after-th query, and the answer is the same
+    assert index.contains_any(point).tolist() == [True]

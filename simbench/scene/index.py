@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 
 from simbench.collision import BoxCollider, PolygonCollider, candidate_pairs
-from simbench.collision.broadphase import SEPARATION_MARGIN, agent_boxes
+from simbench.collision.broadphase import SEPARATION_MARGIN
 from simbench.collision.narrowphase import BOX_HEIGHT, _box_may_touch_polygon, pose_box
 from simbench.geometry import PolylineIndex
 from simbench.scene.polygon_index import PolygonIndex
@@ -143,7 +143,7 @@ class SceneIndex:
     def agent_slots(self, frames: np.ndarray, agent_mask: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """For slots reading agent frames ``frames`` ``(S,)``: the frame row each reads (clipped to the last frame;
         ``(S,)`` int64), the agents valid in it ``(S, N)`` (none past the last frame; those of ``agent_mask``) and each
-        agent's box around its valid centres ``(N, 4)``: :meth:`agents_at` without the per-slot copies of the agents'
+        agent's box around its valid centres ``(N, 4)``: :meth:`agents_at` without its per-slot copies of the agents'
         poses (the compiled broad phase reads the scene's own per frame), made once per (frames, agent_mask) and kept."""
         frames = np.asarray(frames, dtype=np.int64)
         key = ("slots", frames.tobytes(), None if agent_mask is None else np.asarray(agent_mask, dtype=bool).tobytes())
@@ -171,13 +171,9 @@ class SceneIndex:
         if hit is not None:
             return hit
         agents = self.scene.agents
-        in_range = frames < agents.num_frames
-        f = np.minimum(frames, agents.num_frames - 1)
-        valid = agents.valid[f] & in_range[:, None]
-        if agent_mask is not None:
-            valid = valid & agent_mask[None, :]
-        center, heading, valid = (np.ascontiguousarray(a) for a in (agents.center[f], agents.heading[f], valid))
-        hit = (center, heading, valid, agent_boxes(center, valid), self.agent_cos[f], self.agent_sin[f])
+        f, valid, box = self.agent_slots(frames, agent_mask)  # the one validity and box rule
+        hit = (np.ascontiguousarray(agents.center[f]), np.ascontiguousarray(agents.heading[f]), valid, box,
+               self.agent_cos[f], self.agent_sin[f])
         for a in hit:
             a.setflags(write=False)
         if len(self._frames_memo) < 16:  # a handful of slot layouts per preset; bounded all the same
@@ -285,8 +281,8 @@ def _clipped_frames(num_slots: int, num_frames: int) -> np.ndarray:
 @njit(cache=True, error_model="numpy")
 def _slot_validity_and_boxes(center, valid, frames, in_range, mask):
     """:meth:`SceneIndex.agent_slots`' validity ``(S, N)`` (the frame's, none past the last frame, only ``mask``'s
-    agents) and each agent's box around its valid centres ``(N, 4)`` (:func:`agent_boxes`), read from the scene's own
-    per-frame arrays ``center`` ``(F, N, 2)`` and ``valid`` ``(F, N)`` without copying them per slot."""
+    agents) and each agent's box around its valid centres ``(N, 4)`` (as broadphase's ``agent_boxes``), read from the
+    scene's own per-frame arrays ``center`` ``(F, N, 2)`` and ``valid`` ``(F, N)`` without copying them per slot."""
     s_count, n_count = frames.shape[0], valid.shape[1]
     out = np.zeros((s_count, n_count), np.bool_)
     box = np.empty((n_count, 4))

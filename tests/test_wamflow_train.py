@@ -120,6 +120,45 @@ def test_resume_continues_exactly_where_a_stopped_run_left_off(straight, cache, 
     assert not np.array_equal(at_4["head.weight"], w["head.weight"])
 
 
+def _state_tensors(out: Path, prefix: str) -> dict[str, np.ndarray]:
+    return {k[len(prefix):]: v for k, v in load_file(str(out / "trainer_state.safetensors")).items() if k.startswith(prefix)}
+
+
+def test_ema_ships_the_moving_average_of_the_weights_step_by_step_and_resumes_exactly(straight, cache, tmp_path):
+    decay, out = 0.75, tmp_path / "ema"
+    raw, average = [], []
+    for step in range(1, 7):  # one step a session: the raw weights and the average after each step
+        assert _train(cache, out, "--ema", str(decay), "--stop-at", str(step), *(["--resume"] if step > 1 else [])) == 0
+        raw.append(_state_tensors(out, "model."))
+        average.append(_state_tensors(out, "ema.module."))
+        assert int(_state_tensors(out, "ema.")["n_averaged"]) == step
+    # the raw weights are exactly the run without --ema: the average only reads them
+    assert all(np.array_equal(raw[-1][k], v) for k, v in _weights(straight).items())
+    for k in raw[0]:
+        np.testing.assert_array_equal(average[0][k], raw[0][k])  # the first update copies the weights
+        expected = raw[0][k].astype(np.float64)
+        for r in raw[1:]:
+            expected = decay * expected + (1 - decay) * r[k]
+        np.testing.assert_allclose(average[-1][k], expected, rtol=1e-5, atol=1e-6)
+    shipped = _weights(out)
+    assert all(np.array_equal(shipped[k], average[-1][k]) for k in shipped)  # the checkpoint is the average
+    assert not np.array_equal(shipped["head.weight"], raw[-1]["head.weight"])
+    config = load_checkpoint(out)[1]
+    assert config["trained"]["ema"] == decay and config["trained"]["settings"]["ema"] == decay
+    straight_ema = tmp_path / "ema-straight"  # six steps in one session: the same average, bit for bit
+    assert _train(cache, straight_ema, "--ema", str(decay)) == 0
+    assert all(np.array_equal(_weights(straight_ema)[k], v) for k, v in shipped.items())
+
+
+def test_ema_is_a_weight_setting_and_must_be_a_decay(straight, cache, tmp_path, capsys):
+    capsys.readouterr()
+    assert _train(cache, straight, "--resume", "--ema", "0.9") == 2
+    assert "--ema None there, 0.9 now" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        train.build_parser().parse_args(["--cache", "c", "--out", "o", "--ema", "1"])
+    assert "expected a decay in [0, 1), got 1" in capsys.readouterr().err
+
+
 def test_a_spent_wall_budget_stops_cleanly_with_a_checkpoint(cache, tmp_path, capsys):
     out = tmp_path / "budget"
     assert _train(cache, out, "--max-minutes", "1e-9") == 0

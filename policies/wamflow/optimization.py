@@ -2,6 +2,7 @@
 
 - :class:`Recipe`: the settings that shape the weights, with the stage and learning rate of every step;
 - :func:`train_step`: one AdamW step on one batch;
+- :func:`make_ema`: the exponential moving average of the weights that a run with ``--ema`` validates and ships;
 - :func:`batch_rows` and :func:`step_generator`: every random draw of step s (batch order, t, x_t, the uniform
   source, triplets, dropout) comes from generators seeded by (seed, s) alone, so a resumed run draws exactly
   what the straight run would have, with no RNG state to carry over.
@@ -21,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 from policies.wamflow.data import TrainingSet
 from policies.wamflow.embedding import triplet_margin_loss
@@ -78,6 +80,20 @@ def make_optimizer(model: WamFlowModel, lr: float) -> torch.optim.AdamW:
     rest = [p for p in model.parameters() if p.ndim < 2]
     groups = [{"params": decay, "weight_decay": WEIGHT_DECAY}, {"params": rest, "weight_decay": 0.0}]
     return torch.optim.AdamW(groups, lr=lr, betas=BETAS, foreach=False)
+
+
+def make_ema(model: WamFlowModel, decay: float) -> AveragedModel | None:
+    """The weights' exponential moving average, W_ema <- decay * W_ema + (1 - decay) * W after every optimizer step
+    (torch's ``AveragedModel``; its first update copies the weights), or None for ``decay`` 0 (no average).
+
+    Flow and diffusion models are usually sampled from such an average (e.g. the EDM and flow_matching image
+    recipes): the last iterate of a noisy optimizer is one draw around the minimum, the average sits nearer it.
+    """
+    if not 0.0 <= decay < 1.0:
+        raise ValueError(f"ema decay: expected a number in [0, 1), got {decay!r}")
+    if decay == 0.0:
+        return None
+    return AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(decay), use_buffers=False)
 
 
 def prepare_model(model: WamFlowModel, recipe: Recipe) -> None:
@@ -150,4 +166,5 @@ def _seed(seed: int, step: int, stream: int) -> int:
     return int(np.random.SeedSequence(words).generate_state(1, np.uint64)[0])
 
 
-__all__ = ["Recipe", "batch_rows", "freeze_table", "lr_at", "make_optimizer", "prepare_model", "step_generator", "train_step"]
+__all__ = ["Recipe", "batch_rows", "freeze_table", "lr_at", "make_ema", "make_optimizer", "prepare_model", "step_generator",
+           "train_step"]

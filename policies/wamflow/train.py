@@ -63,7 +63,7 @@ from policies.wamflow.data import (
     validation_mask,
 )
 from policies.wamflow.model import ModelConfig, WamFlowModel, num_parameters
-from policies.wamflow.optimization import Recipe, freeze_table, make_optimizer, prepare_model, train_step
+from policies.wamflow.optimization import Recipe, freeze_table, make_ema, make_optimizer, prepare_model, train_step
 from policies.wamflow.perturbation import Perturbations
 from policies.wamflow.trainer_state import (
     STATE_FILE,
@@ -80,7 +80,7 @@ from policies.wamflow.validation import Validator
 WEIGHT_SETTINGS = ("objective", "embedding", "stage1_steps", "steps", "batch_size", "lr", "warmup", "num_weight",
                    "seed", "val_fraction", "d_model", "layers", "heads", "embed_dim", "raster_size",
                    "raster_resolution", "patch", "agent_past", "agent_margin", "route_points", "route_spacing", "init",
-                   "targets", "perturbed_copies", "slowing_weight")
+                   "targets", "perturbed_copies", "slowing_weight", "ema")
 MODEL_SETTINGS = ("objective", "d_model", "layers", "heads", "embed_dim", "raster_size", "raster_resolution", "patch",
                   "agent_past", "agent_margin", "route_points", "route_spacing")
 AGENT_PAST = 10  # frames: the past-boxes channel of a new training, 1 s before t0
@@ -113,6 +113,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--warmup", type=_count, default=200, help="linear warm-up steps")
     p.add_argument("--num-weight", type=_nonnegative_float, default=1.0, help="weight of L_num in stage 1 (paper: 1)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--ema", type=_decay, default=0.0, metavar="DECAY",
+                   help="keep an exponential moving average of the weights (decay per step, e.g. 0.999), validate it "
+                        "and write it as the checkpoint (the raw weights stay in the trainer state); 0 = none")
     p.add_argument("--val-fraction", type=float, default=0.1, help="share of scenarios held out for validation")
     p.add_argument("--checkpoint-every", type=_positive, default=250, metavar="N")
     p.add_argument("--val-every", type=_positive, default=250, metavar="K")
@@ -166,6 +169,7 @@ class Run:
     model: WamFlowModel
     optimizer: torch.optim.AdamW
     init_record: dict | None = None  # --init's checkpoint: path, weights sha256, its steps and git revision
+    ema: torch.nn.Module | None = None  # --ema's AveragedModel (its .module is what is validated and written)
     step: int = 0
     wall_s: float = 0.0
     last: dict = field(default_factory=dict)
@@ -173,6 +177,11 @@ class Run:
     @property
     def total(self) -> int:
         return self.recipe.total
+
+    @property
+    def shipped(self) -> WamFlowModel:
+        """The weights validated and written as the checkpoint: the moving average with --ema, else the model's."""
+        return self.model if self.ema is None else self.ema.module
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -252,6 +261,7 @@ def _setup(args, config: ModelConfig, data: TrainingSet, cache, primary_rows: in
     settings["targets"] = None if args.targets == "log" else args.targets
     settings["perturbed_copies"] = args.perturbed_copies or None
     settings["slowing_weight"] = None if args.slowing_weight == 1 else args.slowing_weight
+    settings["ema"] = args.ema or None
     state = None
     if args.resume:
         state, tensors, groups = read_state(out)
@@ -274,10 +284,11 @@ def _setup(args, config: ModelConfig, data: TrainingSet, cache, primary_rows: in
     validator = Validator.build(cache, data, np.flatnonzero(primary), args.val_scenes, args.val_steps, args.seed)
     held_out = sorted(set(data.scenario_ids[held].tolist()))
     run = Run(args, recipe, settings, data, train_rows, held_out, validator, model, optimizer)
+    run.ema = make_ema(model, args.ema)
     if state is not None:
         if recipe.stage(state.step) == "sft":
             freeze_table(model)
-        restore(tensors, groups, model, optimizer)
+        restore(tensors, groups, model, optimizer, run.ema)
         run.step, run.wall_s, run.last = state.step, state.wall_s, state.info
         curves.truncate_after(out / curves.CURVES_CSV, state.step)
     out.mkdir(parents=True, exist_ok=True)
@@ -318,6 +329,8 @@ def _loop(run: Run, started: float) -> bool:
         while run.step < run.total:
             t0 = time.perf_counter()
             window.append(train_step(run.model, run.optimizer, run.train, run.train_rows, run.recipe, run.step))
+            if run.ema is not None:
+                run.ema.update_parameters(run.model)
             window_time += time.perf_counter() - t0
             run.step += 1
             out_of_time = (args.max_minutes is not None and time.monotonic() - started > 60 * args.max_minutes) or (
@@ -328,7 +341,7 @@ def _loop(run: Run, started: float) -> bool:
             if due_save or due_val or stage_end or run.step % args.log_every == 0:
                 row = _row(run, window, window_time)
                 if due_val:
-                    row["val_pdms"], row["val_l2"] = run.validator.evaluate(run.model)
+                    row["val_pdms"], row["val_l2"] = run.validator.evaluate(run.shipped)
                     run.last |= {"val_pdms": row["val_pdms"], "val_l2": row["val_l2"], "val_step": run.step}
                 curves.append_row(out / curves.CURVES_CSV, row)
                 run.last |= {k: row[k] for k in ("loss", "ce", "l_num") if row.get(k) is not None}
@@ -371,8 +384,8 @@ def _checkpoint(run: Run, session_s: float) -> None:
     out = Path(run.args.out)
     wall = run.wall_s + session_s
     state = TrainerState(run.step, wall, run.train.data_hash, run.settings, run.last, run.held_out)
-    save_state(out, state, run.model, run.optimizer)
-    save_checkpoint(out, run.model, _meta(run, wall))
+    save_state(out, state, run.model, run.optimizer, run.ema)
+    save_checkpoint(out, run.shipped, _meta(run, wall))
     curves.plot_curves(out / curves.CURVES_CSV, out / curves.CURVES_PNG)
 
 
@@ -394,6 +407,7 @@ def _meta(run: Run, wall_s: float) -> dict:
             "machine": machine(run.args.threads),
             "parameters": num_parameters(run.model),
             "init": run.init_record,
+            "ema": run.args.ema or None,
             "data": {"cache": str(a.cache), "extra_caches": [str(c) for c in a.extra_cache], "scenes": len(data),
                      "train_scenes": scenes, "val_scenes": held, "train_rows_per_epoch": len(run.train_rows),
                      "target_values_clipped": int(data.target_clipped.sum()),
@@ -482,6 +496,13 @@ def _positive_float(text: str) -> float:
     value = float(text)
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"expected a number > 0, got {text}")
+    return value
+
+
+def _decay(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and 0 <= value < 1):
+        raise argparse.ArgumentTypeError(f"expected a decay in [0, 1), got {text}")
     return value
 
 

@@ -1,6 +1,7 @@
 """The resume state of a training run: ``OUT/trainer_state.safetensors``, one file written atomically.
 
-It holds the model's weights (``model.<name>``), the AdamW moments (``optim.<param index>.<key>``) and, in the
+It holds the model's weights (``model.<name>``), the AdamW moments (``optim.<param index>.<key>``), the weights'
+moving average of a run with ``--ema`` (``ema.<name>``, with its update count ``ema.n_averaged``) and, in the
 safetensors header's metadata, a JSON record: the step reached, the accumulated wall time, the settings and data
 hash the run was started with, and the optimizer's parameter groups. safetensors and JSON rather than
 ``torch.save``: no pickle (loading runs no code), the same format as the checkpoint, and one file, so the
@@ -46,9 +47,13 @@ class TrainerState:
     held_out: list[str] | None = None
 
 
-def save_state(folder: Path, state: TrainerState, model: torch.nn.Module, optimizer: torch.optim.Optimizer) -> Path:
-    """Write ``state``, the model's weights and the optimizer's state to ``folder/trainer_state.safetensors``."""
+def save_state(folder: Path, state: TrainerState, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
+               ema: torch.nn.Module | None = None) -> Path:
+    """Write ``state``, the model's weights, the optimizer's state and the weights' moving average ``ema`` (if any)
+    to ``folder/trainer_state.safetensors``."""
     tensors = {f"model.{k}": v.detach().contiguous().clone() for k, v in model.state_dict().items()}
+    if ema is not None:
+        tensors |= {f"ema.{k}": v.detach().contiguous().clone() for k, v in ema.state_dict().items()}
     opt = optimizer.state_dict()
     for index, per_param in opt["state"].items():
         for key, value in per_param.items():
@@ -97,9 +102,15 @@ def read_state(folder: Path) -> tuple[TrainerState, dict[str, torch.Tensor], lis
 
 
 def restore(tensors: dict[str, torch.Tensor], param_groups: list[dict], model: torch.nn.Module,
-            optimizer: torch.optim.Optimizer) -> None:
-    """Load the saved weights into ``model`` and the saved moments and groups into ``optimizer``."""
+            optimizer: torch.optim.Optimizer, ema: torch.nn.Module | None = None) -> None:
+    """Load the saved weights into ``model``, the saved moments and groups into ``optimizer`` and the saved moving
+    average into ``ema`` (a ResumeError if the state has none)."""
     model.load_state_dict({k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}, strict=True)
+    if ema is not None:
+        saved = {k[len("ema."):]: v for k, v in tensors.items() if k.startswith("ema.")}
+        if not saved:
+            raise ResumeError("--resume: the trainer state holds no weight average (--ema), though the run has one")
+        ema.load_state_dict(saved, strict=True)
     per_param: dict[int, dict] = {}
     for name, value in tensors.items():
         if name.startswith("optim."):

@@ -24,6 +24,7 @@ from simbench.eval.open_loop import evaluate
 from simbench.scene.cache import VERSION, CacheError, CacheOptions, init_cache, write_scene_cache
 from simbench.scene.files import load_scene
 from simbench.sim.suites import load_suite
+from simbench.sim.sumo_build import BUILD_VERSION, sumo_version
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "scenarios" / "examples"
 FIXTURE_IDS = ("follow_stop-0001", "parked_ahead-0001", "curve-0001")  # the fixtures suite
@@ -201,6 +202,16 @@ def test_a_cache_build_of_another_suite_into_a_cache_is_refused_by_the_cli(fixtu
     (tmp_path / "other.yaml").write_text("scenarios: [curve-0002]\n")
     assert main(["cache", "build", "--suite", str(tmp_path / "other.yaml"), "--out", str(out), "--resume"]) == 2
     assert f"--resume: {out} was made with suite 'fixtures', not 'other'; resume" in capsys.readouterr().err
+    assert not (out / "scenes").exists()
+
+
+def test_a_cache_build_resume_under_another_build_version_is_refused_by_the_cli(fixture_scenarios, tmp_path, capsys):
+    out = tmp_path / "cache"
+    old = CacheOptions(reference_version=PDMClosed.version, build_version=f"{BUILD_VERSION - 1} (SUMO {sumo_version()})")
+    init_cache(out, old, False, "fixtures", FIXTURE_IDS)  # as the previous build version recorded it
+    assert main(["cache", "build", "--suite", "fixtures", "--out", str(out), "--resume"]) == 2
+    want = f"build_version '{BUILD_VERSION - 1} (SUMO {sumo_version()})', not '{BUILD_VERSION} (SUMO {sumo_version()})'"
+    assert want in capsys.readouterr().err
     assert not (out / "scenes").exists()
 
 

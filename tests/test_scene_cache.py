@@ -26,7 +26,7 @@ from simbench.scoring import score_trajectories
 from simbench.sim.episode import run_episode
 from simbench.sim.log_scenes import SUBSAMPLE, scene_from_log, scene_steps, with_reference
 from simbench.sim.suites import load_scenario, load_suite, parse_scenario_id
-from simbench.sim.sumo_build import build
+from simbench.sim.sumo_build import BUILD_VERSION, build, sumo_version
 
 FIXTURES = Path(__file__).parent / "scenarios"
 BUILTIN = Path(__file__).resolve().parent.parent / "scenarios"
@@ -95,7 +95,9 @@ def _mapping(a: np.ndarray):
 def test_the_cache_holds_exactly_the_scenes_of_the_expert_logs(cache_dir, expert_logs):
     cache = SceneCache(cache_dir)
     options = cache.options
-    assert options == replace(CacheOptions(), reference_version=PDMClosed.version)  # the build records the planner's version
+    # the build records the planner's version, simbench's build version and SUMO's
+    assert options == replace(CacheOptions(), reference_version=PDMClosed.version,
+                              build_version=f"{BUILD_VERSION} (SUMO {sumo_version()})")
     expected = {f"{s}@{k:04d}" for s, log in expert_logs.items() for k in scene_steps(log, options.warmup, options.interval)}
     assert {e.scene_id for e in cache.entries} == expected and len(cache) == len(expected)
     for e in cache.entries:

@@ -21,7 +21,7 @@ from simbench.scene.cache import CacheEntry, CacheOptions, finished_scenarios, i
 from simbench.sim.episode import run_episode
 from simbench.sim.log_scenes import scene_from_log, scene_steps, with_reference
 from simbench.sim.suites import load_scenario, parse_scenario_id
-from simbench.sim.sumo_build import build
+from simbench.sim.sumo_build import BUILD_VERSION, build, sumo_version
 from simbench.states import STEP
 from simbench.util.jsonl import read_records
 from simbench.util.workers import WorkerPool
@@ -113,9 +113,11 @@ def build_cache(
 
     ``on_result(scenario_id, status, entries or error)`` as each scenario finishes; ``on_resume(scenarios_done,
     scenes_done)`` once, first, with what a resumed build already has. The reference policy's version is recorded
-    in the options, so that an evaluation refuses references an older planner made.
+    in the options, so that an evaluation refuses references an older planner made, and so are simbench's scenario
+    build version and SUMO's, so that a resume under others is refused rather than mixing two builds' scenes.
     """
-    options = dataclasses.replace(options, reference_version=load_policy(options.reference_policy).version)
+    options = dataclasses.replace(options, reference_version=load_policy(options.reference_policy).version,
+                                  build_version=f"{BUILD_VERSION} (SUMO {sumo_version()})")
     driver_options(options)  # a bad driver fails here, once, not in every worker
     check_scenarios(scenario_ids)
     init_cache(folder, options, resume, split, scenario_ids)

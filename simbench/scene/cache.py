@@ -34,6 +34,9 @@ class CacheOptions:
     reference_policy: str = "pdm_closed"
     reference_preset: str = "navsim-v1.1"  # the preset PDM-Closed selects its proposal with
     reference_version: str = ""  # the reference policy's version that planned the references (set by the build)
+    #: simbench's scenario build version and SUMO's that simulated the scenes (set by the build): a resumed build under
+    #: others is refused, since their routes and networks may differ (older caches without it are not compared)
+    build_version: str = ""
     two_stage_every: float = 0.0  # [s] between v2.2 two-stage groups; 0 = no second-stage scenes
     #: Who drives the ego in the runs the scenes are cut from. "expert" (SUMO's driver) gives the human log; any
     #: other policy gives on-policy scenes (DAgger's states): their ``human`` is that policy's own future, so a
@@ -149,7 +152,9 @@ def init_cache(
 
 def _build_settings(meta: dict) -> dict:
     """The settings of a cache.json that shape the scenes, by the name a refused resume shows (older files have no suite)."""
-    options = meta.get("options") if isinstance(meta.get("options"), dict) else {}
+    options = dict(meta.get("options")) if isinstance(meta.get("options"), dict) else {}
+    if not options.get("build_version"):  # "" or absent: made before builds recorded it, not compared
+        options.pop("build_version", None)
     settings = {"format version": meta.get("version"), **options}
     settings |= {"suite": meta.get("suite"), "scenarios": meta.get("scenarios"), "scenario set": meta.get("scenario_set")}
     return {k: v for k, v in settings.items() if v is not None}

@@ -16,7 +16,15 @@ import yaml
 from simbench.policy import make_policy
 from simbench.sim.episode import run_episode
 from simbench.sim.episode_scoring import episode_metrics
-from simbench.sim.route_draw import RouteDrawError, draw_route, junction_nodes, revisits_a_node, route_facts, route_rng
+from simbench.sim.route_draw import (
+    RouteDrawError,
+    comes_near_itself,
+    draw_route,
+    junction_nodes,
+    revisits_a_node,
+    route_facts,
+    route_rng,
+)
 from simbench.sim.scenario import RouteDraw, load_spec
 from simbench.sim.scenario_facts import scenario_facts
 from simbench.sim.suites import builtin_root, family_files, load_scenario, load_suite
@@ -189,3 +197,25 @@ def test_a_drawn_route_never_passes_a_node_twice(tmp_path, monkeypatch):
     looping = draw_route(net, spec.ego.draw_route, route_rng(spec.family, 1001), spec.ego.position)
     assert revisits_a_node(net, looping) and looping != route
     assert draw_route(net, spec.ego.draw_route, route_rng(spec.family, 1000), spec.ego.position) == drawn[1000]
+
+
+class _Shapes:
+    """A stand-in network: edge id -> its shape, all sumolib's ``getEdge(id).getShape()`` gives."""
+
+    def __init__(self, shapes: dict[str, list[tuple[float, float]]]):
+        self.shapes = shapes
+
+    def getEdge(self, edge):  # noqa: N802 (sumolib's name)
+        shape = self.shapes[edge]
+        return type("Edge", (), {"getShape": lambda self: shape})()
+
+
+def test_a_route_over_a_bridge_across_itself_is_caught_and_a_hairpin_or_a_turn_is_not():
+    # east 100 m, north 50 m, west 50 m, then south over the first edge (a bridge: no node in common)
+    net = _Shapes({"e": [(0, 0), (100, 0)], "n": [(100, 0), (100, 50)], "w": [(100, 50), (50, 50)],
+                   "s": [(50, 50), (50, -50)], "hairpin": [(100, 0), (110, 1.5), (100, 3.0)], "beside": [(50, 50), (50, 3.0)]})
+    assert comes_near_itself(net, ("e", "n", "w", "s"))  # crosses (50, 0) at 50 m and again at 250 m
+    assert comes_near_itself(net, ("e", "n", "w", "beside"))  # ends 3 m beside its start: within a lane's width
+    assert not comes_near_itself(net, ("e", "n", "w"))  # a turn, never near itself
+    assert not comes_near_itself(net, ("e", "hairpin"))  # 3 m across, but only 20 m apart along the route
+    assert not comes_near_itself(net, ("e", "n", "w", "beside"), near=2.9)

@@ -1,7 +1,8 @@
 """The ego's route on a real network, drawn per seed, and the facts ``simbench scenarios show`` reports.
 
 A route runs from an edge where passenger traffic enters the network to one where it leaves, along the
-shortest path between them (the route a navigation system would give), never through a node twice. It
+shortest path between them (the route a navigation system would give), never through a node twice nor, as over a
+bridge, within a lane's width of itself elsewhere (either would make its centreline cross itself). It
 qualifies when it crosses enough junctions (nodes where three or more roads meet; an OpenStreetMap import
 splits roads at many two-road nodes, which are not junctions) and, where asked, turns left or right at one
 of them.
@@ -13,12 +14,16 @@ import heapq
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from simbench.sim.scenario import RouteDraw, seeded_rng
 from simbench.states import PACIFICA
 
 TURNS = {"l": "left", "r": "right"}  # SUMO's link directions that are real turns ('L'/'R' are slight ones)
 VEHICLE_CLASS = "passenger"
+#: A route whose centreline comes within NEAR_ITSELF metres of itself between points more than APART metres apart along
+#: it (a bridge over its own earlier part) is drawn again: projecting onto it could land on the other pass.
+NEAR_ITSELF, APART = 3.5, 40.0
 
 
 class RouteDrawError(ValueError):
@@ -118,6 +123,27 @@ def revisits_a_node(net, route: tuple[str, ...]) -> bool:
     return len(set(nodes)) < len(nodes)
 
 
+def comes_near_itself(net, route: tuple[str, ...], near: float = NEAR_ITSELF, apart: float = APART) -> bool:
+    """Whether the edge shapes of ``route``, sampled every metre at most, hold two points within ``near`` metres of each
+    other that lie more than ``apart`` metres apart along the route: a pass over or beside its own earlier part with
+    no node in common (a bridge or a tunnel; :func:`revisits_a_node` catches the ones through a node)."""
+    points, arcs, start = [], [], 0.0
+    for edge in route:
+        shape = np.asarray(net.getEdge(edge).getShape(), dtype=np.float64)[:, :2]
+        step = np.hypot(*np.diff(shape, axis=0).T)
+        cuts = np.maximum(np.ceil(step), 1).astype(np.int64)
+        for a, b, length, n in zip(shape[:-1], shape[1:], step, cuts):
+            f = np.arange(n) / n
+            points.append(a + f[:, None] * (b - a))
+            arcs.append(start + f * length)
+            start += length
+    points.append(shape[-1:])
+    arcs.append(np.array([start]))
+    xy, arc = np.concatenate(points), np.concatenate(arcs)
+    pairs = cKDTree(xy).query_pairs(near, output_type="ndarray")
+    return bool(len(pairs)) and bool((np.abs(arc[pairs[:, 0]] - arc[pairs[:, 1]]) > apart).any())
+
+
 def _entering_and_leaving(net) -> tuple[list, set[str]]:
     edges = [e for e in net.getEdges() if not e.getFunction() and e.allows(VEHICLE_CLASS)]
     has_predecessor = {t.getID() for e in edges for t in _successors(e)}
@@ -170,14 +196,14 @@ def draw_route(net, draw: RouteDraw, rng: np.random.Generator, position: float) 
             if (draw.junctions[0] <= len(facts.junctions) <= draw.junctions[1]
                     and draw.length[0] <= facts.length <= draw.length[1] and (facts.turns or not draw.turn)):
                 candidates.append(path)
-        while candidates:  # a route that comes back to a node is drawn again (same draws where the first pick stands)
+        while candidates:  # a route that comes back to itself is drawn again (same draws where the first pick stands)
             route = candidates.pop(int(rng.integers(len(candidates))))
-            if not revisits_a_node(net, route):
+            if not revisits_a_node(net, route) and not comes_near_itself(net, route):
                 return route
     raise RouteDrawError(
         f"no route of the network from an entering to a leaving edge crosses {draw.junctions[0]}-{draw.junctions[1]} "
         f"junctions over {draw.length[0]:g}-{draw.length[1]:g} m{' with a turn' if draw.turn else ''} "
-        f"without passing a node twice ({len(entering)} entering edges tried)"
+        f"without passing a node twice or coming within {NEAR_ITSELF:g} m of itself ({len(entering)} entering edges tried)"
     )
 
 

@@ -121,7 +121,7 @@ def test_the_real_suites_hold_the_real_families_and_the_synthetic_ones_do_not():
     assert len(real.scenario_ids) == 20 * len(REAL_FAMILIES) and len(train_real.scenario_ids) == 50 * len(REAL_FAMILIES)
     seeds = lambda suite: {int(i.rsplit("-", 1)[1]) for i in suite.scenario_ids}  # noqa: E731
     assert not seeds(real) & seeds(train_real)
-    for name in ("smoke", "test", "train"):
+    for name in ("smoke", "test", "train", "val"):
         assert not any(i.startswith("real_") for i in load_suite(name).scenario_ids)
     assert set(REAL_FAMILIES) <= set(family_files())  # found by id along the search path
 

@@ -101,19 +101,21 @@ def test_parameter_draws_do_not_depend_on_the_process():
 
 
 def test_suites_list_valid_ids_and_never_share_seeds():
-    smoke, test, train = (load_suite(n) for n in ("smoke", "test", "train"))
+    names = ("smoke", "test", "train", "val")
+    suites = {n: load_suite(n) for n in names}
     families = set(family_files(BUILTIN))  # the synthetic families; the real-network ones have suites of their own
-    assert {parse_scenario_id(s)[0] for s in smoke.scenario_ids} == families
-    assert len(test.scenario_ids) >= 100 and len(train.scenario_ids) >= 500
-    seeds = {
-        name: {parse_scenario_id(s)[1] for s in suite.scenario_ids}
-        for name, suite in (("smoke", smoke), ("test", test), ("train", train))
-    }
-    assert not (seeds["test"] & seeds["train"]) and not (seeds["smoke"] & (seeds["test"] | seeds["train"]))
+    for name in ("smoke", "val"):
+        assert {parse_scenario_id(s)[0] for s in suites[name].scenario_ids} == families
+    assert len(suites["test"].scenario_ids) >= 100 and len(suites["train"].scenario_ids) >= 500
+    assert len(suites["val"].scenario_ids) == len(suites["test"].scenario_ids)  # as many as the figures it stands in for
+    seeds = {name: {parse_scenario_id(s)[1] for s in suite.scenario_ids} for name, suite in suites.items()}
+    for k, a in enumerate(names):
+        for b in names[k + 1:]:
+            assert not seeds[a] & seeds[b], (a, b)
 
 
 def test_unknown_suite_and_bad_id_are_clear():
-    with pytest.raises(SpecError, match="unknown suite 'nightly'; known: real, smoke, test, train, train-real"):
+    with pytest.raises(SpecError, match="unknown suite 'nightly'; known: real, smoke, test, train, train-real, val"):
         load_suite("nightly")
     with pytest.raises(SpecError, match="expected FAMILY-SEED"):
         parse_scenario_id("braking lead")

@@ -425,11 +425,11 @@ def test_the_docstring_examples_run():
 
 
 @pytest.mark.parametrize("temperature", [0.0, 1.0])
-@pytest.mark.parametrize("how", ["argmax", "mean", "window"])
+@pytest.mark.parametrize("how", ["argmax", "mean", "window", "cautious"])
 def test_sample_codes_are_the_codes_of_sample(embedding, temperature, how):
     """The policies' fast path (no log-probabilities, the table read lazily) gives sample()'s codes bit for bit."""
     sampler = EulerSampler(MetricPath(embedding))
-    posterior = random_posterior(6, seed=3)
+    posterior = random_posterior(6, seed=3)  # 6 positions: 3 (x, y) pairs, as the cautious decode needs
     for steps in (1, 2, 4):
         full = sampler.sample(posterior, 3, 6, steps, gens(4, 5, 6), temperature, decode=how, window=7)
         fast = sampler.sample_codes(posterior, 3, 6, steps, gens(4, 5, 6), temperature, decode=how, window=7,
@@ -457,7 +457,7 @@ def test_mean_and_window_decodes_are_the_posterior_means(embedding):
     # a window at the end of the slice keeps only the codes inside it
     edge = _two_bumps({NUM_CODES - 1: 0.75, NUM_CODES - 3: 0.25})
     assert int(sampler.sample_codes(edge, 1, 1, 1, gens(0), decode="window", window=4)[0, 0]) == NUM_CODES - 2
-    with pytest.raises(SamplerError, match="decode: expected one of argmax, mean, window, smooth, got 'median'"):
+    with pytest.raises(SamplerError, match="decode: expected one of argmax, mean, window, smooth, cautious, got 'median'"):
         sampler.sample_codes(posterior, 1, 1, 1, gens(0), decode="median")
 
 
@@ -500,3 +500,33 @@ def test_smooth_decode_fits_a_cubic_to_x_and_keeps_the_argmax_of_y(embedding):
     assert (x - cubic).abs().max() <= 6  # the jitter is gone, not the cubic
     with pytest.raises(SamplerError, match="decode 'smooth': expected interleaved"):
         sampler.sample_codes(lambda x_t, t_: logits[:, :3], 1, 3, 1, gens(0), decode="smooth")
+
+
+def test_cautious_decode_fits_the_cubic_to_each_x_posteriors_quantile_and_keeps_the_argmax_of_y(embedding):
+    """x posteriors with a cruising mode (70 %) and a braking one (30 %) 300 codes (3 m) shorter, both on cubics: at
+    quantile 0.2 the decode follows the braking cubic, at 0.5 the cruising one, where smooth (the window around the
+    argmax) always cruises; y stays at its argmax. A quantile outside (0, 1) is named."""
+    t = torch.arange(1, 9, dtype=torch.float64)
+    cruise = (10000 + 150 * t + 12 * t ** 2 - 0.5 * t ** 3).round()
+    brake = (10000 + 150 * t - 25 * t ** 2 + 2.0 * t ** 3).round()  # a slower profile: 300 codes short at t = 8
+    y_modes = torch.tensor([10000, 10001, 10003, 10020, 10040, 10041, 10040, 10040])
+    codes = torch.arange(NUM_CODES, dtype=torch.float64)
+    rows = []
+    for k in range(8):
+        x = 0.7 * torch.exp(-0.5 * ((codes - cruise[k]) / 4.0) ** 2) + 0.3 * torch.exp(-0.5 * ((codes - brake[k]) / 4.0) ** 2)
+        rows += [torch.log(x / x.sum()), -0.5 * ((codes - y_modes[k]) / 4.0) ** 2]
+    logits = torch.stack(rows).float()[None]
+    sampler = EulerSampler(MetricPath(embedding))
+
+    def decoded(how, **kw):
+        return sampler.sample_codes(lambda x_t, t_: logits, 1, 16, 1, gens(0), decode=how, window=50, **kw)[0]
+
+    slow, fast, smooth = decoded("cautious", quantile=0.2), decoded("cautious", quantile=0.5), decoded("smooth")
+    for out in (slow, fast, smooth):
+        assert torch.equal(out[1::2], y_modes)
+    far = t >= 3  # where the two modes lie more than a window (50 codes) apart
+    assert ((slow[0::2].double() - brake).abs()[far] <= 12).all(), slow[0::2]
+    assert ((fast[0::2].double() - cruise).abs()[far] <= 12).all() and ((smooth[0::2].double() - cruise).abs() <= 4).all()
+    for bad in (0.0, 1.0, True):
+        with pytest.raises(SamplerError, match="quantile: expected a number in \\(0, 1\\)"):
+            decoded("cautious", quantile=bad)

@@ -418,7 +418,8 @@ def test_trained_policy_stays_in_its_lane_on_a_straight_empty_road(trained_dfm):
 
 def test_options_errors_name_the_field():
     for field, value in (("steps", 0), ("steps", 11), ("temperature", -1.0), ("batch_size", 0), ("threads", -1),
-                         ("device", "warp-drive"), ("steps", True), ("decode", "median"), ("window", 0)):
+                         ("device", "warp-drive"), ("steps", True), ("decode", "median"), ("window", 0),
+                         ("quantile", 1.0)):
         with pytest.raises(ValueError, match=f"WamFlowOptions.{field}"):
             WamFlowOptions(**{field: value})
     assert not hasattr(WamFlowAROptions(), "steps")
@@ -474,8 +475,8 @@ def test_decode_option_reaches_the_plan(trained_dfm):
     assert options == WamFlowOptions(checkpoint=str(trained_dfm[0]), steps=2, decode="window", window=20)
     obs = _observation(5.0)
     plans = {}
-    assert WamFlowOptions().decode == "smooth"  # the default (docs/wamflow.md: it drives better than the argmax)
-    for decode in ("argmax", "window", "mean", "smooth"):
+    assert WamFlowOptions().decode == "cautious"  # the default (docs/wamflow.md: it drives better than the argmax)
+    for decode in ("argmax", "window", "mean", "smooth", "cautious"):
         policy = make_policy("wamflow", options={"checkpoint": str(trained_dfm[0]), "steps": 2, "decode": decode,
                                                  "window": 20})
         policy.reset(ScenarioInfo("hand-built", "straight", 0, 0.5))
@@ -488,6 +489,7 @@ def test_decode_option_reaches_the_plan(trained_dfm):
         np.testing.assert_array_equal(plans[decode], poses_from_codes(expected))
     assert not np.array_equal(plans["argmax"], plans["mean"])
     assert not np.array_equal(plans["argmax"], plans["smooth"])
+    assert not np.array_equal(plans["smooth"], plans["cautious"])
     default = make_policy("wamflow", options={"checkpoint": str(trained_dfm[0]), "steps": 2, "window": 20})
     default.reset(ScenarioInfo("hand-built", "straight", 0, 0.5))
-    np.testing.assert_array_equal(default.plan(obs).poses, plans["smooth"])
+    np.testing.assert_array_equal(default.plan(obs).poses, plans["cautious"])

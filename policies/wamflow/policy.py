@@ -59,10 +59,10 @@ class WamFlowOptions:
     """``checkpoint``: a checkpoint folder ('' = the shipped default); ``steps``: Euler steps 1..10 (NFEs);
     ``temperature``: 0 = greedy x1 (the paper's evaluation), > 0 samples x1 from softmax(logits / T);
     ``device``: torch device; ``batch_size``: observations per forward pass; ``threads``: torch threads (0 = see
-    the module doc); ``decode``: the last step's output, "smooth" (the default: x by a cubic fit of the window
-    means, y by the argmax), "argmax" (the paper's), "mean" (each position's posterior mean value, rounded to the
-    0.01 grid) or "window" (that mean over the codes within ``window`` codes of the argmax); see
-    policies/wamflow/sampler.py and docs/wamflow.md."""
+    the module doc); ``decode``: the last step's output, "cautious" (the default: x by a cubic fit of each x
+    posterior's ``quantile``-quantile, y by the argmax), "smooth" (x by a cubic fit of the window means), "argmax"
+    (the paper's), "mean" (each position's posterior mean value, rounded to the 0.01 grid) or "window" (that mean
+    over the codes within ``window`` codes of the argmax); see policies/wamflow/sampler.py and docs/wamflow.md."""
 
     checkpoint: str = ""
     steps: int = 5  # the paper's; the best closed loop of n = 1..10 for the shipped checkpoint (docs/wamflow.md)
@@ -70,10 +70,12 @@ class WamFlowOptions:
     device: str = "cpu"
     batch_size: int = 32
     threads: int = 0
-    # Not the paper's argmax: with the shipped checkpoint, closed-loop EPDMS on `test` 0.536 -> 0.636 (95 % paired
-    # bootstrap interval of the gain [+0.044, +0.162]), on `smoke` 0.534 -> 0.564 (docs/wamflow.md, "Decoding").
-    decode: str = "smooth"
+    # Not the paper's argmax: with the shipped checkpoint, closed-loop EPDMS argmax -> smooth -> cautious (q = 0.3,
+    # chosen on the `val` suite): `val` 0.620 (smooth) -> 0.740, `test` 0.536 -> 0.636 -> 0.708, `smoke` 0.534 ->
+    # 0.564 -> 0.640; IDM 0.663 / 0.643 / 0.586 (docs/wamflow.md, "Decoding the last step").
+    decode: str = "cautious"
     window: int = 50  # codes either side of the argmax for decode=window (50 = 0.5 m)
+    quantile: float = 0.3  # decode=cautious: each x posterior's share of mass below its value (0.2 / 0.4 did worse on val)
 
     def __post_init__(self) -> None:
         _check_common(self, "WamFlowOptions")
@@ -85,6 +87,9 @@ class WamFlowOptions:
         w = self.window
         if isinstance(w, bool) or not isinstance(w, int) or w < 1:
             raise ValueError(f"WamFlowOptions.window: expected an integer >= 1 (codes of 0.01), got {w!r}")
+        q = self.quantile
+        if isinstance(q, bool) or not isinstance(q, (int, float)) or not 0.0 < q < 1.0:
+            raise ValueError(f"WamFlowOptions.quantile: expected a number in (0, 1), got {q!r}")
 
 
 @dataclass(frozen=True)
@@ -169,7 +174,7 @@ class WamFlow:
         # embedded once for all steps; the metric's unit rows: the model's cached copy (the same numbers)
         return self._sampler.sample_codes(model.posterior(inputs), len(generators), model.config.answer_length, o.steps,
                                           generators, o.temperature, decode=o.decode, window=o.window,
-                                          table=model._table_unit() if o.steps > 1 else None)
+                                          table=model._table_unit() if o.steps > 1 else None, quantile=o.quantile)
 
     def _generator(self, observation: Observation) -> torch.Generator:
         g = torch.Generator(device=self.options.device)

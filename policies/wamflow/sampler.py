@@ -39,10 +39,14 @@ multi-modal posterior cannot pull between its modes; ``"smooth"`` (for the polic
 cubic through the origin, c1 t + c2 t^2 + c3 t^3, to the window means (weights 1 / (window variance + 1 code^2)):
 the MAP among cubic speed profiles under Gaussian approximations of the per-position posteriors, which are broad
 along x (the shipped model's top code holds 0.3-2.4 % of the mass there); the odd (y, lateral) positions keep the
-argmax (peaked posteriors, and lane-change steps a cubic would blur). These are deterministic functions of the last posterior and
-draw nothing (the last step's uniforms are drawn and unused, as at T = 0), so earlier steps and the random stream are
-unchanged; the last ``posterior_log_probs`` entry is then log p(output) under the sampling distribution, which is not
-the probability of a choice (GRPO needs ``"argmax"`` with T > 0).
+argmax (peaked posteriors, and lane-change steps a cubic would blur); ``"cautious"``: as ``"smooth"``, with each x
+position's ``quantile``-quantile of its posterior in place of its window mean (the cubic fitted to those, with the same
+weights): where an x posterior holds a braking mode beside a cruising one, a low quantile follows the braking one
+as soon as it holds that share of the mass, where the window around the argmax would ignore it. These are
+deterministic functions of the last posterior and draw nothing (the last step's uniforms are drawn and unused, as at
+T = 0), so earlier steps and the random stream are unchanged; the last ``posterior_log_probs`` entry is then log
+p(output) under the sampling distribution, which is not the probability of a choice (GRPO needs ``"argmax"`` with
+T > 0).
 
 :meth:`EulerSampler.sample_codes` is :meth:`EulerSampler.sample` for a caller that wants the codes only (the
 policies): the same codes for the same generators, without the log-probabilities and records (at T = 0 no
@@ -63,7 +67,7 @@ from .schedule import beta
 from .tokenizer import NUM_CODES
 
 PosteriorFn = Callable[[torch.Tensor, float], torch.Tensor]  # (x_t (B, L) int64, t) -> logits (B, L, NUM_CODES)
-DECODES = ("argmax", "mean", "window", "smooth")  # the last step's output (see the module doc)
+DECODES = ("argmax", "mean", "window", "smooth", "cautious")  # the last step's output (see the module doc)
 
 
 class SamplerError(ValueError):
@@ -127,9 +131,11 @@ def euler_step(
 
 
 def _check_request(batch: int, length: int, steps: int, generators: Sequence[torch.Generator], temperature: float,
-                   decode: str = "argmax", window: int = 1) -> None:
+                   decode: str = "argmax", window: int = 1, quantile: float = 0.5) -> None:
     if decode not in DECODES:
         raise SamplerError(f"decode: expected one of {', '.join(DECODES)}, got {decode!r}")
+    if isinstance(quantile, bool) or not isinstance(quantile, (int, float)) or not 0.0 < quantile < 1.0:
+        raise SamplerError(f"quantile: expected a number in (0, 1), got {quantile!r}")
     for name, value in (("batch", batch), ("length", length), ("steps", steps), ("window", window)):
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise SamplerError(f"{name}: expected a positive int, got {value!r}")
@@ -165,12 +171,14 @@ class EulerSampler:
         decode: str = "argmax",
         window: int = 50,
         table: torch.Tensor | None = None,
+        quantile: float = 0.3,
     ) -> SampleResult:
         """Run ``steps`` Euler steps from x_init (default: uniform noise over the slice) and return the result.
 
-        ``decode``, ``window``: the last step's output (module doc); ``table``: the metric's unit rows (default:
-        ``path.embedding.unit()``, read now)."""
-        return self._run(posterior, batch, length, steps, generators, temperature, x_init, decode, window, table, True)
+        ``decode``, ``window``, ``quantile``: the last step's output (module doc); ``table``: the metric's unit rows
+        (default: ``path.embedding.unit()``, read now)."""
+        return self._run(posterior, batch, length, steps, generators, temperature, x_init, decode, window, table, True,
+                         quantile)
 
     def sample_codes(
         self,
@@ -184,12 +192,15 @@ class EulerSampler:
         decode: str = "argmax",
         window: int = 50,
         table: torch.Tensor | None = None,
+        quantile: float = 0.3,
     ) -> torch.Tensor:
         """``sample(...).codes`` (B, L) int64, bit for bit, without the log-probabilities and records (module doc)."""
-        return self._run(posterior, batch, length, steps, generators, temperature, x_init, decode, window, table, False)
+        return self._run(posterior, batch, length, steps, generators, temperature, x_init, decode, window, table, False,
+                         quantile)
 
-    def _run(self, posterior, batch, length, steps, generators, temperature, x_init, decode, window, table, keep):
-        _check_request(batch, length, steps, generators, temperature, decode, window)
+    def _run(self, posterior, batch, length, steps, generators, temperature, x_init, decode, window, table, keep,
+             quantile=0.3):
+        _check_request(batch, length, steps, generators, temperature, decode, window, quantile)
         device = self.path.embedding.weight.device
         x_t = self._initial(x_init, batch, length, generators, device)
         records = []
@@ -200,7 +211,7 @@ class EulerSampler:
             _check_logits(logits, batch, length, t)
             last = k == steps - 1
             if last and decode != "argmax":
-                x_1, posterior_log_prob = _decode(logits, temperature, decode, window, t, keep)
+                x_1, posterior_log_prob = _decode(logits, temperature, decode, window, t, keep, quantile)
             else:
                 x_1, posterior_log_prob = _draw_x_1(logits, temperature, uniforms[:, 0], t, keep)
             if last:
@@ -266,8 +277,8 @@ def _check_finite(values: torch.Tensor, t: float) -> None:
 
 
 def _decode(logits: torch.Tensor, temperature: float, decode: str, window: int, t: float,
-            keep: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """The last step's output (B, L) int64 by ``decode`` "mean" or "window" (module doc), and log p(output) (or None)."""
+            keep: bool, quantile: float = 0.3) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The last step's output (B, L) int64 by ``decode`` (not "argmax"; module doc), and log p(output) (or None)."""
     logits = logits.float()
     scaled = logits / temperature if temperature > 0 else logits
     log_z = torch.logsumexp(scaled, dim=-1)
@@ -287,8 +298,11 @@ def _decode(logits: torch.Tensor, temperature: float, decode: str, window: int, 
             weight = torch.exp(log_p.gather(-1, index)).double() * inside
             mass = weight.sum(-1)
             mean = (weight * index).sum(-1) / mass
-            if decode == "smooth":
+            if decode in ("smooth", "cautious"):
                 var = (weight * (index - mean[..., None]) ** 2).sum(-1) / mass
+                if decode == "cautious":
+                    mean = torch.where(torch.arange(mean.shape[-1], device=mean.device) % 2 == 0,
+                                       _quantile_codes(log_p, quantile), mean)
                 smooth = _smooth(mean, var + 1.0)
                 mean = torch.where(torch.arange(mean.shape[-1], device=mean.device) % 2 == 0, smooth,
                                    mode[..., 0].double())  # x smoothed, y the argmax
@@ -296,6 +310,13 @@ def _decode(logits: torch.Tensor, temperature: float, decode: str, window: int, 
     if not keep:
         return out, None
     return out, scaled.gather(-1, out[..., None]).squeeze(-1) - log_z
+
+
+def _quantile_codes(log_p: torch.Tensor, quantile: float) -> torch.Tensor:
+    """(B, L) float64: the smallest code whose posterior CDF reaches ``quantile``, from log p (B, L, K)."""
+    cdf = torch.cumsum(torch.exp(log_p).double(), dim=-1)
+    target = torch.full(cdf.shape[:-1] + (1,), quantile, dtype=cdf.dtype, device=cdf.device) * cdf[..., -1:]
+    return torch.searchsorted(cdf, target).squeeze(-1).clamp_(max=cdf.shape[-1] - 1).double()
 
 
 def _smooth(mean: torch.Tensor, var: torch.Tensor) -> torch.Tensor:

@@ -300,9 +300,9 @@ def _decode(logits: torch.Tensor, temperature: float, decode: str, window: int, 
             mean = (weight * index).sum(-1) / mass
             if decode in ("smooth", "cautious"):
                 var = (weight * (index - mean[..., None]) ** 2).sum(-1) / mass
-                if decode == "cautious":
-                    mean = torch.where(torch.arange(mean.shape[-1], device=mean.device) % 2 == 0,
-                                       _quantile_codes(log_p, quantile), mean)
+                if decode == "cautious":  # the x (even) positions' quantiles in place of their window means
+                    mean = mean.clone()
+                    mean[:, 0::2] = _quantile_codes(log_p[:, 0::2].contiguous(), quantile)  # (strided: 4x slower)
                 smooth = _smooth(mean, var + 1.0)
                 mean = torch.where(torch.arange(mean.shape[-1], device=mean.device) % 2 == 0, smooth,
                                    mode[..., 0].double())  # x smoothed, y the argmax
@@ -314,7 +314,7 @@ def _decode(logits: torch.Tensor, temperature: float, decode: str, window: int, 
 
 def _quantile_codes(log_p: torch.Tensor, quantile: float) -> torch.Tensor:
     """(B, L) float64: the smallest code whose posterior CDF reaches ``quantile``, from log p (B, L, K)."""
-    cdf = torch.cumsum(torch.exp(log_p).double(), dim=-1)
+    cdf = torch.cumsum(torch.exp(log_p).double(), dim=-1)  # (cumsum's dtype= argument is ~8x slower here)
     target = torch.full(cdf.shape[:-1] + (1,), quantile, dtype=cdf.dtype, device=cdf.device) * cdf[..., -1:]
     return torch.searchsorted(cdf, target).squeeze(-1).clamp_(max=cdf.shape[-1] - 1).double()
 

@@ -131,7 +131,7 @@ def euler_step(
 
 
 def _check_request(batch: int, length: int, steps: int, generators: Sequence[torch.Generator], temperature: float,
-                   decode: str = "argmax", window: int = 1, quantile: float = 0.5) -> None:
+                   decode: str = "argmax", window: int = 1, quantile: float = 0.3) -> None:
     if decode not in DECODES:
         raise SamplerError(f"decode: expected one of {', '.join(DECODES)}, got {decode!r}")
     if isinstance(quantile, bool) or not isinstance(quantile, (int, float)) or not 0.0 < quantile < 1.0:

@@ -27,6 +27,7 @@ from simbench.scene.builder import lane_polygon
 from simbench.scene.polygon_index import PolygonIndex
 from simbench.scene.record import AreaKind, Areas, Lanes, MapGeometry, Ragged
 from simbench.sim.route_draw import lanes_through
+from simbench.states import PACIFICA, VehicleParameters
 
 
 @dataclass(frozen=True, slots=True)
@@ -166,6 +167,11 @@ def _areas(net, near=None) -> Areas:
         ids.append(edge.getID())
         kinds.append(AreaKind.ROADBLOCK)
         rings.append(ring)
+        for lane in drivable:
+            for k, piece in enumerate(_swept_pieces(np.asarray(lane.getShape(), dtype=np.float64)[:, :2])):
+                ids.append(f"swept:{lane.getID()}:{k}")
+                kinds.append(AreaKind.ROADBLOCK)
+                rings.append(piece)
     for node in net.getNodes():
         shape = np.asarray(node.getShape(), dtype=np.float64)
         if node.getType() == "dead_end" or len(shape) < 3 or not near(shape):
@@ -182,6 +188,10 @@ def _areas(net, near=None) -> Areas:
                 ids.append(f"internal:{lane.getID()}")
                 kinds.append(AreaKind.INTERSECTION)
                 rings.append(lane_polygon(np.asarray(lane.getShape(), dtype=np.float64)[:, :2], lane.getWidth()))
+                for k, piece in enumerate(_swept_pieces(np.asarray(lane.getShape(), dtype=np.float64)[:, :2])):
+                    ids.append(f"swept:{lane.getID()}:{k}")
+                    kinds.append(AreaKind.INTERSECTION)
+                    rings.append(piece)
     for name, ring in _joints(net, near):
         ids.append(name)
         kinds.append(AreaKind.INTERSECTION)
@@ -192,6 +202,60 @@ def _areas(net, near=None) -> Areas:
 JOINT_STEP = np.radians(5.0)  # [rad] arc sampling of a joint: the chord leaves at most w/2 (1 - cos 2.5 deg), 2 mm at 4.5 m
 JOINT_MIN_TURN = np.radians(0.05)  # [rad] below (and with the ends within 1 mm) two lanes' caps meet without a wedge
 
+
+SWEPT_SPACING = 0.5  # [m] between the rear-axle poses of a lane's swept path
+SWEPT_PIECE_TURN = np.radians(15.0)  # [rad] most heading change in one swept piece
+SWEPT_INSIDE_CUT = 0.1  # [m] most a piece's hull may reach past the swept path on the inside of its bend
+SWEPT_MIN_TURN = np.radians(2.0)  # [rad] a lane turning less gets no swept pieces (its own polygon holds the car)
+
+
+def _swept_pieces(centerline: np.ndarray, vehicle: VehicleParameters = PACIFICA) -> list[np.ndarray]:
+    """The road a ``vehicle`` covers when its rear axle follows ``centerline`` (world frame, m) with the path's heading:
+    convex hulls of its boxes along pieces of the lane, each turning at most SWEPT_PIECE_TURN and reaching at most
+    SWEPT_INSIDE_CUT past the swept path on the inside of its bend ([] for a lane turning less than SWEPT_MIN_TURN).
+
+    SUMO lays a vehicle along its lane as a chord between its bumpers, so its lane shapes and junctions are as wide as
+    a car's width about that chord. A car steered by its rear axle along the same line (NAVSIM's planners and tracker,
+    nuPlan's rear-axle reference) swings its front ``front**2 / (2 R)`` to the outside of a curve of radius R: 0.8 m on
+    a 10 m junction turn, a 0.5 m margin in a 3.2 m lane. Without these pieces PDM-Closed's own plans left the road in
+    turns on every real network; real kerbs are laid out for that swept path.
+    """
+    p = np.asarray(centerline, dtype=np.float64)
+    keep = np.ones(len(p), bool)
+    keep[1:] = np.any(np.diff(p, axis=0) != 0, axis=1)
+    p = p[keep]
+    if len(p) < 2:
+        return []
+    seg = np.diff(p, axis=0)
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))])
+    heading_of_seg = np.unwrap(np.arctan2(seg[:, 1], seg[:, 0]))
+    if np.ptp(heading_of_seg) < SWEPT_MIN_TURN:
+        return []
+    # poses every SWEPT_SPACING and at both sides of every vertex (each segment's own heading), so that consecutive
+    # boxes hold the car as it turns at a vertex
+    s = np.unique(np.concatenate([np.linspace(0.0, arc[-1], int(np.ceil(arc[-1] / SWEPT_SPACING)) + 1), arc]))
+    k = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(seg) - 1)
+    s, k = np.concatenate([s, arc[1:-1]]), np.concatenate([k, np.arange(len(seg) - 1)])  # each inner vertex twice
+    order = np.lexsort((k, s))
+    s, k = s[order], k[order]
+    xy = np.stack([np.interp(s, arc, p[:, 0]), np.interp(s, arc, p[:, 1])], axis=1)
+    heading = heading_of_seg[k]
+    c, sn = np.cos(heading)[:, None], np.sin(heading)[:, None]
+    along = np.array([vehicle.front, vehicle.front, -vehicle.rear, -vehicle.rear])
+    across = np.array([1.0, -1.0, -1.0, 1.0]) * vehicle.width / 2
+    corners = xy[:, None] + np.stack([c * along - sn * across, sn * along + c * across], axis=-1)  # (N, 4, 2)
+    pieces, first = [], 0
+    while first < len(s) - 1:
+        last = first + 1
+        while last < len(s) - 1:
+            turn = np.ptp(heading[first:last + 2])
+            if turn > SWEPT_PIECE_TURN or (s[last + 1] - s[first]) * turn / 4.0 > SWEPT_INSIDE_CUT:
+                break
+            last += 1
+        if np.ptp(heading[first:last + 1]) > 0.0:  # a straight piece adds nothing a lane wider than the car lacks
+            pieces.append(_convex_hull(corners[first:last + 1].reshape(-1, 2)))
+        first = last
+    return pieces
 
 def _joints(net, near=None) -> list[tuple[str, np.ndarray]]:
     """A polygon at each place where a drivable lane ends and the next one begins (lane to internal lane, internal lane

@@ -19,7 +19,7 @@ from simbench.sim.episode import run_episode
 from simbench.sim.episode_scoring import episode_metrics
 from simbench.sim.scenario import load_spec
 from simbench.sim.sumo_build import build
-from simbench.sim.sumo_map import _areas, _drivable, _joint_ring, load_net
+from simbench.sim.sumo_map import _areas, _drivable, _joint_ring, _swept_pieces, extract_map, load_net
 from simbench.states import PACIFICA
 from simbench.states import StateIndex as S
 
@@ -74,10 +74,38 @@ def uncovered(net, areas: Areas) -> np.ndarray:
     return points[~PolygonIndex.build(areas.polygons).contains_any(points)]
 
 
+def without(areas: Areas, prefix: str) -> Areas:
+    """The drivable area without the polygons whose ids start with ``prefix`` ("joint:", "swept:")."""
+    keep = np.array([k for k, name in enumerate(areas.ids) if not name.startswith(prefix)])
+    return Areas(tuple(areas.ids[k] for k in keep), areas.kind[keep], areas.polygons.take(keep))
+
+
 def without_joints(areas: Areas) -> Areas:
     """The drivable area as it was built before joints: edges, junction shapes and internal lanes."""
-    keep = np.array([k for k, name in enumerate(areas.ids) if not name.startswith("joint:")])
-    return Areas(tuple(areas.ids[k] for k in keep), areas.kind[keep], areas.polygons.take(keep))
+    return without(areas, "joint:")
+
+
+def rear_axle_boxes(line: np.ndarray, step: float = 0.05, vehicle=PACIFICA) -> np.ndarray:
+    """Corners ``(N, 4, 2)`` of ``vehicle`` with its rear axle every ``step`` m along ``line``, heading along the line
+    as resampled every 0.5 m (central differences; SUMO's centimetre zigzags at joints give no heading): how NAVSIM's
+    planners lay the ego on a path they resample."""
+    seg = np.diff(line, axis=0)
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))])
+    coarse = np.linspace(0.0, arc[-1], int(np.ceil(arc[-1] / 0.5)) + 1)
+    points = np.stack([np.interp(coarse, arc, line[:, 0]), np.interp(coarse, arc, line[:, 1])], axis=1)
+    tangent = np.gradient(points, axis=0)
+    s = np.arange(0.0, arc[-1], step)
+    xy = np.stack([np.interp(s, arc, line[:, 0]), np.interp(s, arc, line[:, 1])], axis=1)
+    h = np.interp(s, coarse, np.unwrap(np.arctan2(tangent[:, 1], tangent[:, 0])))[:, None]
+    along = np.array([vehicle.front, vehicle.front, -vehicle.rear, -vehicle.rear])
+    across = np.array([1.0, -1.0, -1.0, 1.0]) * vehicle.width / 2
+    return xy[:, None] + np.stack([np.cos(h) * along - np.sin(h) * across, np.sin(h) * along + np.cos(h) * across], -1)
+
+
+def off_road_depth(polygons: Ragged, points: np.ndarray) -> float:
+    """[m] how far the farthest of ``points`` off ``polygons`` lies from them (0: all on)."""
+    off = points[~PolygonIndex.build(polygons).contains_any(points)]
+    return max((polygons.distances(q, closed=True).min() for q in off), default=0.0)
 
 
 @pytest.fixture(scope="module")
@@ -110,6 +138,46 @@ def test_a_joint_closes_the_wedge_that_two_square_lane_ends_leave_on_the_outside
     assert PolygonIndex.build(Ragged.from_rows([joint])).contains_any(wedge)[0]
     assert np.all(np.hypot(joint[:, 0] - 10.0, joint[:, 1]) <= 1.6 + 1e-9)
     assert _joint_ring(a, 3.2, np.array([[10.0, 0.0], [20.0, 0.0]]), 3.2) is None  # straight on: nothing to close
+
+
+def test_a_curved_lane_s_swept_path_holds_a_car_steered_by_its_rear_axle_and_adds_nothing_inside_the_bend():
+    radius, width = 10.0, 3.2
+    theta = np.linspace(0.0, np.pi / 2, 16)  # a 90-degree left turn about (0, 10), as a junction's internal lane
+    line = np.concatenate([[[-8.0, 0.0]], np.stack([radius * np.sin(theta), radius - radius * np.cos(theta)], 1),
+                           [[radius, radius + 8.0]]])
+    pieces = _swept_pieces(line)
+    corners = rear_axle_boxes(line).reshape(-1, 2)
+    corners = corners[(corners[:, 0] > -8.0) & (corners[:, 1] < radius + 8.0)]  # not past the lane's ends (its neighbours')
+    assert off_road_depth(Ragged.from_rows([lane_polygon(line, width)]), corners) > 0.2  # its front swings out, 0.27 m
+    assert off_road_depth(Ragged.from_rows([lane_polygon(line, width)] + pieces), corners) < 0.02  # (1 cm bulges)
+    # inside the bend the pieces pave nothing past the lane's inner edge (the car's inner side lies 0.45 m inside it,
+    # and a hull cuts at most SWEPT_INSIDE_CUT past the boxes): every hull edge's points, about the turn's centre
+    centre = np.array([0.0, radius])
+    for ring in pieces:
+        t = np.linspace(0.0, 1.0, 50)[:, None, None]
+        points = (ring + t * (np.roll(ring, -1, axis=0) - ring)).reshape(-1, 2)
+        in_arc = (points[:, 0] > 0.0) & (points[:, 1] < radius)  # the quarter the arc turns through
+        assert np.all(np.hypot(*(points[in_arc] - centre).T) >= radius - width / 2)
+
+
+def test_straight_and_barely_turning_lanes_get_no_swept_pieces():
+    assert _swept_pieces(np.array([[0.0, 0.0], [50.0, 0.0], [100.0, 0.0]])) == []
+    assert _swept_pieces(np.array([[0.0, 0.0], [50.0, 0.0], [100.0, 50.0 * np.tan(np.radians(1.0))]])) == []
+    assert _swept_pieces(np.array([[0.0, 0.0], [0.0, 0.0]])) == []
+
+
+def test_a_car_steered_by_its_rear_axle_along_a_real_route_stays_on_the_road(tmp_path):
+    """real_ingolstadt-1004's route centreline (from 2 m to its last 5 m), a Pacifica's rear axle on it: on the drivable
+    area with the swept pieces (to 3 cm: a box between two of the pieces' poses bulges by about 1 cm), 0.5 m off it
+    without them, where the route turns."""
+    built = build(load_spec(REAL_INGOLSTADT, seed=1004), REAL_INGOLSTADT.parent, tmp_path)
+    geometry = extract_map(load_net(built.net_file), tuple(built.spec.ego.route), built.spec.ego.lane).geometry
+    line = np.asarray(geometry.centerline)
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(line, axis=0).T))])
+    s = np.arange(0.0, arc[-1], 0.05)
+    corners = rear_axle_boxes(line)[(s > 2.0) & (s < arc[-1] - PACIFICA.front - 1.0)].reshape(-1, 2)
+    assert off_road_depth(geometry.areas.polygons, corners) < 0.03
+    assert off_road_depth(without(geometry.areas, "swept:").polygons, corners) > 0.4
 
 
 @pytest.mark.parametrize("which", ["roundabout", "coarse_roundabout"])

@@ -228,18 +228,14 @@ def _swept_pieces(centerline: np.ndarray, vehicle: VehicleParameters = PACIFICA)
         return []
     seg = np.diff(p, axis=0)
     arc = np.concatenate([[0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))])
-    heading_of_seg = np.unwrap(np.arctan2(seg[:, 1], seg[:, 0]))
-    if np.ptp(heading_of_seg) < SWEPT_MIN_TURN:
-        return []
-    # poses every SWEPT_SPACING and at both sides of every vertex (each segment's own heading), so that consecutive
-    # boxes hold the car as it turns at a vertex
-    s = np.unique(np.concatenate([np.linspace(0.0, arc[-1], int(np.ceil(arc[-1] / SWEPT_SPACING)) + 1), arc]))
-    k = np.clip(np.searchsorted(arc, s, side="right") - 1, 0, len(seg) - 1)
-    s, k = np.concatenate([s, arc[1:-1]]), np.concatenate([k, np.arange(len(seg) - 1)])  # each inner vertex twice
-    order = np.lexsort((k, s))
-    s, k = s[order], k[order]
+    # poses every SWEPT_SPACING, heading along the resampled line (central differences): SUMO's shapes carry
+    # centimetre zigzags at some joints whose own segment headings would turn a box by 90 degrees
+    s = np.linspace(0.0, arc[-1], max(2, int(np.ceil(arc[-1] / SWEPT_SPACING)) + 1))
     xy = np.stack([np.interp(s, arc, p[:, 0]), np.interp(s, arc, p[:, 1])], axis=1)
-    heading = heading_of_seg[k]
+    tangent = np.gradient(xy, axis=0)
+    heading = np.unwrap(np.arctan2(tangent[:, 1], tangent[:, 0]))
+    if np.ptp(heading) < SWEPT_MIN_TURN:
+        return []
     c, sn = np.cos(heading)[:, None], np.sin(heading)[:, None]
     along = np.array([vehicle.front, vehicle.front, -vehicle.rear, -vehicle.rear])
     across = np.array([1.0, -1.0, -1.0, 1.0]) * vehicle.width / 2
@@ -252,7 +248,7 @@ def _swept_pieces(centerline: np.ndarray, vehicle: VehicleParameters = PACIFICA)
             if turn > SWEPT_PIECE_TURN or (s[last + 1] - s[first]) * turn / 4.0 > SWEPT_INSIDE_CUT:
                 break
             last += 1
-        if np.ptp(heading[first:last + 1]) > 0.0:  # a straight piece adds nothing a lane wider than the car lacks
+        if np.ptp(heading[first:last + 1]) > SWEPT_MIN_TURN / 10:  # a straight piece adds nothing to a lane wider than the car
             pieces.append(_convex_hull(corners[first:last + 1].reshape(-1, 2)))
         first = last
     return pieces

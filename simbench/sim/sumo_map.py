@@ -8,7 +8,11 @@
   ring edge meeting its junction lane, 5 degrees and more) the two caps open a wedge on the outside of the bend
   that no polygon covered: slivers up to ~0.3 m deep, where even SUMO's own driver left the drivable area. Each
   joint is closed by the hull of the two lanes' half-width discs about it (``_joints``), so every point within
-  half a lane width of a centreline is drivable (tests/test_drivable_area.py);
+  half a lane width of a centreline is drivable (tests/test_drivable_area.py). Every lane that turns (2 degrees and
+  more) also gets the swept path of a Pacifica whose rear axle follows its centreline (``_swept_pieces``): SUMO lays
+  a vehicle along its lane as a chord between its bumpers, so its lanes and junctions are a car's width about that
+  chord, and a rear-axle-steered car (NAVSIM's planners, tracker and ego reference) swings its front out of them in
+  every turn; real kerbs are laid out for that path. Pieces on edges are roadblocks, on internal lanes intersections;
 - route: the ego's lane chain along its route edges through the connecting internal lanes; the
   reference centreline (EP, LK) is that chain's centre polyline.
 """
@@ -217,8 +221,8 @@ def _swept_pieces(centerline: np.ndarray, vehicle: VehicleParameters = PACIFICA)
     SUMO lays a vehicle along its lane as a chord between its bumpers, so its lane shapes and junctions are as wide as
     a car's width about that chord. A car steered by its rear axle along the same line (NAVSIM's planners and tracker,
     nuPlan's rear-axle reference) swings its front ``front**2 / (2 R)`` to the outside of a curve of radius R: 0.8 m on
-    a 10 m junction turn, a 0.5 m margin in a 3.2 m lane. Without these pieces PDM-Closed's own plans left the road in
-    turns on every real network; real kerbs are laid out for that swept path.
+    a 10 m junction turn, against a 0.45 m margin in a 3.2 m lane. Real kerbs are laid out for that swept path. Without
+    these pieces PDM-Closed's open-loop DAC on the real networks' bends was 0.92-0.97 (docs/metrics.md, item 10).
     """
     p = np.asarray(centerline, dtype=np.float64)
     keep = np.ones(len(p), bool)

@@ -252,10 +252,11 @@ def _swept_pieces(centerline: np.ndarray, vehicle: VehicleParameters = PACIFICA)
             if turn > SWEPT_PIECE_TURN or (s[last + 1] - s[first]) * turn / 4.0 > SWEPT_INSIDE_CUT:
                 break
             last += 1
-        if np.ptp(heading[first:last + 1]) > SWEPT_MIN_TURN / 10:  # a straight piece adds nothing to a lane wider than the car
+        if np.ptp(heading[first:last + 1]) > SWEPT_MIN_TURN / 10:  # a straight piece adds nothing to a lane wider than a car
             pieces.append(_convex_hull(corners[first:last + 1].reshape(-1, 2)))
         first = last
     return pieces
+
 
 def _joints(net, near=None) -> list[tuple[str, np.ndarray]]:
     """A polygon at each place where a drivable lane ends and the next one begins (lane to internal lane, internal lane

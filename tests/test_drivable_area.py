@@ -13,7 +13,7 @@ from simbench.metrics.comfort import V2_2_WINDOWS, comfort_checks
 from simbench.policy import make_policy
 from simbench.scene.builder import lane_polygon
 from simbench.scene.polygon_index import PolygonIndex
-from simbench.scene.record import Areas, Ragged
+from simbench.scene.record import AreaKind, Areas, Ragged
 from simbench.sim import sumo_build
 from simbench.sim.episode import run_episode
 from simbench.sim.episode_scoring import episode_metrics
@@ -140,30 +140,55 @@ def test_a_joint_closes_the_wedge_that_two_square_lane_ends_leave_on_the_outside
     assert _joint_ring(a, 3.2, np.array([[10.0, 0.0], [20.0, 0.0]]), 3.2) is None  # straight on: nothing to close
 
 
-def test_a_curved_lane_s_swept_path_holds_a_car_steered_by_its_rear_axle_and_adds_nothing_inside_the_bend():
-    radius, width = 10.0, 3.2
-    theta = np.linspace(0.0, np.pi / 2, 16)  # a 90-degree left turn about (0, 10), as a junction's internal lane
-    line = np.concatenate([[[-8.0, 0.0]], np.stack([radius * np.sin(theta), radius - radius * np.cos(theta)], 1),
-                           [[radius, radius + 8.0]]])
+def left_turn_lane(radius: float, lead: float = 8.0) -> tuple[np.ndarray, np.ndarray]:
+    """A lane's centreline ``(P, 2)`` (a straight ``lead``, a 90-degree left turn about (0, radius), a straight ``lead``)
+    and a Pacifica's corners ``(N * 4, 2)`` with its rear axle every 5 cm along it at the exact tangent heading, those
+    past the lane's ends left out (its neighbours hold them)."""
+    theta = np.linspace(0.0, np.pi / 2, 40)
+    line = np.concatenate([[[-lead, 0.0]], np.stack([radius * np.sin(theta), radius - radius * np.cos(theta)], 1),
+                           [[radius, radius + lead]]])
+    s = np.arange(-lead, np.pi / 2 * radius + lead, 0.05)
+    phi = np.clip(s / radius, 0.0, np.pi / 2)
+    x = np.where(s < 0, s, radius * np.sin(phi))
+    y = np.where(s > np.pi / 2 * radius, radius + s - np.pi / 2 * radius, radius - radius * np.cos(phi))
+    along = np.array([PACIFICA.front, PACIFICA.front, -PACIFICA.rear, -PACIFICA.rear])
+    across = np.array([1.0, -1.0, -1.0, 1.0]) * PACIFICA.width / 2
+    c, sn = np.cos(phi)[:, None], np.sin(phi)[:, None]
+    corners = np.stack([x[:, None] + c * along - sn * across, y[:, None] + sn * along + c * across], -1).reshape(-1, 2)
+    return line, corners[(corners[:, 0] > -lead) & (corners[:, 1] < radius + lead)]
+
+
+@pytest.mark.parametrize("radius, width", [(10.0, 3.2), (5.0, 3.2), (10.0, 2.6), (5.0, 2.6)])
+def test_a_curved_lane_s_swept_path_holds_a_car_steered_by_its_rear_axle_and_paves_only_outside_the_bend(radius, width):
+    line, corners = left_turn_lane(radius)
+    lane = lane_polygon(line, width)
     pieces = _swept_pieces(line)
-    corners = rear_axle_boxes(line).reshape(-1, 2)
-    corners = corners[(corners[:, 0] > -8.0) & (corners[:, 1] < radius + 8.0)]  # not past the lane's ends (its neighbours')
-    assert off_road_depth(Ragged.from_rows([lane_polygon(line, width)]), corners) > 0.2  # its front swings out, 0.27 m
-    assert off_road_depth(Ragged.from_rows([lane_polygon(line, width)] + pieces), corners) < 0.02  # (1 cm bulges)
-    # inside the bend the pieces pave nothing past the lane's inner edge (the car's inner side lies 0.45 m inside it,
-    # and a hull cuts at most SWEPT_INSIDE_CUT past the boxes): every hull edge's points, about the turn's centre
-    centre = np.array([0.0, radius])
-    for ring in pieces:
-        t = np.linspace(0.0, 1.0, 50)[:, None, None]
-        points = (ring + t * (np.roll(ring, -1, axis=0) - ring)).reshape(-1, 2)
-        in_arc = (points[:, 0] > 0.0) & (points[:, 1] < radius)  # the quarter the arc turns through
-        assert np.all(np.hypot(*(points[in_arc] - centre).T) >= radius - width / 2)
+    assert off_road_depth(Ragged.from_rows([lane]), corners) > 0.2  # its front swings out of the lane
+    assert off_road_depth(Ragged.from_rows([lane] + pieces), corners) < 0.02  # (1 cm between two of the pieces' poses)
+    # what the pieces add beyond the lane lies outside the bend (away from the turn's centre), or within 5 cm of the
+    # lane inside it (2.6 m at 5 m: 0.15 m to spare a side, and the boxes at the steps' headings turn 1-2 degrees
+    # further): no kerb inside the turn is paved
+    t = np.linspace(0.0, 1.0, 50)[:, None, None]
+    points = np.concatenate([(ring + t * (np.roll(ring, -1, axis=0) - ring)).reshape(-1, 2) for ring in pieces])
+    points = points[(points[:, 0] > -8.0) & (points[:, 1] < radius + 8.0)]
+    beyond = points[~PolygonIndex.build(Ragged.from_rows([lane])).contains_any(points)]
+    inside = beyond[np.hypot(beyond[:, 0], beyond[:, 1] - radius) <= radius]
+    assert len(beyond) > len(inside)
+    assert off_road_depth(Ragged.from_rows([lane]), inside) < 0.05
 
 
-def test_straight_and_barely_turning_lanes_get_no_swept_pieces():
+def test_straight_barely_turning_and_reversing_lanes_get_no_swept_pieces():
     assert _swept_pieces(np.array([[0.0, 0.0], [50.0, 0.0], [100.0, 0.0]])) == []
     assert _swept_pieces(np.array([[0.0, 0.0], [50.0, 0.0], [100.0, 50.0 * np.tan(np.radians(1.0))]])) == []
     assert _swept_pieces(np.array([[0.0, 0.0], [0.0, 0.0]])) == []
+    assert _swept_pieces(np.array([[0.0, 0.0], [10.0, 0.0], [5.0, 0.0]])) == []  # doubles back: nothing behind the car
+
+
+def test_swept_pieces_are_roadblocks_of_the_curved_lanes(roundabout):
+    areas = _areas(load_net(roundabout.net_file))
+    swept = [k for k, name in enumerate(areas.ids) if name.startswith("swept:")]
+    assert swept  # the ring's curved edges and the junction lanes' turns
+    assert np.all(areas.kind[swept] == AreaKind.ROADBLOCK)  # never intersections: DDC's and LK's skips stay put
 
 
 def test_a_car_steered_by_its_rear_axle_along_a_real_route_stays_on_the_road(tmp_path):

@@ -12,7 +12,7 @@
   more) also gets the swept path of a Pacifica whose rear axle follows its centreline (``_swept_pieces``): SUMO lays
   a vehicle along its lane as a chord between its bumpers, so its lanes and junctions are a car's width about that
   chord, and a rear-axle-steered car (NAVSIM's planners, tracker and ego reference) swings its front out of them in
-  every turn; real kerbs are laid out for that path. Pieces on edges are roadblocks, on internal lanes intersections;
+  every turn; real kerbs are laid out for that path. The pieces are roadblocks (DAC reads only the union);
 - route: the ego's lane chain along its route edges through the connecting internal lanes; the
   reference centreline (EP, LK) is that chain's centre polyline.
 """
@@ -171,11 +171,6 @@ def _areas(net, near=None) -> Areas:
         ids.append(edge.getID())
         kinds.append(AreaKind.ROADBLOCK)
         rings.append(ring)
-        for lane in drivable:
-            for k, piece in enumerate(_swept_pieces(np.asarray(lane.getShape(), dtype=np.float64)[:, :2])):
-                ids.append(f"swept:{lane.getID()}:{k}")
-                kinds.append(AreaKind.ROADBLOCK)
-                rings.append(piece)
     for node in net.getNodes():
         shape = np.asarray(node.getShape(), dtype=np.float64)
         if node.getType() == "dead_end" or len(shape) < 3 or not near(shape):
@@ -192,14 +187,17 @@ def _areas(net, near=None) -> Areas:
                 ids.append(f"internal:{lane.getID()}")
                 kinds.append(AreaKind.INTERSECTION)
                 rings.append(lane_polygon(np.asarray(lane.getShape(), dtype=np.float64)[:, :2], lane.getWidth()))
-                for k, piece in enumerate(_swept_pieces(np.asarray(lane.getShape(), dtype=np.float64)[:, :2])):
-                    ids.append(f"swept:{lane.getID()}:{k}")
-                    kinds.append(AreaKind.INTERSECTION)
-                    rings.append(piece)
     for name, ring in _joints(net, near):
         ids.append(name)
         kinds.append(AreaKind.INTERSECTION)
         rings.append(ring)
+    for edge in net.getEdges(withInternal=True):
+        for lane in edge.getLanes():
+            if _drivable(lane) and len(lane.getShape()) >= 2 and near(lane.getShape()):
+                for name, ring in _swept_areas(lane):
+                    ids.append(name)
+                    kinds.append(AreaKind.ROADBLOCK)
+                    rings.append(ring)
     return Areas(tuple(ids), np.array(kinds, dtype=np.int8), Ragged.from_rows(rings))
 
 
@@ -208,54 +206,105 @@ JOINT_MIN_TURN = np.radians(0.05)  # [rad] below (and with the ends within 1 mm)
 
 
 SWEPT_SPACING = 0.5  # [m] between the rear-axle poses of a lane's swept path
-SWEPT_PIECE_TURN = np.radians(15.0)  # [rad] most heading change in one swept piece
-SWEPT_INSIDE_CUT = 0.1  # [m] most a piece's hull may reach past the swept path on the inside of its bend
+SWEPT_PIECE_TURN = np.radians(15.0)  # [rad] most heading change in one swept piece (a single step may turn more)
+SWEPT_INSIDE_CUT = 0.1  # [m] most a piece's hull may reach past the car's inner side inside its bend
 SWEPT_MIN_TURN = np.radians(2.0)  # [rad] a lane turning less gets no swept pieces (its own polygon holds the car)
+SWEPT_STRAIGHT = SWEPT_MIN_TURN / 10  # [rad] a piece turning less is straight: a lane wider than a car holds it
+SWEPT_REVERSAL = np.pi / 2  # [rad] a step turning more reverses the shape: no piece spans it
 
 
-def _swept_pieces(centerline: np.ndarray, vehicle: VehicleParameters = PACIFICA) -> list[np.ndarray]:
-    """The road a ``vehicle`` covers when its rear axle follows ``centerline`` (world frame, m) with the path's heading:
-    convex hulls of its boxes along pieces of the lane, each turning at most SWEPT_PIECE_TURN and reaching at most
-    SWEPT_INSIDE_CUT past the swept path on the inside of its bend ([] for a lane turning less than SWEPT_MIN_TURN).
-
-    SUMO lays a vehicle along its lane as a chord between its bumpers, so its lane shapes and junctions are as wide as
-    a car's width about that chord. A car steered by its rear axle along the same line (NAVSIM's planners and tracker,
-    nuPlan's rear-axle reference) swings its front ``front**2 / (2 R)`` to the outside of a curve of radius R: 0.8 m on
-    a 10 m junction turn, against a 0.45 m margin in a 3.2 m lane. Real kerbs are laid out for that swept path. Without
-    these pieces PDM-Closed's open-loop DAC on the real networks' bends was 0.92-0.97 (docs/metrics.md, item 10).
-    """
+def _rear_axle_poses(centerline: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Arc lengths ``(N,)`` [m], rear-axle points ``(N, 2)`` and headings ``(N,)`` [rad, unwrapped] every SWEPT_SPACING
+    along ``centerline`` (world frame), heading along the resampled line (central differences: SUMO's shapes carry
+    centimetre zigzags at some joints whose own segment headings would turn a box by 90 degrees); None without length."""
     p = np.asarray(centerline, dtype=np.float64)
     keep = np.ones(len(p), bool)
     keep[1:] = np.any(np.diff(p, axis=0) != 0, axis=1)
     p = p[keep]
     if len(p) < 2:
-        return []
+        return None
     seg = np.diff(p, axis=0)
     arc = np.concatenate([[0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))])
-    # poses every SWEPT_SPACING, heading along the resampled line (central differences): SUMO's shapes carry
-    # centimetre zigzags at some joints whose own segment headings would turn a box by 90 degrees
     s = np.linspace(0.0, arc[-1], max(2, int(np.ceil(arc[-1] / SWEPT_SPACING)) + 1))
     xy = np.stack([np.interp(s, arc, p[:, 0]), np.interp(s, arc, p[:, 1])], axis=1)
     tangent = np.gradient(xy, axis=0)
-    heading = np.unwrap(np.arctan2(tangent[:, 1], tangent[:, 0]))
-    if np.ptp(heading) < SWEPT_MIN_TURN:
+    return s, xy, np.unwrap(np.arctan2(tangent[:, 1], tangent[:, 0]))
+
+
+def _inside_excess(xy: np.ndarray, heading: np.ndarray, corners: np.ndarray, vehicle: VehicleParameters) -> float:
+    """[m] how far a hull of the boxes ``corners`` ``(K, 4, 2)`` at the poses ``xy``, ``heading`` ``(K, ...)`` reaches
+    inside the bend past the car's inner side at its rear axle, the innermost point of each box on a path: the
+    distance of those points outside the chord from the first box's inner rear corner to the last one's inner front
+    corner, which the hull's inner boundary follows."""
+    side = 1.0 if heading[-1] >= heading[0] else -1.0  # +1: a left bend, the inside to the left
+    inner = xy + side * np.stack([-np.sin(heading), np.cos(heading)], axis=1) * vehicle.width / 2
+    a, b = corners[0, 1 if side > 0 else 2], corners[-1, 0 if side > 0 else 3]  # (FL, RL, RR, FR)
+    chord = b - a
+    length = np.hypot(*chord)
+    if length == 0.0:
+        return 0.0
+    outward = -side * (chord[0] * (inner[:, 1] - a[1]) - chord[1] * (inner[:, 0] - a[0])) / length
+    return float(max(outward.max(), 0.0))
+
+
+def _swept_pieces(centerline: np.ndarray, vehicle: VehicleParameters = PACIFICA) -> list[np.ndarray]:
+    """The road a ``vehicle`` covers when its rear axle follows ``centerline`` (world frame, m) with the path's heading:
+    anticlockwise rings ``(K, 2)``, the convex hulls of its boxes along pieces of the lane, each turning at most
+    SWEPT_PIECE_TURN and reaching at most SWEPT_INSIDE_CUT past the car's inner side inside its bend ([] for a lane
+    turning less than SWEPT_MIN_TURN; straight pieces are left to the lane's polygon, which assumes a lane wider than
+    the car).
+
+    SUMO lays a vehicle along its lane as a chord between its bumpers, so its lane shapes and junctions are as wide as
+    a car's width about that chord. A car steered by its rear axle along the same line (NAVSIM's planners and tracker,
+    nuPlan's rear-axle reference) swings its outer front corner ``front**2 / (2 (R + width / 2))`` past its own half
+    width on a curve of radius R: 0.7 m on a 10 m junction turn, where a 3.2 m lane leaves 0.45 m. Real kerbs are laid
+    out for that swept path. Without these pieces PDM-Closed's open-loop DAC on the real networks' bends was 0.92-0.97
+    (docs/metrics.md, item 10).
+    """
+    poses = _rear_axle_poses(centerline)
+    if poses is None or np.ptp(poses[2]) < SWEPT_MIN_TURN:
         return []
-    c, sn = np.cos(heading)[:, None], np.sin(heading)[:, None]
-    along = np.array([vehicle.front, vehicle.front, -vehicle.rear, -vehicle.rear])
-    across = np.array([1.0, -1.0, -1.0, 1.0]) * vehicle.width / 2
-    corners = xy[:, None] + np.stack([c * along - sn * across, sn * along + c * across], axis=-1)  # (N, 4, 2)
+    s, xy, heading = poses
+    corners = _box_corners(xy, heading, vehicle)  # (N, 4, 2)
+    # each pose's box also at the headings of the steps before and after it: a car on the line itself turns
+    # between them, and the central difference alone lags it by up to a degree where the curvature jumps (5 cm at
+    # the front corners)
+    step = np.arctan2(*np.diff(xy, axis=0).T[::-1])
+    step = heading[:-1] + (step - heading[:-1] + np.pi) % (2 * np.pi) - np.pi
+    before = _box_corners(xy, np.concatenate([heading[:1], step]), vehicle)
+    after = _box_corners(xy, np.concatenate([step, heading[-1:]]), vehicle)
     pieces, first = [], 0
     while first < len(s) - 1:
+        if abs(heading[first + 1] - heading[first]) > SWEPT_REVERSAL:
+            first += 1
+            continue
         last = first + 1
-        while last < len(s) - 1:
-            turn = np.ptp(heading[first:last + 2])
-            if turn > SWEPT_PIECE_TURN or (s[last + 1] - s[first]) * turn / 4.0 > SWEPT_INSIDE_CUT:
+        while last < len(s) - 1 and abs(heading[last + 1] - heading[last]) <= SWEPT_REVERSAL:
+            grown = slice(first, last + 2)
+            if (np.ptp(heading[grown]) > SWEPT_PIECE_TURN
+                    or _inside_excess(xy[grown], heading[grown], corners[grown], vehicle) > SWEPT_INSIDE_CUT):
                 break
             last += 1
-        if np.ptp(heading[first:last + 1]) > SWEPT_MIN_TURN / 10:  # a straight piece adds nothing to a lane wider than a car
-            pieces.append(_convex_hull(corners[first:last + 1].reshape(-1, 2)))
+        if np.ptp(heading[first:last + 1]) > SWEPT_STRAIGHT:
+            span = slice(first, last + 1)
+            pieces.append(_convex_hull(np.concatenate([corners[span], before[span], after[span]]).reshape(-1, 2)))
         first = last
     return pieces
+
+
+def _box_corners(xy: np.ndarray, heading: np.ndarray, vehicle: VehicleParameters) -> np.ndarray:
+    """Corners ``(N, 4, 2)`` (FL, RL, RR, FR, anticlockwise) of ``vehicle`` with its rear axle at ``xy`` ``(N, 2)``."""
+    c, sn = np.cos(heading)[:, None], np.sin(heading)[:, None]
+    along = np.array([vehicle.front, -vehicle.rear, -vehicle.rear, vehicle.front])
+    across = np.array([1.0, 1.0, -1.0, -1.0]) * vehicle.width / 2
+    return xy[:, None] + np.stack([c * along - sn * across, sn * along + c * across], axis=-1)
+
+def _swept_areas(lane) -> list[tuple[str, np.ndarray]]:
+    """The ids and rings of ``lane``'s swept pieces (:func:`_swept_pieces`), all roadblocks: DAC reads only the
+    drivable area's union, and as intersections they would stretch v2.2's DDC and LK skips and NC's blame zone past
+    the junction by the car's length."""
+    shape = np.asarray(lane.getShape(), dtype=np.float64)[:, :2]
+    return [(f"swept:{lane.getID()}:{k}", ring) for k, ring in enumerate(_swept_pieces(shape))]
 
 
 def _joints(net, near=None) -> list[tuple[str, np.ndarray]]:

@@ -300,11 +300,16 @@ def _box_corners(xy: np.ndarray, heading: np.ndarray, vehicle: VehicleParameters
     return xy[:, None] + np.stack([c * along - sn * across, sn * along + c * across], axis=-1)
 
 def _swept_areas(lane) -> list[tuple[str, np.ndarray]]:
-    """The ids and rings of ``lane``'s swept pieces (:func:`_swept_pieces`), all roadblocks: DAC reads only the
-    drivable area's union, and as intersections they would stretch v2.2's DDC and LK skips and NC's blame zone past
-    the junction by the car's length."""
+    """The ids and rings of ``lane``'s swept pieces (:func:`_swept_pieces`) that reach out of its own polygon (the
+    others add nothing: on a gentle bend of a lane wider than the car the box stays in it, and keeping them tripled a
+    real-network scene's areas). They are roadblocks: DAC reads only the drivable area's union, and as intersections
+    they would stretch v2.2's DDC and LK skips and NC's blame zone past the junction by the car's length."""
     shape = np.asarray(lane.getShape(), dtype=np.float64)[:, :2]
-    return [(f"swept:{lane.getID()}:{k}", ring) for k, ring in enumerate(_swept_pieces(shape))]
+    pieces = _swept_pieces(shape)
+    if not pieces:
+        return []
+    own = PolygonIndex.build(Ragged.from_rows([lane_polygon(shape, lane.getWidth())]))
+    return [(f"swept:{lane.getID()}:{k}", ring) for k, ring in enumerate(pieces) if not own.contains_any(ring).all()]
 
 
 def _joints(net, near=None) -> list[tuple[str, np.ndarray]]:

@@ -328,6 +328,15 @@ def _project(points, line, cum, origin, cell, nx, ny, cell_start, cell_segments)
     return arc, dist
 
 
+def distinct_points(points: np.ndarray) -> np.ndarray:
+    """``points`` ``(P, 2)`` as float64 without the repeats of the point before (a zero-length segment has no
+    direction)."""
+    p = np.asarray(points, dtype=np.float64)
+    keep = np.ones(len(p), bool)
+    keep[1:] = np.any(np.diff(p, axis=0) != 0, axis=1)
+    return p[keep]
+
+
 def polyline_poses(line: np.ndarray, arc: np.ndarray) -> np.ndarray:
     """Poses ``(..., 3)`` at arc lengths ``arc`` [m] along polyline ``line`` ``(P, 2)`` (clipped to its length);
     the heading is that of the segment the pose lies on, unwrapped along the line."""

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from simbench.geometry import box_corners, polyline_poses
 from simbench.metrics.comfort import V2_2_WINDOWS, comfort_checks
 from simbench.policy import make_policy
 from simbench.scene.builder import lane_polygon
@@ -20,7 +21,7 @@ from simbench.sim.episode_scoring import episode_metrics
 from simbench.sim.scenario import load_spec
 from simbench.sim.sumo_build import build
 from simbench.sim.sumo_map import _areas, _drivable, _joint_ring, _swept_pieces, extract_map, load_net
-from simbench.states import PACIFICA
+from simbench.states import PACIFICA, rear_axle_to_center
 from simbench.states import StateIndex as S
 
 ROUNDABOUT = Path(__file__).parents[1] / "scenarios" / "families" / "roundabout.yaml"
@@ -92,14 +93,16 @@ def rear_axle_boxes(line: np.ndarray, step: float = 0.05, vehicle=PACIFICA) -> n
     seg = np.diff(line, axis=0)
     arc = np.concatenate([[0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))])
     coarse = np.linspace(0.0, arc[-1], int(np.ceil(arc[-1] / 0.5)) + 1)
-    points = np.stack([np.interp(coarse, arc, line[:, 0]), np.interp(coarse, arc, line[:, 1])], axis=1)
-    tangent = np.gradient(points, axis=0)
+    tangent = np.gradient(polyline_poses(line, coarse)[:, :2], axis=0)
     s = np.arange(0.0, arc[-1], step)
-    xy = np.stack([np.interp(s, arc, line[:, 0]), np.interp(s, arc, line[:, 1])], axis=1)
-    h = np.interp(s, coarse, np.unwrap(np.arctan2(tangent[:, 1], tangent[:, 0])))[:, None]
-    along = np.array([vehicle.front, vehicle.front, -vehicle.rear, -vehicle.rear])
-    across = np.array([1.0, -1.0, -1.0, 1.0]) * vehicle.width / 2
-    return xy[:, None] + np.stack([np.cos(h) * along - np.sin(h) * across, np.sin(h) * along + np.cos(h) * across], -1)
+    heading = np.interp(s, coarse, np.unwrap(np.arctan2(tangent[:, 1], tangent[:, 0])))
+    return boxes_at(polyline_poses(line, s)[:, :2], heading, vehicle)
+
+
+def boxes_at(xy: np.ndarray, heading: np.ndarray, vehicle=PACIFICA) -> np.ndarray:
+    """Corners ``(N, 4, 2)`` of ``vehicle`` with its rear axle at ``xy`` ``(N, 2)``, heading ``heading`` ``(N,)``."""
+    center = rear_axle_to_center(np.column_stack([xy, heading]), vehicle)
+    return box_corners(center[:, :2], heading, vehicle.length, vehicle.width)
 
 
 def off_road_depth(polygons: Ragged, points: np.ndarray) -> float:
@@ -151,10 +154,7 @@ def left_turn_lane(radius: float, lead: float = 8.0) -> tuple[np.ndarray, np.nda
     phi = np.clip(s / radius, 0.0, np.pi / 2)
     x = np.where(s < 0, s, radius * np.sin(phi))
     y = np.where(s > np.pi / 2 * radius, radius + s - np.pi / 2 * radius, radius - radius * np.cos(phi))
-    along = np.array([PACIFICA.front, PACIFICA.front, -PACIFICA.rear, -PACIFICA.rear])
-    across = np.array([1.0, -1.0, -1.0, 1.0]) * PACIFICA.width / 2
-    c, sn = np.cos(phi)[:, None], np.sin(phi)[:, None]
-    corners = np.stack([x[:, None] + c * along - sn * across, y[:, None] + sn * along + c * across], -1).reshape(-1, 2)
+    corners = boxes_at(np.column_stack([x, y]), phi).reshape(-1, 2)
     return line, corners[(corners[:, 0] > -lead) & (corners[:, 1] < radius + lead)]
 
 

@@ -199,7 +199,7 @@ class EulerSampler:
                          quantile)
 
     def _run(self, posterior, batch, length, steps, generators, temperature, x_init, decode, window, table, keep,
-             quantile=0.3):
+             quantile):
         _check_request(batch, length, steps, generators, temperature, decode, window, quantile)
         device = self.path.embedding.weight.device
         x_t = self._initial(x_init, batch, length, generators, device)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from simbench.geometry import distinct_points
 from simbench.scene.record import (
     NUM_AGENT_FRAMES,
     AgentTracks,
@@ -37,10 +38,7 @@ def lane_polygon(centerline: np.ndarray, width: float) -> np.ndarray:
     P counts the centreline's points once repeated consecutive points are dropped (a zero-length segment has
     no direction); a lane without length, such as SUMO's zero-length junction lanes, is its one point twice.
     """
-    p = np.asarray(centerline, dtype=np.float64)
-    keep = np.ones(len(p), bool)
-    keep[1:] = np.any(np.diff(p, axis=0) != 0, axis=1)
-    p = p[keep]
+    p = distinct_points(centerline)
     if len(p) < 2:
         return np.concatenate([p, p])
     tangent = np.gradient(p, axis=0)

@@ -27,11 +27,12 @@ import numpy as np
 import sumolib
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
+from simbench.geometry import box_corners, distinct_points, polyline_poses, unwrap_angles, wrap_angle
 from simbench.scene.builder import lane_polygon
 from simbench.scene.polygon_index import PolygonIndex
 from simbench.scene.record import AreaKind, Areas, Lanes, MapGeometry, Ragged
 from simbench.sim.route_draw import lanes_through
-from simbench.states import PACIFICA, VehicleParameters
+from simbench.states import PACIFICA, VehicleParameters, rear_axle_to_center
 
 
 @dataclass(frozen=True, slots=True)
@@ -217,18 +218,14 @@ def _rear_axle_poses(centerline: np.ndarray) -> tuple[np.ndarray, np.ndarray, np
     """Arc lengths ``(N,)`` [m], rear-axle points ``(N, 2)`` and headings ``(N,)`` [rad, unwrapped] every SWEPT_SPACING
     along ``centerline`` (world frame), heading along the resampled line (central differences: SUMO's shapes carry
     centimetre zigzags at some joints whose own segment headings would turn a box by 90 degrees); None without length."""
-    p = np.asarray(centerline, dtype=np.float64)
-    keep = np.ones(len(p), bool)
-    keep[1:] = np.any(np.diff(p, axis=0) != 0, axis=1)
-    p = p[keep]
+    p = distinct_points(centerline)
     if len(p) < 2:
         return None
-    seg = np.diff(p, axis=0)
-    arc = np.concatenate([[0.0], np.cumsum(np.hypot(seg[:, 0], seg[:, 1]))])
-    s = np.linspace(0.0, arc[-1], max(2, int(np.ceil(arc[-1] / SWEPT_SPACING)) + 1))
-    xy = np.stack([np.interp(s, arc, p[:, 0]), np.interp(s, arc, p[:, 1])], axis=1)
+    length = float(np.sum(np.hypot(*np.diff(p, axis=0).T)))
+    s = np.linspace(0.0, length, max(2, int(np.ceil(length / SWEPT_SPACING)) + 1))
+    xy = polyline_poses(p, s)[:, :2]
     tangent = np.gradient(xy, axis=0)
-    return s, xy, np.unwrap(np.arctan2(tangent[:, 1], tangent[:, 0]))
+    return s, xy, unwrap_angles(np.arctan2(tangent[:, 1], tangent[:, 0]))
 
 
 def _inside_excess(xy: np.ndarray, heading: np.ndarray, corners: np.ndarray, vehicle: VehicleParameters) -> float:
@@ -265,14 +262,14 @@ def _swept_pieces(centerline: np.ndarray, vehicle: VehicleParameters = PACIFICA)
     if poses is None or np.ptp(poses[2]) < SWEPT_MIN_TURN:
         return []
     s, xy, heading = poses
-    corners = _box_corners(xy, heading, vehicle)  # (N, 4, 2)
+    corners = _rear_axle_boxes(xy, heading, vehicle)  # (N, 4, 2)
     # each pose's box also at the headings of the steps before and after it: a car on the line itself turns
     # between them, and the central difference alone lags it by up to a degree where the curvature jumps (5 cm at
     # the front corners)
-    step = np.arctan2(*np.diff(xy, axis=0).T[::-1])
-    step = heading[:-1] + (step - heading[:-1] + np.pi) % (2 * np.pi) - np.pi
-    before = _box_corners(xy, np.concatenate([heading[:1], step]), vehicle)
-    after = _box_corners(xy, np.concatenate([step, heading[-1:]]), vehicle)
+    step = np.diff(xy, axis=0)
+    step = heading[:-1] + wrap_angle(np.arctan2(step[:, 1], step[:, 0]) - heading[:-1])
+    before = _rear_axle_boxes(xy, np.concatenate([heading[:1], step]), vehicle)
+    after = _rear_axle_boxes(xy, np.concatenate([step, heading[-1:]]), vehicle)
     pieces, first = [], 0
     while first < len(s) - 1:
         if abs(heading[first + 1] - heading[first]) > SWEPT_REVERSAL:
@@ -292,17 +289,17 @@ def _swept_pieces(centerline: np.ndarray, vehicle: VehicleParameters = PACIFICA)
     return pieces
 
 
-def _box_corners(xy: np.ndarray, heading: np.ndarray, vehicle: VehicleParameters) -> np.ndarray:
-    """Corners ``(N, 4, 2)`` (FL, RL, RR, FR, anticlockwise) of ``vehicle`` with its rear axle at ``xy`` ``(N, 2)``."""
-    c, sn = np.cos(heading)[:, None], np.sin(heading)[:, None]
-    along = np.array([vehicle.front, -vehicle.rear, -vehicle.rear, vehicle.front])
-    across = np.array([1.0, 1.0, -1.0, -1.0]) * vehicle.width / 2
-    return xy[:, None] + np.stack([c * along - sn * across, sn * along + c * across], axis=-1)
+def _rear_axle_boxes(xy: np.ndarray, heading: np.ndarray, vehicle: VehicleParameters) -> np.ndarray:
+    """Corners ``(N, 4, 2)`` (FL, RL, RR, FR: :func:`~simbench.geometry.box_corners`) of ``vehicle`` with its rear axle
+    at ``xy`` ``(N, 2)``, heading ``heading`` ``(N,)``."""
+    center = rear_axle_to_center(np.column_stack([xy, heading]), vehicle)
+    return box_corners(center[:, :2], heading, vehicle.length, vehicle.width)
+
 
 def _swept_areas(lane) -> list[tuple[str, np.ndarray]]:
     """The ids and rings of ``lane``'s swept pieces (:func:`_swept_pieces`) that reach out of its own polygon (the
-    others add nothing: on a gentle bend of a lane wider than the car the box stays in it, and keeping them tripled a
-    real-network scene's areas). They are roadblocks: DAC reads only the drivable area's union, and as intersections
+    others add nothing: on a gentle bend of a lane wider than the car the box stays in it; 7 % of a real-network
+    scene's areas). They are roadblocks: DAC reads only the drivable area's union, and as intersections
     they would stretch v2.2's DDC and LK skips and NC's blame zone past the junction by the car's length."""
     shape = np.asarray(lane.getShape(), dtype=np.float64)[:, :2]
     pieces = _swept_pieces(shape)

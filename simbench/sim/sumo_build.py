@@ -29,7 +29,8 @@ from simbench.sim.route_draw import draw_route, lanes_through, route_rng
 from simbench.sim.scenario import DEFAULT_TYPES, EGO_ID, ScenarioSpec, VehicleType
 from simbench.states import PACIFICA, STEP
 
-BUILD_VERSION = 15  # bump when the generated files change (15: swept-path areas on curved lanes; 14: routes pass no node twice)
+BUILD_VERSION = 16  # bump when the generated files or the maps made from them change (16: gradual route lane changes;
+# 15: swept-path areas on curved lanes; 14: routes pass no node twice)
 TLS_PROGRAM = "simbench"  # programID of the spec's traffic-light programmes
 EGO_TYPE = "simbench_ego"
 EGO_ACCEL = 1.5  # [m/s^2] the ego type's IDM acceleration

@@ -31,7 +31,7 @@ from simbench.geometry import box_corners, distinct_points, polyline_poses, unwr
 from simbench.scene.builder import lane_polygon
 from simbench.scene.polygon_index import PolygonIndex
 from simbench.scene.record import AreaKind, Areas, Lanes, MapGeometry, Ragged
-from simbench.sim.route_draw import lanes_through
+from simbench.sim.route_lanes import plan_route_lanes, route_centerline
 from simbench.states import PACIFICA, VehicleParameters, rear_axle_to_center
 
 
@@ -56,16 +56,18 @@ def load_net(net_file: Path):
     return sumolib.net.readNet(str(net_file), withInternal=True, withPrograms=True)
 
 
-def scenario_map(net_file: Path, route_edges: tuple[str, ...], start_lane: int) -> SumoMap:
+def scenario_map(net_file: Path, route_edges: tuple[str, ...], start_lane: int, start_position: float = 0.0) -> SumoMap:
     """:func:`extract_map` of a built scenario's network, kept per process: the reference run and the policy's run of a
     scenario, and every episode a worker runs on it again, share one parse and one extraction (seconds on a city)."""
     stat = Path(net_file).stat()
-    return _scenario_map(str(net_file), stat.st_mtime_ns, stat.st_size, tuple(route_edges), start_lane)
+    return _scenario_map(str(net_file), stat.st_mtime_ns, stat.st_size, tuple(route_edges), start_lane,
+                         float(start_position))
 
 
 @functools.lru_cache(maxsize=4)
-def _scenario_map(net_file: str, mtime_ns: int, size: int, route_edges: tuple[str, ...], start_lane: int) -> SumoMap:
-    return extract_map(load_net(Path(net_file)), route_edges, start_lane)
+def _scenario_map(net_file: str, mtime_ns: int, size: int, route_edges: tuple[str, ...], start_lane: int,
+                  start_position: float) -> SumoMap:
+    return extract_map(load_net(Path(net_file)), route_edges, start_lane, start_position)
 
 
 def _near_route(net, route_edges: tuple[str, ...], radius: float):
@@ -81,9 +83,11 @@ def _near_route(net, route_edges: tuple[str, ...], radius: float):
     return near
 
 
-def extract_map(net, route_edges: tuple[str, ...], start_lane: int, radius: float = MAP_RADIUS) -> SumoMap:
+def extract_map(net, route_edges: tuple[str, ...], start_lane: int, start_position: float = 0.0,
+                radius: float = MAP_RADIUS) -> SumoMap:
     """Lanes, areas, route and centreline of ``net`` within ``radius`` of ``route_edges``, for an ego driving them from
-    lane ``start_lane``. Lane shapes are kept whole (a lane with a point that close is kept)."""
+    lane ``start_lane``, ``start_position`` [m] along the first edge. Lane shapes are kept whole (a lane with a point
+    that close is kept)."""
     near = _near_route(net, route_edges, radius)
     lanes = [ln for e in net.getEdges(withInternal=True) for ln in e.getLanes() if _drivable(ln) and near(ln.getShape())]
     index = {ln.getID(): k for k, ln in enumerate(lanes)}
@@ -98,7 +102,7 @@ def extract_map(net, route_edges: tuple[str, ...], start_lane: int, radius: floa
             for c in ln.getOutgoing():  # internal lanes chain to the next internal or normal lane
                 if c.getToLane().getID() in index and index[c.getToLane().getID()] not in successors[k]:
                     successors[k].append(index[c.getToLane().getID()])
-    chain, turn_at = _route_chain(net, route_edges, start_lane, index)
+    chain, turn_at, centerline = _route_chain(net, route_edges, start_lane, start_position, index)
     on_route_edges = set(route_edges) | {lanes[i].getEdge().getID() for i in chain}
     centerlines = [np.asarray(ln.getShape(), dtype=np.float64)[:, :2] for ln in lanes]
     table = Lanes(
@@ -111,48 +115,28 @@ def extract_map(net, route_edges: tuple[str, ...], start_lane: int, radius: floa
         is_connector=np.array([ln.getEdge().getFunction() == "internal" for ln in lanes]),
         speed_limit=np.array([ln.getSpeed() for ln in lanes], dtype=np.float64),
     )
-    geometry = MapGeometry(table, _areas(net, near), np.array(chain, dtype=np.int64), table.chain_centerline(chain))
+    geometry = MapGeometry(table, _areas(net, near), np.array(chain, dtype=np.int64), centerline)
     return SumoMap(geometry, index, turn_at, PolygonIndex.build(table.polygons))
 
 
-def _route_chain(net, route_edges, start_lane: int, index: dict[str, int]) -> tuple[list[int], dict[str, str]]:
-    """Lane indices along the route (normal lanes and the internal lanes between them), and turn directions.
+def _route_chain(net, route_edges, start_lane: int, start_position: float, index: dict[str, int]
+                 ) -> tuple[list[int], dict[str, str], np.ndarray]:
+    """Lane indices along the route (normal lanes and the internal lanes between them), turn directions, and the
+    reference centreline (:mod:`simbench.sim.route_lanes`: the straightest connections, and a lane change, where the
+    route needs one, blended over the edge where it is gentlest).
 
-    At each junction the chain takes, of the connections onto the next edge, the nearest one into a lane from which
-    the rest of the route needs no lane change (:func:`~simbench.sim.route_draw.lanes_through`), so a change happens
-    only where the road forces one; there the chain moves to the lane that connects from the start of the edge (a
-    step in the reference at the junction before it, where LK does not count), not at its end.
+    An edge where the reference changes lanes lists both lanes, the one it arrives in first; each of them maps to the
+    direction of the connection leaving the edge.
     """
-    through = lanes_through(net, tuple(route_edges), lambda ln: ln.getID() in index)
-    edge = net.getEdge(route_edges[0])
-    lane = edge.getLanes()[min(start_lane, len(edge.getLanes()) - 1)]
-    chain, turns = [index[lane.getID()]], {}
-    for k, nxt in enumerate(route_edges[1:], start=1):
-        def onto(source, good=True):  # connections from ``source`` onto car lanes of ``nxt`` (good: that drive on through)
-            return [c for c in source.getOutgoing() if c.getToLane().getEdge().getID() == nxt and c.getToLane().getID() in index
-                    and (not good or c.getToLane().getIndex() in through[k])]
-
-        options = onto(lane) or onto(lane, good=False)
-        if not options:  # change lanes on this edge: to the nearest one that connects
-            others = sorted((ln for ln in lane.getEdge().getLanes() if ln.getID() in index and onto(ln)),
-                            key=lambda ln: abs(ln.getIndex() - lane.getIndex()))
-            if others:
-                lane = others[0]
-                chain[-1] = index[lane.getID()]
-                options = onto(lane)
-        if not options:
-            raise ValueError(f"route: no connection from edge {lane.getEdge().getID()!r} to {nxt!r}")
-        conn = min(options, key=lambda c: abs(c.getToLane().getIndex() - lane.getIndex()))
-        turns[lane.getID()] = conn.getDirection()
-        via = conn.getViaLaneID()
-        while via and via in index:  # an internal lane may be split in several pieces
-            chain.append(index[via])
-            via_lane = net.getLane(via)
-            nexts = [c for c in via_lane.getOutgoing()]
-            via = nexts[0].getViaLaneID() if nexts and nexts[0].getViaLaneID() else ""
-        lane = conn.getToLane()
-        chain.append(index[lane.getID()])
-    return chain, turns
+    legs = plan_route_lanes(net, tuple(route_edges), start_lane, start_position, lambda ln: ln.getID() in index)
+    chain, turns = [], {}
+    for leg in legs:
+        for lane in dict.fromkeys((leg.entry, leg.exit)):
+            chain.append(index[lane.getID()])
+            if leg.direction:
+                turns[lane.getID()] = leg.direction
+        chain += [index[v] for v in leg.vias if v in index]
+    return chain, turns, route_centerline(legs, net, start_position)
 
 
 def _areas(net, near=None) -> Areas:

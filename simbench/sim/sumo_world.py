@@ -119,7 +119,7 @@ class SumoWorld:
         self.shadow = shadow  # keep the straddling ego visible to the second lane (see the module docstring)
         self.recorder = EpisodeRecorder()
         self.step_index = 0
-        self.map: SumoMap = scenario_map(built.net_file, self.spec.ego.route, self.spec.ego.lane)
+        self.map: SumoMap = scenario_map(built.net_file, self.spec.ego.route, self.spec.ego.lane, self.spec.ego.position)
         self._events_done: set[tuple[str, int]] = set()
         self._collisions: list[dict] = []
         self._shadow_lane: str | None = None

@@ -1,5 +1,5 @@
 """The route's reference lanes: the straight connection through a junction, and a lane change the route needs made
-gradually on the edge where it is gentlest, not as a sideways step through a junction."""
+gradually over the stretch of edges where it is gentlest, not as a sideways step through a junction."""
 
 from __future__ import annotations
 
@@ -10,7 +10,14 @@ import numpy as np
 import pytest
 
 from simbench.sim.log_scenes import route_from_current_lane
-from simbench.sim.route_lanes import LANE_CHANGE_TIME, lane_change_line, plan_route_lanes, smootherstep
+from simbench.sim.route_lanes import (
+    LANE_CHANGE_TIME,
+    driver_lanes,
+    lane_change_line,
+    plan_route_lanes,
+    smootherstep,
+    stretches,
+)
 from simbench.sim.sumo_build import sumo_home
 from simbench.sim.sumo_map import extract_map, load_net
 
@@ -51,31 +58,38 @@ def sideways_slope(line: np.ndarray, x0: float, x1: float) -> float:
     return float(np.max(np.abs(step[keep, 1] / step[keep, 0])))
 
 
-def test_a_needed_lane_change_is_gradual_on_the_longest_edge_not_a_step_through_the_junction(widening_net):
+def lane_ids(path) -> list[str]:
+    return [lane.getID() for lane in path.lanes]
+
+
+def test_a_needed_lane_change_is_gradual_over_the_lanes_that_run_on_not_a_step_through_the_junction(widening_net):
     legs = plan_route_lanes(widening_net, ("in", "wide", "mid", "right"), 0, 5.0, lambda ln: True)
-    assert [(leg.entry.getID(), leg.exit.getID()) for leg in legs] == [
-        ("in_0", "in_0"), ("wide_1", "wide_1"), ("mid_1", "mid_0"), ("right_0", "right_0")]
+    # "wide" continues into "mid" lane for lane: one stretch, over which the change is made
+    assert [(lane_ids(leg.entry), lane_ids(leg.exit)) for leg in legs] == [
+        (["in_0"], ["in_0"]), (["wide_1", "mid_1"], ["wide_0", "mid_0"]), (["right_0"], ["right_0"])]
     geometry = extract_map(widening_net, ("in", "wide", "mid", "right"), 0, 5.0).geometry
     ids = [geometry.lanes.ids[i] for i in geometry.route]
-    assert [i for i in ids if not i.startswith(":")] == ["in_0", "wide_1", "mid_1", "mid_0", "right_0"]
+    assert [i for i in ids if not i.startswith(":")] == ["in_0", "wide_1", "wide_0", "mid_1", "mid_0", "right_0"]
     line = geometry.centerline
     y_lane1 = widening_net.getLane("mid_1").getShape()[0][1]
     y_lane0 = widening_net.getLane("mid_0").getShape()[0][1]
     assert abs(y_lane0 - y_lane1) == pytest.approx(LANE, abs=0.01)
-    # straight through the widening junction and along "wide"; then one lane over "mid" (63 m, of which the change
-    # takes 4 s at 13.9 m/s = 56 m): the quintic's steepest slope is 15/8 of the mean, 0.11, where a step through the
-    # 12 m of "wide" and its junction would be 0.3 or more
-    assert sideways_slope(line, 0.0, 112.0) < 1e-6
+    # straight through the widening junction; then one lane over "wide" and "mid" (75 m, of which the change takes
+    # 4 s at 13.9 m/s = 56 m): the quintic's steepest slope is 15/8 of the mean, 0.11, where a step through the
+    # junction would be 0.3 or more
+    wide_start = widening_net.getLane("wide_1").getShape()[0][0]
+    assert sideways_slope(line, 0.0, wide_start) < 1e-6
     length = LANE_CHANGE_TIME * SPEED
     mid_end = widening_net.getLane("mid_0").getShape()[-1][0]
-    assert sideways_slope(line, 112.0, mid_end) == pytest.approx(15 / 8 * LANE / length, rel=0.05)
+    assert sideways_slope(line, wide_start, mid_end) == pytest.approx(15 / 8 * LANE / length, rel=0.05)
+    assert sideways_slope(line, wide_start + length + 0.5, mid_end) < 1e-6  # done 56 m after it began
     at_end = line[np.argmin(np.abs(line[:, 0] - mid_end))]
     assert at_end[1] == pytest.approx(y_lane0, abs=1e-6)  # in lane 0 before the turn
 
 
 def test_a_change_on_the_first_edge_starts_at_the_ego_and_fits_in_the_edge(widening_net):
     legs = plan_route_lanes(widening_net, ("mid", "right"), 1, 30.0, lambda ln: True)
-    assert (legs[0].entry.getID(), legs[0].exit.getID()) == ("mid_1", "mid_0")
+    assert (lane_ids(legs[0].entry), lane_ids(legs[0].exit)) == (["mid_1"], ["mid_0"])
     line = extract_map(widening_net, ("mid", "right"), 1, 30.0).geometry.centerline
     y1, y2 = widening_net.getLane("mid_1").getShape()[0][1], widening_net.getLane("mid_0").getShape()[0][1]
     x0 = widening_net.getLane("mid_1").getShape()[0][0]
@@ -89,6 +103,8 @@ def test_a_route_needing_no_change_keeps_the_lanes_own_chain(widening_net):
     assert geometry.lanes.chain_centerline(geometry.route).tolist() == geometry.centerline.tolist()
     assert [geometry.lanes.ids[i] for i in geometry.route if not geometry.lanes.ids[i].startswith(":")] == [
         "in_1", "wide_2", "mid_2", "out_2"]
+    assert stretches(widening_net, [list(widening_net.getEdge(e).getLanes()) for e in ("in", "wide", "mid", "out")]) == [
+        (0, 1), (1, 3), (3, 4)]  # "in" has two lanes; "wide" runs on into "mid" lane for lane; "mid"'s lane 0 turns
 
 
 def test_no_connection_onto_the_next_edge_is_an_error_naming_both(widening_net):
@@ -114,10 +130,19 @@ def test_routes_of_the_shipped_networks_chain_through_connections_that_exist(tmp
     nxt = next(iter(edge.getOutgoing()))
     legs = plan_route_lanes(net, (edge.getID(), nxt.getID()), 0, 0.0, lambda ln: ln.allows("passenger"))
     assert legs[0].vias == () or all(net.getLane(v).getEdge().getFunction() == "internal" for v in legs[0].vias)
-    assert legs[0].exit.getEdge() is edge and legs[1].entry.getEdge() is nxt
+    for path in ("entry", "exit"):
+        assert [ln.getEdge() for leg in legs for ln in getattr(leg, path).lanes] == [edge, nxt]
 
 
 def test_a_scene_cut_during_the_change_keeps_the_blended_reference(widening_net):
     geometry = extract_map(widening_net, ("in", "wide", "mid", "right"), 0, 5.0).geometry
     x, y = widening_net.getLane("mid_1").getShape()[0]
-    assert route_from_current_lane(geometry, np.array([x + 10.0, y, 0.0])) is geometry  # still on the lane it left
+    assert route_from_current_lane(geometry, np.array([x + 2.0, y, 0.0])) is geometry  # still on the lane it left
+
+
+def test_sumo_s_own_driver_is_expected_on_the_sideways_connection_the_reference_avoids(widening_net):
+    lanes = [i for i in driver_lanes(widening_net, ("in", "wide", "mid", "right"), 0, lambda ln: True) if not i.startswith(":")]
+    assert lanes == ["in_0", "wide_0", "mid_0", "right_0"]  # into the lane the turn needs, 3.2 m over the junction
+    m = extract_map(widening_net, ("in", "wide", "mid", "right"), 0, 5.0)
+    assert m.driver_centerline.shape != m.geometry.centerline.shape or not np.allclose(m.driver_centerline,
+                                                                                        m.geometry.centerline)

@@ -31,7 +31,7 @@ from simbench.geometry import box_corners, distinct_points, polyline_poses, unwr
 from simbench.scene.builder import lane_polygon
 from simbench.scene.polygon_index import PolygonIndex
 from simbench.scene.record import AreaKind, Areas, Lanes, MapGeometry, Ragged
-from simbench.sim.route_lanes import plan_route_lanes, route_centerline
+from simbench.sim.route_lanes import driver_lanes, plan_route_lanes, route_centerline
 from simbench.states import PACIFICA, VehicleParameters, rear_axle_to_center
 
 
@@ -43,6 +43,7 @@ class SumoMap:
     lane_index: dict[str, int]
     turn_at: dict[str, str]  # route lane id -> SUMO direction of the connection leaving it ('s', 'l', 'r', ...)
     lane_polygons: PolygonIndex  # the lanes' polygons, to find the lane under a point
+    driver_centerline: np.ndarray  # (C, 2) the lanes SUMO's own driver takes (route_lanes.driver_lanes), world frame
 
 
 def _drivable(lane) -> bool:
@@ -116,25 +117,34 @@ def extract_map(net, route_edges: tuple[str, ...], start_lane: int, start_positi
         speed_limit=np.array([ln.getSpeed() for ln in lanes], dtype=np.float64),
     )
     geometry = MapGeometry(table, _areas(net, near), np.array(chain, dtype=np.int64), centerline)
-    return SumoMap(geometry, index, turn_at, PolygonIndex.build(table.polygons))
+    driver = [index[i] for i in driver_lanes(net, tuple(route_edges), start_lane, lambda ln: ln.getID() in index)
+              if i in index]
+    return SumoMap(geometry, index, turn_at, PolygonIndex.build(table.polygons), table.chain_centerline(driver))
 
 
 def _route_chain(net, route_edges, start_lane: int, start_position: float, index: dict[str, int]
                  ) -> tuple[list[int], dict[str, str], np.ndarray]:
     """Lane indices along the route (normal lanes and the internal lanes between them), turn directions, and the
     reference centreline (:mod:`simbench.sim.route_lanes`: the straightest connections, and a lane change, where the
-    route needs one, blended over the edge where it is gentlest).
+    route needs one, blended over the stretch of edges where it is gentlest).
 
-    An edge where the reference changes lanes lists both lanes, the one it arrives in first; each of them maps to the
-    direction of the connection leaving the edge.
+    A stretch where the reference changes lanes lists both lanes of each of its edges, the one it arrives in first;
+    each maps to the direction of the connection leaving it.
     """
     legs = plan_route_lanes(net, tuple(route_edges), start_lane, start_position, lambda ln: ln.getID() in index)
     chain, turns = [], {}
     for leg in legs:
-        for lane in dict.fromkeys((leg.entry, leg.exit)):
-            chain.append(index[lane.getID()])
-            if leg.direction:
-                turns[lane.getID()] = leg.direction
+        paths = tuple(dict.fromkeys((leg.entry, leg.exit)))
+        for k in range(len(leg.entry.lanes)):
+            for path in paths:
+                lane = path.lanes[k]
+                chain.append(index[lane.getID()])
+                if k + 1 < len(path.lanes):
+                    turns[lane.getID()] = next(c.getDirection() for c in lane.getOutgoing() if c.getToLane() is path.lanes[k + 1])
+                elif leg.direction:
+                    turns[lane.getID()] = leg.direction
+            for path in paths:
+                chain += [index[v] for v in (path.vias[k] if k < len(path.vias) else ()) if v in index]
         chain += [index[v] for v in leg.vias if v in index]
     return chain, turns, route_centerline(legs, net, start_position)
 

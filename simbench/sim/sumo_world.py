@@ -130,7 +130,9 @@ class SumoWorld:
         # calls a vehicle cost each recorded step); dropped when it arrives, in case its id comes back
         self._vehicle_shapes: dict[str, tuple] = {}
         self._route_line = PolylineIndex.build(self.map.geometry.centerline)  # progress, every step
-        self._curve_speeds = curve_speeds(self.map.geometry.centerline) if expert else None  # see expert_speed
+        # The expert's curve speeds, along the lanes SUMO's own driver takes (see expert_speed, route_lanes.driver_lanes)
+        self._curve_speeds = curve_speeds(self.map.driver_centerline) if expert else None
+        self._driver_line = PolylineIndex.build(self.map.driver_centerline) if expert else None
         self._lateral = 0.0  # the expert's offset from its lane's centre [m], SUMO's, at the last step
         self._lateral_speed = 0.0  # [m/s] the sideways speed limit set for the last step
 
@@ -245,7 +247,8 @@ class SumoWorld:
         """Cap the expert's speed ahead of a curve (:mod:`simbench.sim.expert_speed`) with SUMO's per-vehicle
         maxSpeed, lowered by at most DECELERATION a step (SUMO clamps a car above its maxSpeed at once, at up to the
         emergency deceleration, where a scenario starts too fast before a curve)."""
-        cap = speed_cap(*self._curve_speeds, self.ego_route_progress())
+        center = rear_axle_to_center(self._ego[:3], PACIFICA)
+        cap = speed_cap(*self._curve_speeds, float(self._driver_line.project(center[:2])[0]))
         speed = float(self._ego[S.VELOCITY_X])
         self.sumo.vehicle.setMaxSpeed(EGO_ID, min(max(cap, speed - DECELERATION * STEP), EGO_MAX_SPEED))
 

@@ -51,7 +51,7 @@ class SceneIndex:
             lane_index, drivable_index, intersection_index = same_map.lanes, same_map.drivable, same_map.intersections
         else:
             drivable = np.isin(areas.kind, [AreaKind.ROADBLOCK, AreaKind.INTERSECTION, AreaKind.CARPARK])
-            lane_index = PolygonIndex.build(lanes.polygons, cell)
+            lane_index = PolygonIndex.if_kept(lanes.polygons, cell) or PolygonIndex.build(lanes.polygons, cell)
             drivable_index = PolygonIndex.build(_subset(areas.polygons, drivable), cell)
             intersection_index = PolygonIndex.build(_subset(areas.polygons, areas.kind == AreaKind.INTERSECTION), cell)
         if same_map is not None and _same_ragged(same_map.scene.red_lights.polygons, scene.red_lights.polygons):
@@ -267,7 +267,8 @@ def _same_ragged(a: Ragged, b: Ragged) -> bool:
 
 
 def _subset(rings: Ragged, keep: np.ndarray) -> Ragged:
-    return Ragged.from_rows([rings[i] for i in np.flatnonzero(keep)])
+    """The rings where ``keep`` ``(rows,)`` is True, in order (one gather: a city map has ten thousand areas)."""
+    return rings.take(np.flatnonzero(keep))
 
 
 @functools.lru_cache(maxsize=16)

@@ -18,7 +18,9 @@ import numpy as np
 from numba import njit
 
 from simbench.scene.record import Ragged
+from simbench.util.identity_memo import IdentityMemo
 
+_KEPT = IdentityMemo(4)  # PolygonIndex.kept's: a few maps' lane indexes (as many maps as sumo_map keeps)
 NO_RASTER = np.full(1, -1, np.int64)  # the raster before it is built: every cell UNKNOWN
 NO_RASTER.setflags(write=False)
 
@@ -65,6 +67,17 @@ class PolygonIndex:
             triangles, boundary, edges, owner, len(polygons), lo, float(cell), (int(shape[0]), int(shape[1])), cell_start,
             cell_triangles,
         )
+
+    @staticmethod
+    def kept(polygons: Ragged, cell: float = 2.0) -> "PolygonIndex":
+        """``build(polygons, cell)``, kept by the identity of ``polygons`` for the last few (see :meth:`if_kept`): for a
+        map's own records, which the world indexes to find the lane under a point and the episode's scoring again."""
+        return _KEPT.get((polygons,), float(cell), lambda: PolygonIndex.build(polygons, cell))
+
+    @staticmethod
+    def if_kept(polygons: Ragged, cell: float = 2.0) -> "PolygonIndex | None":
+        """The index :meth:`kept` made of these very ``polygons`` at this ``cell``, or None (nothing is built)."""
+        return _KEPT.peek((polygons,), float(cell))
 
     def contains(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Unique ``(point_index, polygon_index)`` pairs with the point strictly inside the polygon.
@@ -425,18 +438,22 @@ def triangulate(polygons: Ragged) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     long = np.flatnonzero(ends - starts > 3)
     closed = np.all(values[ends[long] - 1] == values[starts[long]], axis=1)  # NaN never equal, as np.array_equal
     ends[long[closed]] -= 1
-    faces, bounds, owners = [], [], []
+    faces, bounds, owners, firsts = [], [], [], []
+    data, first_of, end_of = values.tobytes(), starts.tolist(), ends.tolist()  # one bytes copy, sliced per ring
+    size = values.itemsize * 2  # bytes a vertex
     for k in np.flatnonzero(ends - starts >= 3).tolist():
-        start = int(starts[k])
-        ring_faces, boundary = _ring_faces(values[start:ends[k]].tobytes())  # one bytes key per ring, no copies
+        start = first_of[k]
+        ring_faces, boundary = _ring_faces(data[start * size : end_of[k] * size])  # the ring's bytes: its key
         if len(ring_faces):
-            faces.append(ring_faces + start)
+            faces.append(ring_faces)
             bounds.append(boundary)
             owners.append(k)
+            firsts.append(start)
     if not faces:
         return np.zeros((0, 3, 2)), np.zeros((0, 3), bool), np.zeros(0, np.int64)
     counts = [len(f) for f in faces]
-    return values[np.concatenate(faces)], np.concatenate(bounds), np.repeat(np.array(owners, dtype=np.int64), counts)
+    vertices = np.concatenate(faces) + np.repeat(np.array(firsts, dtype=np.int64), counts)[:, None]  # ring -> all values
+    return values[vertices], np.concatenate(bounds), np.repeat(np.array(owners, dtype=np.int64), counts)
 
 
 @functools.lru_cache(maxsize=1 << 16)

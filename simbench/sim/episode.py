@@ -11,10 +11,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import savgol_filter
 
-from simbench.geometry import polyline_project, unwrap_angles
+from simbench.geometry import PolylineIndex, polyline_project, unwrap_angles
 from simbench.policy import Policy, ScenarioInfo, drives_in_sumo
 from simbench.scene.observation import Observation, make_observation
-from simbench.scene.record import HISTORY_FRAMES, AgentTracks, EgoHistory, EgoState, MapGeometry, RedLights
+from simbench.scene.record import HISTORY_FRAMES, AgentTracks, EgoHistory, EgoState, Lanes, MapGeometry, RedLights
 from simbench.sim.sumo_build import BuiltScenario
 from simbench.sim.sumo_world import SumoWorld
 from simbench.states import PACIFICA, STEP, rear_axle_to_center
@@ -76,6 +76,7 @@ def run_episode(built: BuiltScenario, policy: Policy, tracker: Tracker | None = 
     termination = "duration"
     with SumoWorld(built, expert=expert) as world:
         goal = _goal_progress(world)
+        off_map = OffMapCheck(world.map.geometry.lanes)
         ego_states.append(world.ego_state)
         commands.append(int(world.navigation_command()))
         cursor, states = 0, None
@@ -95,7 +96,7 @@ def run_episode(built: BuiltScenario, policy: Policy, tracker: Tracker | None = 
             if world.ego_route_progress() >= goal:
                 termination = "goal"
                 break
-            if _off_map(world):
+            if off_map(world.ego_state[:2]):
                 termination = "off_map"
                 break
         recorder = world.recorder
@@ -161,8 +162,25 @@ def _goal_progress(world: SumoWorld) -> float:
     return total - last_length + spec.ego.goal
 
 
-def _off_map(world: SumoWorld) -> bool:
-    return bool(world.map.geometry.lanes.centerlines.distances(world.ego_state[:2]).min() > OFF_MAP_DISTANCE)
+class OffMapCheck:
+    """Whether a point is farther than OFF_MAP_DISTANCE from every lane centreline of ``lanes`` (the episode's end).
+
+    The ego stays near one lane for many steps, so the lane found nearest last time is measured first: within the
+    distance by a margin far above rounding, the answer of the test against every lane is known (False); else every
+    lane is measured, as before (on a city map that was a pass over 20 000 points at every step)."""
+
+    def __init__(self, lanes: Lanes) -> None:
+        self.centerlines = lanes.centerlines
+        self._near: PolylineIndex | None = None  # the centreline found nearest at the last full test
+
+    def __call__(self, point: np.ndarray) -> bool:
+        """``point`` ``(2,)``: world frame [m]."""
+        if self._near is not None and float(self._near.project(point)[1]) < OFF_MAP_DISTANCE - 1e-3:
+            return False
+        distances = self.centerlines.distances(point)
+        nearest = int(np.argmin(distances))
+        self._near = PolylineIndex.build(self.centerlines[nearest]) if np.isfinite(distances[nearest]) else None
+        return bool(distances[nearest] > OFF_MAP_DISTANCE)
 
 
 def observe(world: SumoWorld, ego_states: list[np.ndarray]) -> Observation:

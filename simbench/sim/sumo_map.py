@@ -112,7 +112,7 @@ def extract_map(net, route_edges: tuple[str, ...], start_lane: int, radius: floa
         speed_limit=np.array([ln.getSpeed() for ln in lanes], dtype=np.float64),
     )
     geometry = MapGeometry(table, _areas(net, near), np.array(chain, dtype=np.int64), table.chain_centerline(chain))
-    return SumoMap(geometry, index, turn_at, PolygonIndex.build(table.polygons))
+    return SumoMap(geometry, index, turn_at, PolygonIndex.kept(table.polygons))  # the episode's scoring reuses it
 
 
 def _route_chain(net, route_edges, start_lane: int, index: dict[str, int]) -> tuple[list[int], dict[str, str]]:

@@ -27,5 +27,10 @@ class IdentityMemo:
         self._entries[key] = (objects, value)
         return value
 
+    def peek(self, objects: tuple, extra: Hashable) -> T | None:
+        """The value kept for ``objects`` and ``extra``, or None (nothing is made)."""
+        hit = self._entries.get((tuple(id(o) for o in objects), extra))
+        return hit[1] if hit is not None and all(a is b for a, b in zip(hit[0], objects)) else None
+
     def clear(self) -> None:
         self._entries.clear()

@@ -119,7 +119,8 @@ def extract_map(net, route_edges: tuple[str, ...], start_lane: int, start_positi
     geometry = MapGeometry(table, _areas(net, near), np.array(chain, dtype=np.int64), centerline)
     driver = [index[i] for i in driver_lanes(net, tuple(route_edges), start_lane, lambda ln: ln.getID() in index)
               if i in index]
-    return SumoMap(geometry, index, turn_at, PolygonIndex.build(table.polygons), table.chain_centerline(driver))
+    return SumoMap(geometry, index, turn_at, PolygonIndex.kept(table.polygons),  # the episode's scoring reuses it
+                   table.chain_centerline(driver))
 
 
 def _route_chain(net, route_edges, start_lane: int, start_position: float, index: dict[str, int]

@@ -11,10 +11,14 @@ import pytest
 
 from simbench.sim.log_scenes import route_from_current_lane
 from simbench.sim.route_lanes import (
+    LANE_CHANGE_COST,
     LANE_CHANGE_TIME,
+    SHIFT_TOLERANCE,
+    change_cost,
     driver_lanes,
     lane_change_line,
     plan_route_lanes,
+    shift_cost,
     smootherstep,
     stretches,
 )
@@ -146,3 +150,16 @@ def test_sumo_s_own_driver_is_expected_on_the_sideways_connection_the_reference_
     m = extract_map(widening_net, ("in", "wide", "mid", "right"), 0, 5.0)
     assert m.driver_centerline.shape != m.geometry.centerline.shape or not np.allclose(m.driver_centerline,
                                                                                         m.geometry.centerline)
+
+
+def test_a_shift_within_the_tolerance_is_free_and_a_change_costs_per_lane(widening_net):
+    assert shift_cost(SHIFT_TOLERANCE, 2.0) == 0.0  # lanes of different widths meeting a few dm apart
+    assert shift_cost(SHIFT_TOLERANCE + 1.0, 10.0) == pytest.approx(0.01)
+    assert shift_cost(SHIFT_TOLERANCE + 1.0, 0.0) == pytest.approx(1.0)  # a step still has a finite cost
+    mid = [widening_net.getLane(f"mid_{i}") for i in range(3)]
+    assert change_cost(mid[1], mid[1], 60.0) == 0.0
+    one, two = change_cost(mid[0], mid[1], 1000.0), change_cost(mid[0], mid[2], 1000.0)
+    # long enough for both blends at their ideal lengths: the per-lane costs dominate, twice for two lanes
+    assert one == pytest.approx(LANE_CHANGE_COST + shift_cost(LANE, LANE_CHANGE_TIME * SPEED), rel=1e-3)
+    assert two == pytest.approx(2 * LANE_CHANGE_COST + shift_cost(2 * LANE, 2 * LANE_CHANGE_TIME * SPEED), rel=1e-3)
+    assert change_cost(mid[0], mid[1], 20.0) > one  # squeezed into 20 m

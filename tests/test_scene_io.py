@@ -239,3 +239,27 @@ def test_history_times_are_compared_without_overflow(scene):
         warnings.simplefilter("error")  # a RuntimeWarning (overflow in a difference) would be an error
         with pytest.raises(ValueError, match=r"history\.t: expected strictly increasing times <= 0 s"):
             dataclasses.replace(scene, history=huge).validate()
+
+
+def _with_lane_polygon(scene, ring):
+    """``scene`` with its first lane's centreline and polygon set to ``ring`` (a zero-length lane, or a broken one)."""
+    lanes = scene.map.lanes
+    point = np.asarray(ring, dtype=np.float64)[:1]
+    rows = [point.repeat(2, axis=0)] + [lanes.centerlines[i] for i in range(1, len(lanes.ids))]
+    polygons = [np.asarray(ring, dtype=np.float64)] + [lanes.polygons[i] for i in range(1, len(lanes.ids))]
+    lanes = dataclasses.replace(lanes, centerlines=Ragged.from_rows(rows), polygons=Ragged.from_rows(polygons))
+    return dataclasses.replace(scene, map=dataclasses.replace(scene.map, lanes=lanes))
+
+
+def test_a_zero_length_lane_s_one_point_polygon_is_valid_and_round_trips(scene, tmp_path):
+    # SUMO's zero-length junction lanes give a polygon of one point twice (scene.builder.lane_polygon); a real
+    # network's scene with one (real_koenigs_wusterhausen-1002) was refused by the scene cache
+    zero = _with_lane_polygon(scene, [[5.0, 1.0], [5.0, 1.0]]).validate()
+    save_scene_binary(zero, tmp_path / "s.bin")
+    save_scene_json(load_scene_binary(tmp_path / "s.bin"), tmp_path / "s.json")
+    assert_same(load_scene_json(tmp_path / "s.json"), zero)
+
+
+def test_a_two_point_lane_polygon_that_is_not_one_point_is_refused(scene):
+    with pytest.raises(ValueError, match=r"map.lanes.polygons\[0\]: expected a ring of at least 3 points"):
+        _with_lane_polygon(scene, [[5.0, 1.0], [6.0, 1.0]]).validate()

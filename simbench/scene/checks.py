@@ -67,7 +67,12 @@ def _validate_map(m) -> None:
     lanes = m.lanes
     count = len(lanes.ids)
     lanes.centerlines.validate("map.lanes.centerlines", min_length=2)
-    lanes.polygons.validate("map.lanes.polygons", min_length=3)
+    lanes.polygons.validate("map.lanes.polygons", min_length=2)
+    for i in np.flatnonzero(np.diff(lanes.polygons.offsets) < 3):  # a lane without length is its one point twice
+        row = lanes.polygons[int(i)]
+        if not np.array_equal(row[0], row[1]):
+            raise ValueError(f"map.lanes.polygons[{i}]: expected a ring of at least 3 points (or a zero-length lane's "
+                             f"one point twice), got {row.tolist()}")
     lanes.successors.validate("map.lanes.successors")
     for name, ragged in (("centerlines", lanes.centerlines), ("polygons", lanes.polygons), ("successors", lanes.successors)):
         if len(ragged) != count:

@@ -295,7 +295,7 @@ def _map(r: _Reader) -> tuple[MapGeometry, dict[str, int]]:
         width[k] = lane.get("width").number(positive=True, unit="m")
         centerlines.append(line)
         if lane.has("polygon"):
-            polygons.append(_ring(lane.get("polygon")))
+            polygons.append(_ring(lane.get("polygon"), point_lane=True))
         else:
             polygons.append(_outline(lane, line, width[k]))
         successors.append([_lane_ref(s, lane_ids) for s in lane.get("successors", []).items()])
@@ -343,10 +343,14 @@ def _outline(lane: _Reader, line: np.ndarray, width: float) -> np.ndarray:
     return ring
 
 
-def _ring(r: _Reader) -> np.ndarray:
-    ring = r.array((None, 2), "a polygon: a list of at least three [x, y] vertices")
-    if len(ring) < 3:
-        raise r.fail("a polygon: a list of at least three [x, y] vertices")
+def _ring(r: _Reader, point_lane: bool = False) -> np.ndarray:
+    """A polygon of at least three vertices; with ``point_lane``, also a zero-length lane's one point twice (as
+    :func:`~simbench.scene.builder.lane_polygon` outlines SUMO's zero-length junction lanes)."""
+    expected = "a polygon: a list of at least three [x, y] vertices" + (
+        " (or a zero-length lane's one point twice)" if point_lane else "")
+    ring = r.array((None, 2), expected)
+    if len(ring) < 3 and not (point_lane and len(ring) == 2 and np.array_equal(ring[0], ring[1])):
+        raise r.fail(expected)
     return ring
 
 

@@ -194,7 +194,10 @@ def _areas(net, near=None) -> Areas:
                     ids.append(name)
                     kinds.append(AreaKind.ROADBLOCK)
                     rings.append(ring)
-    return Areas(tuple(ids), np.array(kinds, dtype=np.int8), Ragged.from_rows(rings))
+    # a zero-length internal lane's outline (its one point twice) or a flat hull covers nothing, and is no polygon
+    keep = [k for k, ring in enumerate(rings) if len(ring) >= 3]
+    return Areas(tuple(ids[k] for k in keep), np.array([kinds[k] for k in keep], dtype=np.int8),
+                 Ragged.from_rows([rings[k] for k in keep]))
 
 
 JOINT_STEP = np.radians(5.0)  # [rad] arc sampling of a joint: the chord leaves at most w/2 (1 - cos 2.5 deg), 2 mm at 4.5 m

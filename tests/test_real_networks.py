@@ -60,6 +60,7 @@ def test_maps_of_real_networks_with_zero_length_lanes_are_finite_without_warning
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         geometry = extract_map(net, (start.getID(),), 0).geometry
+        assert np.diff(geometry.areas.polygons.offsets).min() >= 3  # no zero-length lane's outline among the areas
         for rows in (geometry.lanes.polygons, geometry.lanes.centerlines, geometry.areas.polygons):
             assert np.isfinite(rows.values).all()
             for point in rows.values[:: max(len(rows.values) // 20, 1)]:

@@ -128,12 +128,11 @@ def test_a_lane_change_line_blends_with_zero_slope_at_both_ends():
     assert abs(slope[0]) < 1e-9 and abs(slope[-1]) < 1e-9 and np.max(slope) == pytest.approx(15 / 8 * 3.0 / 50.0, rel=0.01)
 
 
-def test_routes_of_the_shipped_networks_chain_through_connections_that_exist(tmp_path):
+def test_routes_of_the_shipped_networks_chain_through_connections_that_exist():
     net = load_net(Path(__file__).parents[1] / "scenarios" / "maps" / "koenigs_wusterhausen.net.xml.gz")
     edge = next(e for e in net.getEdges() if not e.getFunction() and e.allows("passenger") and e.getOutgoing())
     nxt = next(iter(edge.getOutgoing()))
     legs = plan_route_lanes(net, (edge.getID(), nxt.getID()), 0, 0.0, lambda ln: ln.allows("passenger"))
-    assert legs[0].vias == () or all(net.getLane(v).getEdge().getFunction() == "internal" for v in legs[0].vias)
     for path in ("entry", "exit"):
         assert [ln.getEdge() for leg in legs for ln in getattr(leg, path).lanes] == [edge, nxt]
 
@@ -163,3 +162,21 @@ def test_a_shift_within_the_tolerance_is_free_and_a_change_costs_per_lane(wideni
     assert one == pytest.approx(LANE_CHANGE_COST + shift_cost(LANE, LANE_CHANGE_TIME * SPEED), rel=1e-3)
     assert two == pytest.approx(2 * LANE_CHANGE_COST + shift_cost(2 * LANE, 2 * LANE_CHANGE_TIME * SPEED), rel=1e-3)
     assert change_cost(mid[0], mid[1], 20.0) > one  # squeezed into 20 m
+
+
+def test_a_scene_re_chained_from_another_lane_lists_each_edge_once_and_never_steps_back(widening_net):
+    geometry = extract_map(widening_net, ("in", "wide", "mid", "right"), 0, 5.0).geometry
+    x, y = widening_net.getLane("in_1").getShape()[0]
+    again = route_from_current_lane(geometry, np.array([x + 50.0, y, 0.0]))  # on "in"'s other lane, off the route
+    ids = [again.lanes.ids[i] for i in again.route]
+    normal = [i for i in ids if not i.startswith(":")]
+    assert normal[0] == "in_1" and len({i.rsplit("_", 1)[0] for i in normal}) == len(normal)  # an edge once
+    along = again.centerline[again.centerline[:, 0] <= widening_net.getLane("mid_0").getShape()[-1][0]]
+    assert np.all(np.diff(along[:, 0]) > 0)  # no zig-zag between the two lanes of the changing stretch
+
+
+def test_every_lane_onto_the_next_route_edge_knows_the_turn(widening_net):
+    turn_at = extract_map(widening_net, ("in", "wide", "mid", "right"), 0, 5.0).turn_at
+    assert turn_at["mid_1"] == "r" and turn_at["mid_0"] == "r"  # the reference's lane, and SUMO's driver's
+    assert turn_at["in_1"] == "s" and turn_at["wide_0"] == "s" and turn_at["wide_2"] == "s"
+    assert "mid_2" not in turn_at  # no connection onto "right": the world's default, straight

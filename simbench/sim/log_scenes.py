@@ -165,15 +165,31 @@ def route_from_current_lane(map_: MapGeometry, pose: np.ndarray) -> MapGeometry:
             break
     if best is None or best in route:
         return map_
-    position = edges.index(_edge(lanes.ids[best]))
+    order = list(dict.fromkeys(edges))  # the route's edges (where the reference changes lanes it lists two of each)
+    position = order.index(_edge(lanes.ids[best]))
     chain = [best]
-    for step in range(position + 1, len(route)):
-        successors = [int(j) for j in lanes.successors[chain[-1]] if _edge(lanes.ids[j]) == edges[step]]
+    for step in range(position + 1, len(order)):
+        successors = [int(j) for j in lanes.successors[chain[-1]] if _edge(lanes.ids[j]) == order[step]]
         if not successors:
-            chain += route[step:]
+            chain += _one_lane_per_edge(lanes, route[edges.index(order[step]):])
             break
         chain.append(successors[0])
     return dataclasses.replace(map_, route=np.array(chain, dtype=np.int64), centerline=lanes.chain_centerline(chain))
+
+
+def _one_lane_per_edge(lanes, rest: list[int]) -> list[int]:
+    """The lane indices ``rest`` of a route, in order, with one lane per edge: of the two lanes a stretch where the
+    reference changes lanes lists for each edge, the one it leaves by (listed last), and of the internal lanes, those
+    that lead to a kept lane (not the lane-change path's other connections)."""
+    last = {_edge(lanes.ids[i]): i for i in rest}
+    kept: list[int] = []
+    for i in reversed(rest):
+        if lanes.is_connector[i]:
+            if any(int(j) in kept for j in lanes.successors[i]):
+                kept.append(i)
+        elif last[_edge(lanes.ids[i])] == i:
+            kept.append(i)
+    return kept[::-1]
 
 
 def with_reference(scene: Scene, policy) -> Scene:

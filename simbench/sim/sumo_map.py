@@ -41,9 +41,10 @@ class SumoMap:
 
     geometry: MapGeometry
     lane_index: dict[str, int]
-    turn_at: dict[str, str]  # route lane id -> SUMO direction of the connection leaving it ('s', 'l', 'r', ...)
+    turn_at: dict[str, str]  # lane id of a route edge -> SUMO direction onto the next route edge ('s', 'l', 'r', ...)
     lane_polygons: PolygonIndex  # the lanes' polygons, to find the lane under a point
     driver_centerline: np.ndarray  # (C, 2) the lanes SUMO's own driver takes (route_lanes.driver_lanes), world frame
+    driver_route: tuple[str, ...] = ()  # those lanes' ids, normal and internal, in order
 
 
 def _drivable(lane) -> bool:
@@ -117,10 +118,9 @@ def extract_map(net, route_edges: tuple[str, ...], start_lane: int, start_positi
         speed_limit=np.array([ln.getSpeed() for ln in lanes], dtype=np.float64),
     )
     geometry = MapGeometry(table, _areas(net, near), np.array(chain, dtype=np.int64), centerline)
-    driver = [index[i] for i in driver_lanes(net, tuple(route_edges), start_lane, lambda ln: ln.getID() in index)
-              if i in index]
+    driver = [i for i in driver_lanes(net, tuple(route_edges), start_lane, lambda ln: ln.getID() in index) if i in index]
     return SumoMap(geometry, index, turn_at, PolygonIndex.kept(table.polygons),  # the episode's scoring reuses it
-                   table.chain_centerline(driver))
+                   table.chain_centerline([index[i] for i in driver]), tuple(driver))
 
 
 def _route_chain(net, route_edges, start_lane: int, start_position: float, index: dict[str, int]
@@ -129,8 +129,10 @@ def _route_chain(net, route_edges, start_lane: int, start_position: float, index
     reference centreline (:mod:`simbench.sim.route_lanes`: the straightest connections, and a lane change, where the
     route needs one, blended over the stretch of edges where it is gentlest).
 
-    A stretch where the reference changes lanes lists both lanes of each of its edges, the one it arrives in first;
-    each maps to the direction of the connection leaving it.
+    A stretch where the reference changes lanes lists both lanes of each of its edges, the one it arrives in first.
+    Turn directions: each reference lane's of the connection it takes; every other lane of a route edge with a
+    connection onto the next route edge, that connection's (the navigation command where SUMO's driver, or a policy,
+    is in another lane than the reference).
     """
     legs = plan_route_lanes(net, tuple(route_edges), start_lane, start_position, lambda ln: ln.getID() in index)
     chain, turns = [], {}
@@ -147,6 +149,11 @@ def _route_chain(net, route_edges, start_lane: int, start_position: float, index
             for path in paths:
                 chain += [index[v] for v in (path.vias[k] if k < len(path.vias) else ()) if v in index]
         chain += [index[v] for v in leg.vias if v in index]
+    for a, b in zip(route_edges[:-1], route_edges[1:]):  # every other lane onto the next edge (SUMO's driver may be there)
+        for lane in net.getEdge(a).getLanes():
+            directions = [c.getDirection() for c in lane.getOutgoing() if c.getToLane().getEdge().getID() == b]
+            if directions and lane.getID() in index:
+                turns.setdefault(lane.getID(), min(directions))
     return chain, turns, route_centerline(legs, net, start_position)
 
 

@@ -428,7 +428,7 @@ class SumoWorld:
     def _red_light_links(self) -> list[tuple[str, int, str]]:
         """(traffic light, link index, internal lane) of each on-route signalised connection."""
         lanes = self.map.geometry.lanes
-        on_route = {lanes.ids[i] for i in self.map.geometry.route}
+        on_route = {lanes.ids[i] for i in self.map.geometry.route} | set(self.map.driver_route)  # SUMO's driver's too
         links = []
         for tls in self.sumo.trafficlight.getIDList():
             for i, controlled in enumerate(self.sumo.trafficlight.getControlledLinks(tls)):

@@ -337,6 +337,15 @@ def distinct_points(points: np.ndarray) -> np.ndarray:
     return p[keep]
 
 
+def join_polylines(pieces: list[np.ndarray]) -> np.ndarray:
+    """Polylines ``(P_k, 2)`` that follow one another, each starting where the one before ends, as one ``(C, 2)``:
+    each piece after the first without its first point, then no point within 1 um of the one before."""
+    points = np.concatenate([p if n == 0 else p[1:] for n, p in enumerate(pieces)])
+    keep = np.ones(len(points), bool)
+    keep[1:] = np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-6
+    return points[keep]
+
+
 def polyline_poses(line: np.ndarray, arc: np.ndarray) -> np.ndarray:
     """Poses ``(..., 3)`` at arc lengths ``arc`` [m] along polyline ``line`` ``(P, 2)`` (clipped to its length);
     the heading is that of the segment the pose lies on, unwrapped along the line."""

@@ -12,6 +12,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from simbench.geometry import join_polylines
 from simbench.scene.checks import validate_scene
 from simbench.states import PACIFICA, STATE_SIZE, VehicleParameters
 from simbench.trajectory import Trajectory
@@ -216,10 +217,7 @@ class Lanes:
     def chain_centerline(self, chain) -> np.ndarray:
         """The centrelines of the lanes ``chain`` (indices, in driving order) joined into one polyline ``(C, 2)``,
         without repeated points: a route's centreline, the EP and LK reference."""
-        points = np.concatenate([self.centerlines[i] if n == 0 else self.centerlines[i][1:] for n, i in enumerate(chain)])
-        keep = np.ones(len(points), bool)
-        keep[1:] = np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-6
-        return points[keep]
+        return join_polylines([self.centerlines[i] for i in chain])
 
 
 @dataclass(frozen=True, slots=True)

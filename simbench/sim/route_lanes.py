@@ -25,6 +25,7 @@ from typing import Callable
 
 import numpy as np
 
+from simbench.geometry import join_polylines
 from simbench.sim.route_draw import lanes_through
 
 LANE_CHANGE_TIME = 4.0  # [s] a gradual lane change over one lane width at the lane's speed limit
@@ -274,8 +275,7 @@ def lane_change_line(entry: np.ndarray, exit_: np.ndarray, start: float, length:
 def route_centerline(legs: tuple[RouteLeg, ...], net, start_position: float) -> np.ndarray:
     """The reference centreline ``(C, 2)`` along ``legs``: each stretch's lane path (or its lane change, begun at the
     start of the stretch, or at ``start_position`` [m] on the first) and its connection's internal lanes, joined as
-    :meth:`~simbench.scene.record.Lanes.chain_centerline` joins lanes (each piece after the first without its first
-    point, then no point within 1 um of the one before)."""
+    :meth:`~simbench.scene.record.Lanes.chain_centerline` joins lanes (:func:`~simbench.geometry.join_polylines`)."""
     pieces = []
     for k, leg in enumerate(legs):
         if leg.entry is leg.exit:
@@ -284,16 +284,10 @@ def route_centerline(legs: tuple[RouteLeg, ...], net, start_position: float) -> 
             start = start_position if k == 0 else 0.0
             available = leg.entry.length(net) - start
             length = blend_length(lane_gap(leg.entry.lanes[0], leg.exit.lanes[0]), leg.exit.lanes[0].getSpeed(), available)
-            pieces.append(lane_change_line(_joined(leg.entry.pieces(net)), _joined(leg.exit.pieces(net)), start, length))
+            entry, exit_ = join_polylines(leg.entry.pieces(net)), join_polylines(leg.exit.pieces(net))
+            pieces.append(lane_change_line(entry, exit_, start, length))
         pieces += [_line(net.getLane(v)) for v in leg.vias]
-    return _joined(pieces)
-
-
-def _joined(pieces: list[np.ndarray]) -> np.ndarray:
-    points = np.concatenate([p if n == 0 else p[1:] for n, p in enumerate(pieces)])
-    keep = np.ones(len(points), bool)
-    keep[1:] = np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-6
-    return points[keep]
+    return join_polylines(pieces)
 
 
 def driver_lanes(net, route_edges: tuple[str, ...], start_lane: int, usable: Callable[[object], bool]) -> list[str]:

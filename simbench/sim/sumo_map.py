@@ -130,25 +130,21 @@ def _route_chain(net, route_edges, start_lane: int, start_position: float, index
     route needs one, blended over the stretch of edges where it is gentlest).
 
     A stretch where the reference changes lanes lists both lanes of each of its edges, the one it arrives in first.
-    Turn directions: each reference lane's of the connection it takes; every other lane of a route edge with a
-    connection onto the next route edge, that connection's (the navigation command where SUMO's driver, or a policy,
-    is in another lane than the reference).
+    Turn directions: the reference's turn onto each next stretch, for both lanes of a change; every other lane of a
+    route edge with a connection onto the next route edge, that connection's (the navigation command where SUMO's
+    driver, or a policy, is in another lane than the reference).
     """
     legs = plan_route_lanes(net, tuple(route_edges), start_lane, start_position, lambda ln: ln.getID() in index)
     chain, turns = [], {}
     for leg in legs:
         paths = tuple(dict.fromkeys((leg.entry, leg.exit)))
         for k in range(len(leg.entry.lanes)):
-            for path in paths:
-                lane = path.lanes[k]
-                chain.append(index[lane.getID()])
-                if k + 1 < len(path.lanes):
-                    turns[lane.getID()] = next(c.getDirection() for c in lane.getOutgoing() if c.getToLane() is path.lanes[k + 1])
-                elif leg.direction:
-                    turns[lane.getID()] = leg.direction
+            chain += [index[path.lanes[k].getID()] for path in paths]
             for path in paths:
                 chain += [index[v] for v in (path.vias[k] if k < len(path.vias) else ()) if v in index]
         chain += [index[v] for v in leg.vias if v in index]
+        for path in paths if leg.direction else ():  # the turn the reference makes, also from the lane it changes out of
+            turns[path.lanes[-1].getID()] = leg.direction
     for a, b in zip(route_edges[:-1], route_edges[1:]):  # every other lane onto the next edge (SUMO's driver may be there)
         for lane in net.getEdge(a).getLanes():
             directions = [c.getDirection() for c in lane.getOutgoing() if c.getToLane().getEdge().getID() == b]
